@@ -1,0 +1,28 @@
+# qref_ros: set-up, main job and tests. `make run` and `make test` create .venv when needed.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.qref_installed
+OUT ?= out
+PYTEST_ARGS ?=
+
+.PHONY: venv run test bench clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt constraints.txt setup.py package.xml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt
+	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+run: venv
+	$(VENV)/bin/qref paper-rates
+
+test: venv
+	$(PY) -m pytest -q -p no:cacheprovider test $(PYTEST_ARGS)
+
+bench: venv
+	$(PY) benchmarks/offline_speed.py
+
+clean:
+	rm -rf $(VENV) build install log $(OUT) *.egg-info

@@ -1,0 +1,77 @@
+"""Scalar-first Hamilton quaternion algebra, vectorised over leading axes."""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def multiply(p: ArrayLike, q: ArrayLike) -> FloatArray:
+    """Hamilton product p ∘ q of scalar-first quaternions of shape (..., 4)."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    p0, p1, p2, p3 = np.moveaxis(p, -1, 0)
+    q0, q1, q2, q3 = np.moveaxis(q, -1, 0)
+    return np.stack([
+        p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
+        p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
+        p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
+        p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0,
+    ], axis=-1)
+
+
+def conjugate(q: ArrayLike) -> FloatArray:
+    """Conjugate Λ̃ of quaternions of shape (..., 4)."""
+    q = np.array(q, dtype=float)
+    q[..., 1:] *= -1.0
+    return q
+
+
+def norm(q: ArrayLike) -> FloatArray:
+    """Euclidean norm ‖Λ‖ over the last axis."""
+    return np.linalg.norm(np.asarray(q, dtype=float), axis=-1)
+
+
+def normalize(q: ArrayLike) -> FloatArray:
+    """Unit quaternion Λ / ‖Λ‖."""
+    q = np.asarray(q, dtype=float)
+    return q / norm(q)[..., None]
+
+
+def rotate(q: ArrayLike, v: ArrayLike) -> FloatArray:
+    """Map vectors v (..., 3) by unit quaternions q: Λ ∘ v ∘ Λ̃ (body to reference)."""
+    q = np.asarray(q, dtype=float)
+    v = np.asarray(v, dtype=float)
+    w = q[..., :1]
+    u = q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def from_rotation_vector(phi: ArrayLike) -> FloatArray:
+    """Exponential map exp(φ/2): rotation vector φ (..., 3) in rad to a unit quaternion.
+
+    Uses sin(x)/x through numpy's sinc so small angles keep full relative accuracy.
+    """
+    phi = np.asarray(phi, dtype=float)
+    angle = np.linalg.norm(phi, axis=-1)
+    half = 0.5 * angle
+    scale = 0.5 * np.sinc(half / np.pi)
+    return np.concatenate([np.cos(half)[..., None], scale[..., None] * phi], axis=-1)
+
+
+def to_rotation_vector(q: ArrayLike) -> FloatArray:
+    """Logarithm map of a quaternion: φ = 2·atan2(|v|, w)·v/|v|, scalar forced ≥ 0.
+
+    Accurate for small angles (atan2 keeps relative accuracy; at |v| = 0 the ratio is 1/w)
+    and valid up to π.
+    """
+    q = np.asarray(q, dtype=float)
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    w = q[..., 0]
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    safe_s = np.where(s > 0.0, s, 1.0)
+    ratio = np.where(s > 0.0, np.arctan2(s, w) / safe_s, 1.0 / np.where(w > 0.0, w, 1.0))
+    return 2.0 * ratio[..., None] * v

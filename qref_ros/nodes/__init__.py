@@ -1,0 +1,1 @@
+"""Thin rclpy nodes of the qref_ros pipeline."""
