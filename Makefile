@@ -16,7 +16,7 @@ $(STAMP): requirements.txt constraints.txt setup.py package.xml
 	touch $(STAMP)
 
 run: venv
-	$(VENV)/bin/qref paper-rates
+	$(PY) -m qref_ros rates
 
 test: venv
 	$(PY) -m pytest -q -p no:cacheprovider test $(PYTEST_ARGS)

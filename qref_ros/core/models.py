@@ -1,4 +1,5 @@
-"""Exact reference rotation models of Plaksiy (2013) and classical coning, one interface.
+"""
+Exact reference rotation models of Plaksiy (2013) and classical coning, one interface.
 
 Every model gives, for any shape of model time ``t`` (s):
 
@@ -208,7 +209,8 @@ _THREE_FREQUENCY_AXES = (2, 0, 1)
 
 
 class ThreeFrequencyModel(_KernelModel):
-    """The earlier three-frequency model, eq. (2) (Kuznetsov, Oleynik, Demenkov, Plaksiy).
+    """
+    The earlier three-frequency model, eq. (2) (Kuznetsov, Oleynik, Demenkov, Plaksiy).
 
     Its rate and angles come from model (3) with ξ = 0, η = 1 and frequencies (k2, k1, k3),
     body axes relabelled cyclically (MODEL.md, special cases); the quaternion is (2) itself.
@@ -247,7 +249,8 @@ class ThreeFrequencyModel(_KernelModel):
 
 
 class ConingModel(_KernelModel):
-    """Classical coning about body x (strapdown-algorithms.md 1.1, the PSINS form).
+    """
+    Classical coning about body x (strapdown-algorithms.md 1.1, the PSINS form).
 
     Λ = [cos(α/2), 0, sin(α/2)·cos Ωt, sin(α/2)·sin Ωt], α the half-angle (rad), Ω the coning
     rate (rad/s).

@@ -34,7 +34,7 @@ def norm(q: ArrayLike) -> FloatArray:
 
 
 def normalize(q: ArrayLike) -> FloatArray:
-    """Unit quaternion Λ / ‖Λ‖."""
+    """Return the unit quaternion Λ / ‖Λ‖."""
     q = np.asarray(q, dtype=float)
     return q / norm(q)[..., None]
 
@@ -50,7 +50,8 @@ def rotate(q: ArrayLike, v: ArrayLike) -> FloatArray:
 
 
 def from_rotation_vector(phi: ArrayLike) -> FloatArray:
-    """Exponential map exp(φ/2): rotation vector φ (..., 3) in rad to a unit quaternion.
+    """
+    Exponential map exp(φ/2): rotation vector φ (..., 3) in rad to a unit quaternion.
 
     Uses sin(x)/x through numpy's sinc so small angles keep full relative accuracy.
     """
@@ -62,7 +63,8 @@ def from_rotation_vector(phi: ArrayLike) -> FloatArray:
 
 
 def to_rotation_vector(q: ArrayLike) -> FloatArray:
-    """Logarithm map of a quaternion: φ = 2·atan2(|v|, w)·v/|v|, scalar forced ≥ 0.
+    """
+    Logarithm map of a quaternion: φ = 2·atan2(|v|, w)·v/|v|, scalar forced ≥ 0.
 
     Accurate for small angles (atan2 keeps relative accuracy; at |v| = 0 the ratio is 1/w)
     and valid up to π.

@@ -1,0 +1,10 @@
+# Plaksiy (2013), figure 3 (and figure 7, its drift): model (3), xi = 0.6, eta = 0.8.
+# Frequencies in rad/s. Load with --params-file (nodes) or --config (qref CLI).
+/**:
+  ros__parameters:
+    model: precession
+    k1: -0.015
+    k2: 0.025
+    k3: 0.005
+    xi: 0.6
+    eta: 0.8
