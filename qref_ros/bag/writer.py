@@ -1,0 +1,287 @@
+"""BagWriter: a rosbag2 (Jazzy) bag directory with one chunked MCAP file, crash tolerant."""
+
+from __future__ import annotations
+
+import errno
+import operator
+import os
+from pathlib import Path
+import shutil
+import time
+from types import TracebackType
+from typing import Any, cast, IO, Sequence
+
+from mcap.writer import CompressionType, Writer
+
+from . import metadata as meta
+from .errors import BagError
+from .msgdef import message_definition, normalize_type, type_hash
+from .qos import qos_yaml, QosProfile
+from .. import __version__
+
+COMPRESSION = {
+    'none': CompressionType.NONE,
+    'zstd': CompressionType.ZSTD,
+    'lz4': CompressionType.LZ4,
+}
+LIBRARY = f'qref_ros/{__version__}'
+# Bytes of an MCAP message record besides its data: opcode, length, channel, sequence, 2 times.
+MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
+# Files that may be in a directory that overwrite=True is allowed to delete.
+BAG_FILE_SUFFIXES = ('.mcap', '.db3', '.yaml', '.tmp', '.zstd')
+FULL_ERRNOS = {errno.ENOSPC: 'the disk is full', errno.EDQUOT: 'the disk quota is exceeded',
+               errno.EFBIG: 'the file size limit is reached'}
+
+
+class _FileSink:
+    """Unbuffered file output for mcap's Writer: every write goes to the kernel at once."""
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self.offset = 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            written = os.write(self.fd, view)
+            self.offset += written
+            view = view[written:]
+        return len(data)
+
+    def tell(self) -> int:
+        return self.offset
+
+    def flush(self) -> None:
+        pass
+
+    def truncate(self, offset: int) -> None:
+        os.ftruncate(self.fd, offset)
+        self.offset = offset
+
+    def close(self, fsync: bool) -> None:
+        try:
+            if fsync:
+                os.fsync(self.fd)
+        finally:
+            os.close(self.fd)
+
+
+def _is_bag_dir(path: Path) -> bool:
+    return all(p.is_file() and p.name.endswith(BAG_FILE_SUFFIXES) for p in path.iterdir())
+
+
+def prepare_directory(path: Path, overwrite: bool) -> None:
+    """Create an empty bag directory; replace an existing bag only when ``overwrite``."""
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            raise BagError(f'bag directory {path} already exists; choose another path or '
+                           'pass overwrite=True')
+        if not path.is_dir() or path.is_symlink() or not _is_bag_dir(path):
+            raise BagError(f'{path} exists and is not a bag directory; not deleting it')
+        aside = path.with_name(f'.{path.name}.old-{os.getpid()}')
+        try:
+            os.replace(path, aside)
+        except OSError as err:
+            raise BagError(f'cannot replace bag directory {path}: {err.strerror}') from None
+        shutil.rmtree(aside, ignore_errors=True)
+    try:
+        path.mkdir(parents=True)
+        probe = path / '.write_probe'
+        probe.touch()
+        probe.unlink()
+    except OSError as err:
+        raise BagError(f'cannot create bag directory {path}: {err.strerror}') from None
+
+
+class BagWriter:
+    """
+    Write a rosbag2 bag directory ``<path>/<name>_0.mcap`` + ``metadata.yaml`` (v9).
+
+    Messages are already-serialized CDR bytes. The MCAP is chunked; each completed chunk is
+    handed to the kernel at once, and a chunk is completed when it reaches ``chunk_size``
+    bytes or spans ``flush_period_s`` of stamp time or of wall time, so a killed process
+    loses at most about that much; ``repair_bag`` completes such a file.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, overwrite: bool = False,
+                 compression: str = 'none', chunk_size: int = 1024 * 1024,
+                 flush_period_s: float = 1.0, file_name: str | None = None,
+                 custom_data: dict[str, str] | None = None) -> None:
+        if compression not in COMPRESSION:
+            raise BagError(f'compression {compression!r} is not one of {", ".join(COMPRESSION)}')
+        if chunk_size <= 0 or not flush_period_s > 0:
+            raise BagError(f'chunk_size {chunk_size} and flush_period_s {flush_period_s} '
+                           'must be > 0')
+        self.path = Path(path)
+        prepare_directory(self.path, overwrite)
+        self.file_name = file_name or f'{self.path.name}_0.mcap'
+        self.mcap_path = self.path / self.file_name
+        self._custom_data = custom_data
+        self._chunk_size = chunk_size
+        self._period_ns = int(flush_period_s * 1e9)
+        self._period_s = flush_period_s
+        self._sink = _FileSink(self.mcap_path)
+        self._mcap = Writer(cast(IO[Any], self._sink), chunk_size=2**62,
+                            compression=COMPRESSION[compression])
+        self._ids: dict[str | int, int] = {}
+        self._topics: list[meta.TopicMeta] = []
+        self._schemas: dict[tuple[str, str], int] = {}
+        self._counts = [0]
+        self._t_min = 2**64
+        self._t_max = -1
+        self._pending = 0
+        self._chunk_bytes = 0
+        self._chunk_stamp0 = 0
+        self._chunk_wall0 = 0.0
+        self._durable: tuple[list[int], int, int] = ([0], 2**64, -1)
+        self._closed = False
+        self._good_offset = 0
+        self._guard(lambda: self._mcap.start(profile='ros2', library=LIBRARY))
+        self._good_offset = self._sink.offset
+        self._write_metadata(final=False)
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages accepted so far, per topic."""
+        return {t.name: self._counts[i + 1] for i, t in enumerate(self._topics)}
+
+    @property
+    def message_count(self) -> int:
+        """Messages accepted so far, all topics."""
+        return sum(self._counts)
+
+    def add_topic(self, topic: str, msgtype: str,
+                  qos: QosProfile | Sequence[QosProfile] | str = QosProfile(), *,
+                  definition: str | None = None, encoding: str = 'ros2msg',
+                  topic_type_hash: str | None = None) -> int:
+        """
+        Register a topic; return its channel id, usable in place of the name in write().
+
+        ``qos`` is one or more offered profiles, or their YAML text. ``definition`` and
+        ``topic_type_hash`` default to what the installed ``.msg``/``.json`` files give.
+        """
+        self._check_open()
+        if not topic or topic in self._ids:
+            raise BagError(f'topic {topic!r} is empty or already added to bag {self.path}')
+        msgtype = normalize_type(msgtype)
+        text = message_definition(msgtype) if definition is None else definition
+        thash = type_hash(msgtype) if topic_type_hash is None else topic_type_hash
+        qtext = qos if isinstance(qos, str) else qos_yaml(
+            [qos] if isinstance(qos, QosProfile) else list(qos))
+        schema_id = self._schemas.get((msgtype, text))
+        if schema_id is None:
+            schema_id = self._mcap.register_schema(msgtype, encoding, text.encode())
+            self._schemas[(msgtype, text)] = schema_id
+        channel_id = self._mcap.register_channel(
+            topic, 'cdr', schema_id,
+            {'offered_qos_profiles': qtext, 'topic_type_hash': thash})
+        self._ids[topic] = self._ids[channel_id] = channel_id
+        self._topics.append(meta.TopicMeta(topic, msgtype, qtext, thash))
+        self._counts.append(0)
+        self._durable[0].append(0)
+        self._write_metadata(final=False)
+        return channel_id
+
+    def write(self, topic: str | int, stamp_ns: int, data: bytes,
+              publish_time_ns: int | None = None) -> None:
+        """Append one message: CDR bytes received at ``stamp_ns`` (log time, integer ns)."""
+        try:
+            channel_id = self._ids[topic]
+        except KeyError:
+            self._check_open()
+            raise BagError(f'topic {topic!r} was not added to bag {self.path}') from None
+        stamp_ns = operator.index(stamp_ns)
+        publish = stamp_ns if publish_time_ns is None else operator.index(publish_time_ns)
+        if stamp_ns < 0 or publish < 0:
+            raise BagError(f'negative stamp {stamp_ns} / {publish} ns on {topic!r}')
+        if self._pending and (stamp_ns - self._chunk_stamp0 >= self._period_ns
+                              or time.monotonic() - self._chunk_wall0 >= self._period_s):
+            self.flush()
+        self._mcap.add_message(channel_id, stamp_ns, data, publish)
+        self._counts[channel_id] += 1
+        if stamp_ns < self._t_min:
+            self._t_min = stamp_ns
+        if stamp_ns > self._t_max:
+            self._t_max = stamp_ns
+        if not self._pending:
+            self._chunk_stamp0 = stamp_ns
+            self._chunk_wall0 = time.monotonic()
+        self._pending += 1
+        self._chunk_bytes += len(data) + MESSAGE_OVERHEAD
+        if self._chunk_bytes >= self._chunk_size:
+            self.flush()
+
+    def flush(self) -> None:
+        """Complete the current chunk now and hand it to the kernel (not fsync)."""
+        self._check_open()
+        if self._pending:
+            self._guard(self._mcap.flush)
+            self._good_offset = self._sink.offset
+            self._durable = (list(self._counts), self._t_min, self._t_max)
+            self._pending = 0
+            self._chunk_bytes = 0
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the final metadata.yaml; idempotent."""
+        if self._closed:
+            return
+        self.flush()
+        data = meta.dump(self._metadata(final=True), root=False)
+        self._guard(lambda: self._mcap.add_metadata('rosbag2', {'serialized_metadata': data}))
+        self._guard(self._mcap.finish)
+        self._closed = True
+        self._ids = {}
+        self._sink.close(fsync=True)
+        self._write_metadata(final=True)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagError(f'bag {self.path} is closed')
+
+    def _metadata(self, final: bool) -> dict[str, Any]:
+        counts, t_min, t_max = (self._counts, self._t_min, self._t_max) if final \
+            else self._durable
+        return meta.bag_metadata(self.file_name, self._topics, counts[1:], t_min, t_max,
+                                 self._custom_data)
+
+    def _write_metadata(self, final: bool) -> None:
+        try:
+            meta.write_metadata(self.path, self._metadata(final), fsync=final)
+        except OSError as err:
+            self._fail(err)
+
+    def _guard(self, action: Any) -> None:
+        try:
+            action()
+        except OSError as err:
+            self._fail(err)
+
+    def _fail(self, err: OSError) -> None:
+        """Keep what is complete, leave a repairable bag, raise a BagError saying so."""
+        if self._closed:
+            raise BagError(f'bag {self.path}: {err}') from err
+        self._closed = True
+        self._ids = {}
+        stored = sum(self._durable[0])
+        try:
+            self._sink.truncate(self._good_offset)
+            self._sink.close(fsync=True)
+        except OSError:
+            pass
+        try:
+            meta.write_metadata(self.path, self._metadata(final=False), fsync=True)
+        except OSError:
+            pass
+        reason = FULL_ERRNOS.get(err.errno or 0, f'writing failed ({err.strerror})')
+        raise BagError(
+            f'{reason} while writing {self.mcap_path}: {stored} of {self.message_count} '
+            f'messages are stored in complete chunks, the rest is lost; the bag is closed '
+            f'and readable; run repair_bag({str(self.path)!r}) with free space to complete '
+            'its index') from err
