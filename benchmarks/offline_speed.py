@@ -1,0 +1,98 @@
+"""
+Offline speed of the third-order chain: compiled engine against a per-step Python loop.
+
+Both run the whole chain (model increments (8) → algorithm (9), (10) → error against Λ(t) (3)
+→ LS drift) on the precession model of the paper's figure 7. The baseline is the plain-Python
+stepper pushed once per increment; everything else in it is vectorised numpy per chunk (model
+sampling, error vectors, LS sums), so the ratio measures the per-step loop only. A second,
+fully per-step baseline also samples the model and the error one step at a time. Prints the
+median of several repeats and the ratio. Usage: ``python benchmarks/offline_speed.py
+[--steps N] [--baseline-steps N] [--repeats N]``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+from qref_ros.core.algorithms import make_algorithm
+from qref_ros.core.drift import DriftAccumulator, error_vector
+from qref_ros.core.experiment import run_experiment, STORED_UPDATES_LIMIT
+from qref_ros.core.models import make_model
+
+PARAMS = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
+DT = 1.0
+CHUNK = 4096
+
+
+def python_chain(steps: int) -> float:
+    """Run the chain with the per-step stepper; return elapsed seconds."""
+    model = make_model('precession', **PARAMS)
+    stepper = make_algorithm('third_order').stepper(model.quaternion(0.0))
+    acc = DriftAccumulator(0.5 * (steps + 1) * DT)
+    begin = time.perf_counter()
+    for start in range(0, steps, CHUNK):
+        n = min(CHUNK, steps - start)
+        increments = model.increments(DT, n, start=start)
+        t = np.arange(start + 1, start + n + 1) * DT
+        q_est = np.array([stepper.push(x) for x in increments])
+        acc.add(t, error_vector(q_est, model.quaternion(t)))
+    acc.fit()
+    return time.perf_counter() - begin
+
+
+def per_step_chain(steps: int) -> float:
+    """Run the chain one step at a time (model, stepper, error, sums); return elapsed s."""
+    model = make_model('precession', **PARAMS)
+    stepper = make_algorithm('third_order').stepper(model.quaternion(0.0))
+    acc = DriftAccumulator(0.5 * (steps + 1) * DT)
+    begin = time.perf_counter()
+    for j in range(steps):
+        q = stepper.push(model.increments(DT, 1, start=j)[0])
+        t = (j + 1) * DT
+        acc.add([t], error_vector(q, model.quaternion(t))[None, :])
+    acc.fit()
+    return time.perf_counter() - begin
+
+
+def compiled_chain(steps: int) -> float:
+    """Run the chain with run_experiment; return elapsed seconds."""
+    model = make_model('precession', **PARAMS)
+    return run_experiment(model, 'third_order', DT, steps * DT).elapsed_s
+
+
+def main() -> None:
+    """Measure both paths and print medians and the ratio."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--steps', type=int, default=4_000_000)
+    parser.add_argument('--baseline-steps', type=int, default=100_000)
+    parser.add_argument('--repeats', type=int, default=5)
+    args = parser.parse_args()
+    compiled_chain(10_000)  # load or compile the kernels outside the timing
+    fast = statistics.median(args.steps / compiled_chain(args.steps)
+                             for _ in range(args.repeats))
+    slow = statistics.median(args.baseline_steps / python_chain(args.baseline_steps)
+                             for _ in range(args.repeats))
+    cpu = time.process_time()
+    compiled_chain(args.steps)
+    cpu = args.steps / (time.process_time() - cpu)
+    few = args.baseline_steps // 10
+    per_step = statistics.median(few / per_step_chain(few) for _ in range(3))
+    passes = 1 if args.steps <= STORED_UPDATES_LIMIT else 2
+    print(f'machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}')
+    print(f'compiled chain, third_order, {args.steps} steps ({passes} pass(es)): '
+          f'median {fast / 1e6:.2f} M steps/s over {args.repeats} repeats '
+          f'(one more run: {cpu / 1e6:.2f} M steps per CPU-second)')
+    print(f'per-step Python stepper chain, {args.baseline_steps} steps: '
+          f'median {slow / 1e3:.1f} k steps/s')
+    print(f'ratio: {fast / slow:.0f}x')
+    print(f'fully per-step Python chain (numpy model, error, sums per step), '
+          f'{few} steps: median {per_step / 1e3:.1f} k steps/s, '
+          f'ratio {fast / per_step:.0f}x')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,401 @@
+"""
+Compiled (numba) loops of the batch path: attitude recursion, error vector, LS sums, models.
+
+Private to qref_ros.core. The per-sample plain-Python path lives in algorithms.py; tests hold
+the two equal to rounding. Compiled code is cached (``cache=True``) beside this file, or, when
+that directory is not writable, in numba's user-wide cache; when neither is writable,
+in ``<tmp>/qref_ros_numba`` (set before the first decoration).
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+
+import numba
+from numba import njit
+import numpy as np
+
+KIND_FIRST = 0
+KIND_SECOND = 1
+KIND_THIRD = 2
+KIND_EXP = 3
+
+FRAME_INERTIAL = 0
+FRAME_BODY = 1
+
+SERIES_LIMIT = 0.125
+"""Below this |v|/w (error angles below 0.25 rad) the error vector uses the atan series."""
+
+SUMS_SIZE = 10
+"""Layout of LS sums: n, Στ, Στ², Σφ (3), Στφ (3), max |φ|²; τ = t − t_center."""
+
+SOURCE_ARRAY = 0
+SOURCE_PRECESSION = 1
+SOURCE_THREE_FREQUENCY = 2
+SOURCE_CONING = 3
+"""Where ``engine`` takes increments and Λ_ref from: given arrays, or a model formula."""
+
+MODE_QUATERNIONS = 0
+MODE_SUMS = 1
+MODE_RESIDUAL = 2
+"""What ``engine`` produces: Λ per update; error φ per update and LS sums; residual peak."""
+
+
+def _writable(path: str) -> bool:
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK)
+
+
+def _ensure_cache_dir() -> None:
+    """Point numba at a writable cache when neither its in-tree nor user-wide one is."""
+    if os.environ.get('NUMBA_CACHE_DIR'):
+        return
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), '__pycache__')
+    user = os.path.join(os.environ.get('XDG_CACHE_HOME', os.path.expanduser('~/.cache')),
+                        'numba')
+    if _writable(here) or _writable(user):
+        return
+    numba.config.CACHE_DIR = os.path.join(tempfile.gettempdir(), 'qref_ros_numba')
+
+
+_ensure_cache_dir()
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _tact(kind, sx, sy, sz, cx, cy, cz):
+    """Tact quaternion ΔΛ from Σθ and the pair correction c (forms of algorithms.py)."""
+    s2 = sx * sx + sy * sy + sz * sz
+    if kind == KIND_FIRST:
+        return 1.0, 0.5 * sx, 0.5 * sy, 0.5 * sz
+    if kind == KIND_SECOND:
+        return 1.0 - s2 / 8.0, 0.5 * sx, 0.5 * sy, 0.5 * sz
+    if kind == KIND_THIRD:  # eqs. (9), (10)
+        f = 1.0 - s2 / 24.0
+        return 1.0 - s2 / 8.0, 0.5 * (sx * f + cx), 0.5 * (sy * f + cy), 0.5 * (sz * f + cz)
+    px = sx + cx
+    py = sy + cy
+    pz = sz + cz
+    angle = math.sqrt(px * px + py * py + pz * pz)
+    r = math.sin(0.5 * angle) / angle if angle > 0.0 else 0.5
+    return math.cos(0.5 * angle), r * px, r * py, r * pz
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _error(e0, e1, e2, e3, r0, r1, r2, r3, frame):
+    """Error vector φ of ARCHITECTURE.md from Λ_est = e and Λ_ref = r (as drift.py)."""
+    r1, r2, r3 = -r1, -r2, -r3
+    if frame == FRAME_INERTIAL:  # Λ_est ∘ Λ̃_ref
+        a0, a1, a2, a3 = e0, e1, e2, e3
+        b0, b1, b2, b3 = r0, r1, r2, r3
+    else:  # Λ̃_ref ∘ Λ_est
+        a0, a1, a2, a3 = r0, r1, r2, r3
+        b0, b1, b2, b3 = e0, e1, e2, e3
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    ss = x * x + y * y + z * z
+    if w > 0.0 and ss < (SERIES_LIMIT * SERIES_LIMIT) * (w * w):
+        # atan(u)/u = Σ (−u²)^k/(2k+1), k ≤ 8, u = |v|/w ≤ 1/8: the first term left out,
+        # u¹⁸/19 < 1e-17, is below half an ulp of the result, so this is exact to rounding.
+        inv_w = 1.0 / w
+        u2 = ss * inv_w * inv_w
+        series = 1.0 / 17.0
+        series = 1.0 / 15.0 - u2 * series
+        series = 1.0 / 13.0 - u2 * series
+        series = 1.0 / 11.0 - u2 * series
+        series = 1.0 / 9.0 - u2 * series
+        series = 1.0 / 7.0 - u2 * series
+        series = 0.2 - u2 * series
+        series = 1.0 / 3.0 - u2 * series
+        ratio = (1.0 - u2 * series) * inv_w
+    elif ss > 0.0:
+        s = math.sqrt(ss)
+        ratio = math.atan2(s, w) / s
+    else:
+        ratio = 1.0 / w if w > 0.0 else 1.0
+    return 2.0 * ratio * x, 2.0 * ratio * y, 2.0 * ratio * z
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _anchor(k, dt, j0, anchor):
+    """Exact e^{i k_f j0 dt} into ``anchor`` (f, cos|sin)."""
+    t0 = j0 * dt
+    for f in range(k.shape[0]):
+        anchor[f, 0] = math.cos(k[f] * t0)
+        anchor[f, 1] = math.sin(k[f] * t0)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _precession(m, dt, mp, table, half, anchor, three_frequency):
+    """
+    Increment (8) of step j (over [t_{j−1}, t_j]) and Λ(t_j), eq. (3) (or (2)); m = j − j0.
+
+    Same formulas as models.PrecessionModel. e^{i k_f t_j} for the three frequencies k
+    (model (3)'s; for model (2) they are (k2, k1, k3)) is the exact ``anchor`` value at j0 (the
+    multiple of B = len(table) at or below j) times ``table`` [m] = e^{i k_f m dt}: the
+    rounding error does not grow, trig runs once per B steps, and the anchors do not depend on
+    the chunking. The interval integrals ∫cos(f s) ds = h·sinc(f h/2π)·cos(f t_m) take
+    cos/sin(f t_m) (f = k2−k3, 2k1−k2+k3, 2k1+k2−k3, 2k1) as products of
+    e^{i k_f t_m} = e^{i k_f t_j}·``half`` (e^{−i k_f h/2}). ``mp`` = (a, bm, bp, w3_harm, ξ, η,
+    w3_const, then the four h·sinc factors).
+    """
+    c1 = anchor[0, 0] * table[m, 0, 0] - anchor[0, 1] * table[m, 0, 1]
+    s1 = anchor[0, 1] * table[m, 0, 0] + anchor[0, 0] * table[m, 0, 1]
+    c2 = anchor[1, 0] * table[m, 1, 0] - anchor[1, 1] * table[m, 1, 1]
+    s2 = anchor[1, 1] * table[m, 1, 0] + anchor[1, 0] * table[m, 1, 1]
+    c3 = anchor[2, 0] * table[m, 2, 0] - anchor[2, 1] * table[m, 2, 1]
+    s3 = anchor[2, 1] * table[m, 2, 0] + anchor[2, 0] * table[m, 2, 1]
+    xi, eta = mp[4], mp[5]
+    if three_frequency:  # model (2) in its own frequencies: here k = (k2, k1, k3) of (2)
+        r0, r1, r2, r3 = c2 * c1, s2 * c1, s1 * c3, s1 * s3
+    else:
+        r0 = c1 * c2 - xi * s1 * s2
+        r1 = eta * s1 * c3
+        r2 = eta * s1 * s3
+        r3 = c1 * s2 + xi * s1 * c2
+    m1c = c1 * half[0, 0] - s1 * half[0, 1]
+    m1s = s1 * half[0, 0] + c1 * half[0, 1]
+    m2c = c2 * half[1, 0] - s2 * half[1, 1]
+    m2s = s2 * half[1, 0] + c2 * half[1, 1]
+    m3c = c3 * half[2, 0] - s3 * half[2, 1]
+    m3s = s3 * half[2, 0] + c3 * half[2, 1]
+    nc = m1c * m1c - m1s * m1s  # 2k1
+    ns = 2.0 * m1c * m1s
+    spc = m2c * m3c + m2s * m3s  # k2 − k3
+    sps = m2s * m3c - m2c * m3s
+    mic = nc * spc + ns * sps  # 2k1 − k2 + k3
+    mis = ns * spc - nc * sps
+    plc = nc * spc - ns * sps  # 2k1 + k2 − k3
+    pls = ns * spc + nc * sps
+    a, bm, bp, w3h = mp[0], mp[1], mp[2], mp[3]
+    v0 = a * mp[7] * spc + bm * mp[8] * mic - bp * mp[9] * plc
+    v1 = -a * mp[7] * sps + bm * mp[8] * mis + bp * mp[9] * pls
+    v2 = mp[6] * dt + w3h * mp[10] * nc
+    if three_frequency:  # axes of (2) = axes of (3) reordered (2, 0, 1)
+        return v2, v0, v1, r0, r1, r2, r3
+    return v0, v1, v2, r0, r1, r2, r3
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _coning(m, dt, mp, table, half, anchor):
+    """
+    Coning increment of step j and Λ(t_j), as models.ConingModel.
+
+    ``mp`` = (axial rate, Ω sin α·h·sinc(Ωh/2π), cos(α/2), sin(α/2)); the phase is Ω t.
+    """
+    c = anchor[0, 0] * table[m, 0, 0] - anchor[0, 1] * table[m, 0, 1]
+    s = anchor[0, 1] * table[m, 0, 0] + anchor[0, 0] * table[m, 0, 1]
+    mc = c * half[0, 0] - s * half[0, 1]
+    ms = s * half[0, 0] + c * half[0, 1]
+    return (mp[0] * dt, -mp[1] * ms, mp[1] * mc, mp[2], 0.0, mp[3] * c, mp[3] * s)
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _sample(source, m, i, dt, mp, table, half, anchor, incs, refs, u):
+    """Increment i of the chunk (m steps past the anchor) and Λ_ref at update u of it."""
+    if source == SOURCE_PRECESSION:
+        return _precession(m, dt, mp, table, half, anchor, False)
+    if source == SOURCE_THREE_FREQUENCY:
+        return _precession(m, dt, mp, table, half, anchor, True)
+    if source == SOURCE_CONING:
+        return _coning(m, dt, mp, table, half, anchor)
+    if u < refs.shape[0]:
+        return (incs[i, 0], incs[i, 1], incs[i, 2], refs[u, 0], refs[u, 1], refs[u, 2],
+                refs[u, 3])
+    return incs[i, 0], incs[i, 1], incs[i, 2], 1.0, 0.0, 0.0, 0.0
+
+
+@njit(cache=True, nogil=True)
+def engine(source, start, n, dt, k, mp, table, half, anchor, incs, refs,
+           kind, n_window, n_prev, coef, normalize, q, hist, pending,
+           mode, frame, first_update, step_time, t_center, line, sums, out, ref_out, phi):
+    """
+    One chunk of the chain: increments → Λ_m = Λ_{m−1} ∘ ΔΛ_m → error φ → LS sums.
+
+    Increments of steps start+1 … start+n come from ``incs`` (SOURCE_ARRAY, with Λ_ref of the
+    chunk's updates in ``refs``) or from a model formula. The algorithm state is ``q`` (4,),
+    ``hist`` (n_prev + n_window, 3): the n_prev samples before the current window, then
+    ``pending`` samples of it; both are updated in place. ``first_update`` counts updates
+    before this chunk (update u ends at t = u·step_time). Λ per update goes to ``out`` (m, 4)
+    and, for a model source, Λ_ref to ``ref_out`` (m, 4). MODE_SUMS then writes φ to ``phi``
+    (m, 3) and adds to ``sums``; MODE_RESIDUAL returns the largest ‖φ − (line[1] +
+    line[0]·τ)‖². Returns (updates completed, new pending, residual peak). The error is a
+    second loop over the chunk: fused into the recursion it ran three times slower.
+    """
+    size = n_prev + n_window
+    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
+    k01 = coef[0, 1] if n_prev == 1 and n_window == 1 else 0.0
+    px, py, pz = hist[0, 0], hist[0, 1], hist[0, 2]
+    count = 0
+    st = stt = s0 = s1 = s2 = p0 = p1 = p2 = 0.0
+    peak = sums[9]
+    residual = 0.0
+    size_b = table.shape[0]
+    m = (start + 1) % size_b
+    if source != SOURCE_ARRAY:
+        _anchor(k, dt, start + 1 - m, anchor)
+    for i in range(n):
+        if m == size_b:
+            m = 0
+            if source != SOURCE_ARRAY:
+                _anchor(k, dt, start + i + 1, anchor)
+        x, y, z, r0, r1, r2, r3 = _sample(source, m, i, dt, mp, table, half, anchor, incs,
+                                          refs, count)
+        m += 1
+        if n_window == 1:
+            # One sample per update: the previous one (if used) stays in registers.
+            sx, sy, sz = x, y, z
+            cx = k01 * (py * z - pz * y)
+            cy = k01 * (pz * x - px * z)
+            cz = k01 * (px * y - py * x)
+            px, py, pz = x, y, z
+        else:
+            hist[n_prev + pending, 0] = x
+            hist[n_prev + pending, 1] = y
+            hist[n_prev + pending, 2] = z
+            pending += 1
+            if pending < n_window:
+                continue
+            pending = 0
+            # Σθ over the window and the pair correction Σ k_ij θ_i × θ_j.
+            sx = sy = sz = 0.0
+            for b in range(n_prev, size):
+                sx += hist[b, 0]
+                sy += hist[b, 1]
+                sz += hist[b, 2]
+            cx = cy = cz = 0.0
+            for a in range(size):
+                for b in range(a + 1, size):
+                    c = coef[a, b]
+                    if c != 0.0:
+                        ax, ay, az = hist[a, 0], hist[a, 1], hist[a, 2]
+                        bx, by, bz = hist[b, 0], hist[b, 1], hist[b, 2]
+                        cx += c * (ay * bz - az * by)
+                        cy += c * (az * bx - ax * bz)
+                        cz += c * (ax * by - ay * bx)
+            for b in range(n_prev):
+                hist[b, 0] = hist[size - n_prev + b, 0]
+                hist[b, 1] = hist[size - n_prev + b, 1]
+                hist[b, 2] = hist[size - n_prev + b, 2]
+        d0, d1, d2, d3 = _tact(kind, sx, sy, sz, cx, cy, cz)
+        e0 = q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3
+        e1 = q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2
+        e2 = q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1
+        e3 = q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0
+        if normalize:
+            nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
+            e0 /= nrm
+            e1 /= nrm
+            e2 /= nrm
+            e3 /= nrm
+        q0, q1, q2, q3 = e0, e1, e2, e3
+        out[count, 0] = q0
+        out[count, 1] = q1
+        out[count, 2] = q2
+        out[count, 3] = q3
+        if source != SOURCE_ARRAY:
+            ref_out[count, 0] = r0
+            ref_out[count, 1] = r1
+            ref_out[count, 2] = r2
+            ref_out[count, 3] = r3
+        count += 1
+    if mode != MODE_QUATERNIONS:
+        ref = refs if source == SOURCE_ARRAY else ref_out
+        for u in range(count):
+            fx, fy, fz = _error(out[u, 0], out[u, 1], out[u, 2], out[u, 3],
+                                ref[u, 0], ref[u, 1], ref[u, 2], ref[u, 3], frame)
+            tau = (first_update + u + 1) * step_time - t_center
+            if mode == MODE_SUMS:
+                phi[u, 0] = fx
+                phi[u, 1] = fy
+                phi[u, 2] = fz
+                st += tau
+                stt += tau * tau
+                s0 += fx
+                s1 += fy
+                s2 += fz
+                p0 += tau * fx
+                p1 += tau * fy
+                p2 += tau * fz
+                mag = fx * fx + fy * fy + fz * fz
+                if mag > peak:
+                    peak = mag
+            else:
+                dx = fx - line[1, 0] - line[0, 0] * tau
+                dy = fy - line[1, 1] - line[0, 1] * tau
+                dz = fz - line[1, 2] - line[0, 2] * tau
+                mag = dx * dx + dy * dy + dz * dz
+                if mag > residual:
+                    residual = mag
+    if n_window == 1 and n_prev == 1:
+        hist[0, 0], hist[0, 1], hist[0, 2] = px, py, pz
+    q[0], q[1], q[2], q[3] = q0, q1, q2, q3
+    if mode == MODE_SUMS:
+        sums[0] += count
+        sums[1] += st
+        sums[2] += stt
+        sums[3] += s0
+        sums[4] += s1
+        sums[5] += s2
+        sums[6] += p0
+        sums[7] += p1
+        sums[8] += p2
+        sums[9] = peak
+    return count, pending, residual
+
+
+@njit(cache=True, nogil=True)
+def sample(source, start, n, n_window, dt, k, mp, table, half, incs, refs):
+    """
+    Fill ``incs`` with the model increments of steps start+1 … start+n, ``refs`` with Λ_ref.
+
+    Λ_ref is taken at the updates (every n_window-th step, start a multiple of it). These are
+    the formulas ``engine`` uses, exposed for tests against the numpy models.
+    """
+    anchor = np.empty((k.shape[0], 2))
+    size_b = table.shape[0]
+    m = (start + 1) % size_b
+    _anchor(k, dt, start + 1 - m, anchor)
+    for i in range(n):
+        j = start + i + 1
+        if m == size_b:
+            m = 0
+            _anchor(k, dt, j, anchor)
+        x, y, z, r0, r1, r2, r3 = _sample(source, m, i, dt, mp, table, half, anchor, incs,
+                                          refs, 0)
+        m += 1
+        incs[i, 0], incs[i, 1], incs[i, 2] = x, y, z
+        if j % n_window == 0:
+            u = j // n_window - 1 - start // n_window
+            refs[u, 0], refs[u, 1], refs[u, 2], refs[u, 3] = r0, r1, r2, r3
+
+
+@njit(cache=True, nogil=True)
+def error_vectors(q_est, q_ref, frame, phi):
+    """Error vectors φ (m, 3) of Λ_est against Λ_ref, the formula ``engine`` uses."""
+    for i in range(q_est.shape[0]):
+        phi[i, 0], phi[i, 1], phi[i, 2] = _error(
+            q_est[i, 0], q_est[i, 1], q_est[i, 2], q_est[i, 3],
+            q_ref[i, 0], q_ref[i, 1], q_ref[i, 2], q_ref[i, 3], frame)
+
+
+@njit(cache=True, nogil=True)
+def max_residual(phi, first_update, step_time, t_center, line):
+    """Largest ‖φ_u − (line[1] + line[0]·τ_u)‖² over stored rows, τ_u = u·step_time − t_c."""
+    peak = 0.0
+    for u in range(phi.shape[0]):
+        tau = (first_update + u + 1) * step_time - t_center
+        dx = phi[u, 0] - line[1, 0] - line[0, 0] * tau
+        dy = phi[u, 1] - line[1, 1] - line[0, 1] * tau
+        dz = phi[u, 2] - line[1, 2] - line[0, 2] * tau
+        mag = dx * dx + dy * dy + dz * dz
+        if mag > peak:
+            peak = mag
+    return peak
