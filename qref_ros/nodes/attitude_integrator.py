@@ -1,0 +1,175 @@
+"""
+attitude_integrator: a strapdown attitude algorithm on any gyro stream.
+
+Input ``delta_angle`` takes θ*_n from ``imu/delta_angle``; input ``imu`` takes
+``imu/data_raw`` and forms θ*_n = ω_n·(stamp_n − stamp_{n−1}), as a real IMU consumer must.
+Alignment is the truth Λ(t_0) (the latest ``truth/orientation`` before the first increment) or
+a given quaternion. Publishes ``attitude/orientation`` (QuaternionStamped) and ``imu/data``
+(the input Imu with orientation filled, as imu_filter_madgwick does) at every update, and
+``attitude/status`` (DiagnosticArray: gaps, duplicates, reordering, restarts) once a second.
+A stamp gap or a restart of the source re-aligns from the truth instead of integrating across.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any, Dict, List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from qref_ros import conversions
+from qref_ros.core.algorithms import algorithm_names, make_algorithm
+from qref_ros.core.sequence import GAP, NEXT, FIRST, RESTART, StampTracker
+from qref_ros.nodes.common import qos_profile, run_node
+from qref_ros.nodes.parameters import declare, qos_specs, Spec
+
+TRUTH_BUFFER = 4096
+"""Truth quaternions kept by stamp for (re-)alignment."""
+PENDING_LIMIT = 4096
+"""Increments held while waiting for the alignment truth."""
+
+SPECS: List[Spec] = [
+    Spec('algorithm', 'third_order', 'attitude algorithm', choices=algorithm_names()),
+    Spec('input', 'delta_angle', 'delta_angle (imu/delta_angle) or imu (imu/data_raw rates)',
+         choices=('delta_angle', 'imu')),
+    Spec('normalize', False, 'renormalise the attitude after each update (the paper does not)'),
+    Spec('alignment', 'truth', 'truth (Λ(t_0) from truth/orientation) or given',
+         choices=('truth', 'given')),
+    Spec('initial_orientation', [0.0, 0.0, 0.0, 1.0],
+         'alignment=given: initial quaternion (x, y, z, w)'),
+    Spec('frame_id', 'odom', 'frame of the estimated attitude'),
+    Spec('publish_imu', True, 'also publish imu/data (input Imu with orientation filled)'),
+    *qos_specs(),
+]
+
+
+class AttitudeIntegrator(Node):
+    """Runs a registry algorithm per sample (the core's stepper) on the incoming increments."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('attitude_integrator', **kwargs)
+        self.values: Dict[str, Any] = declare(self, SPECS)
+        v = self.values
+        self.algorithm = make_algorithm(v['algorithm'], normalize=v['normalize'])
+        given = np.asarray(v['initial_orientation'], dtype=float)
+        if given.shape != (4,) or not np.all(np.isfinite(given)) or np.linalg.norm(given) == 0:
+            raise ValueError(f'initial_orientation = {list(given)} is not allowed: must be 4 '
+                             'finite numbers (x, y, z, w), not all zero')
+        self.given_q0 = np.roll(given / np.linalg.norm(given), 1)
+        qos = qos_profile(v)
+        self.attitude_pub = self.create_publisher(QuaternionStamped, 'attitude/orientation', qos)
+        self.imu_pub = self.create_publisher(Imu, 'imu/data', qos) if v['publish_imu'] else None
+        self.status_pub = self.create_publisher(DiagnosticArray, 'attitude/status', 10)
+        self.truth: 'OrderedDict[int, np.ndarray]' = OrderedDict()
+        self.pending: List[tuple] = []
+        self.tracker = StampTracker()
+        self.stepper = None
+        self.aligned_ns: Optional[int] = None
+        self.updates = 0
+        self.realignments = 0
+        self.create_subscription(QuaternionStamped, 'truth/orientation', self._on_truth, qos)
+        if v['input'] == 'delta_angle':
+            self.create_subscription(Vector3Stamped, 'imu/delta_angle', self._on_delta, qos)
+        else:
+            self.create_subscription(Imu, 'imu/data_raw', self._on_imu, qos)
+        self.create_timer(1.0, self._report)
+
+    def _on_truth(self, msg: QuaternionStamped) -> None:
+        self.truth[conversions.ns_from_time(msg.header.stamp)] = \
+            conversions.quaternion_from_msg(msg.quaternion)
+        while len(self.truth) > TRUTH_BUFFER:
+            self.truth.popitem(last=False)
+        if self.stepper is None and self.pending:
+            self._drain()
+
+    def _on_delta(self, msg: Vector3Stamped) -> None:
+        stamp = conversions.ns_from_time(msg.header.stamp)
+        self._accept(stamp, conversions.vector_from_msg(msg.vector), msg.header.frame_id)
+
+    def _on_imu(self, msg: Imu) -> None:
+        self._accept(conversions.ns_from_time(msg.header.stamp),
+                     conversions.vector_from_msg(msg.angular_velocity), msg)
+
+    def _accept(self, stamp: int, value: np.ndarray, source: Any) -> None:
+        """Take one sample; ``source`` is the input Imu, or the sensor frame of a delta-angle."""
+        kind = self.tracker.classify(stamp)
+        if kind in (FIRST, GAP, RESTART):
+            if kind != FIRST:
+                self.get_logger().warn(f'{kind} at stamp {stamp} ns: re-aligning')
+                self.realignments += 1
+            self.stepper = None
+            self.pending = []
+        elif kind != NEXT:
+            self.get_logger().warn(f'{kind} stamp {stamp} ns dropped')
+            return
+        self.pending.append((stamp, value, source))
+        if len(self.pending) > PENDING_LIMIT:
+            self.pending.pop(0)
+        self._drain()
+
+    def _drain(self) -> None:
+        if self.stepper is None and not self._align(self.pending[0][0]):
+            return
+        for stamp, value, source in self.pending:
+            self._integrate(stamp, value, source)
+        self.pending = []
+
+    def _align(self, first_stamp: int) -> bool:
+        """Start the algorithm at the truth just before ``first_stamp`` (or the given Λ0)."""
+        if self.values['alignment'] == 'given' and self.aligned_ns is None:
+            q0, stamp0 = self.given_q0, None
+        else:
+            earlier = [s for s in self.truth if s < first_stamp]
+            if not earlier:
+                return False
+            stamp0 = max(earlier)
+            q0 = self.truth[stamp0]
+        self.stepper = self.algorithm.stepper(q0)
+        self.aligned_ns = stamp0 if stamp0 is not None else first_stamp
+        self.last_input_ns = self.aligned_ns
+        return True
+
+    def _integrate(self, stamp: int, value: np.ndarray, source: Any) -> None:
+        interval_s = (stamp - self.last_input_ns) * 1e-9
+        self.last_input_ns = stamp
+        increment = value * interval_s if isinstance(source, Imu) else value
+        q = self.stepper.push(increment)
+        if q is None:
+            return
+        self.updates += 1
+        self.attitude_pub.publish(conversions.quaternion_stamped(stamp, self.values['frame_id'],
+                                                                 q))
+        if self.imu_pub is None:
+            return
+        if isinstance(source, Imu):
+            self.imu_pub.publish(conversions.imu_with_orientation(source, q))
+        else:
+            raw = conversions.imu_raw(stamp, source, increment / interval_s, (0.0, 0.0, 0.0))
+            raw.linear_acceleration_covariance[0] = -1.0
+            self.imu_pub.publish(conversions.imu_with_orientation(raw, q))
+
+    def _report(self) -> None:
+        status = DiagnosticStatus(name='attitude_integrator', hardware_id='qref_ros')
+        counts = self.tracker.counts
+        problems = counts['gap'] + counts['duplicate'] + counts['reordered'] + counts['restart']
+        status.level = DiagnosticStatus.OK if problems == 0 else DiagnosticStatus.WARN
+        status.message = 'ok' if problems == 0 else 'stamp problems seen'
+        pairs = {'algorithm': self.values['algorithm'], 'updates': self.updates,
+                 'realignments': self.realignments, 'missing_tacts': self.tracker.missing,
+                 **{f'{k}_stamps': n for k, n in counts.items()}}
+        status.values = [KeyValue(key=k, value=str(val)) for k, val in pairs.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(array)
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """Entry point of ``ros2 run qref_ros attitude_integrator``."""
+    return run_node('attitude_integrator', AttitudeIntegrator, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,136 @@
+"""
+Declared ROS parameters from one table per node: descriptor, range, choices, validation.
+
+A bad value is refused with one line naming the parameter, the value and what is allowed:
+at start (the node exits with code 2) and at run time (the set is refused, the node stays up).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class StartupError(ValueError):
+    """A node cannot start with the parameters it was given."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: default (its type is the parameter's type), meaning and what is allowed."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = True
+    low: Optional[float] = None
+    high: Optional[float] = None
+    low_open: bool = False
+    """True when ``low`` itself is not allowed (e.g. dt > 0)."""
+    choices: Tuple[str, ...] = ()
+
+    def allowed(self) -> str:
+        """Human-readable rule, as used in the error messages."""
+        kind = type(self.default).__name__.replace('str', 'string').replace('float', 'double')
+        if self.choices:
+            return 'must be one of ' + ', '.join(self.choices)
+        if self.low is not None or self.high is not None:
+            low = '-inf' if self.low is None else f'{self.low:g}'
+            high = 'inf' if self.high is None else f'{self.high:g}'
+            bracket = '(' if self.low_open else '['
+            return f'must be a {kind} in {bracket}{low}, {high}]'
+        return f'must be a {kind}'
+
+    def check(self, value: Any) -> Optional[str]:
+        """Return why ``value`` is refused, or None when it is allowed."""
+        expected = type(self.default)
+        if isinstance(value, bool) != (expected is bool) or not isinstance(value, expected):
+            if not (expected is float and isinstance(value, int) and not isinstance(value, bool)):
+                return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+        if expected is float and not math.isfinite(float(value)):
+            return f'{self.name} = {value!r} is not allowed: {self.allowed()} (finite)'
+        if self.choices and value not in self.choices:
+            return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+        if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
+            return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+        if self.high is not None and value > self.high:
+            return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+        return None
+
+    def descriptor(self) -> ParameterDescriptor:
+        """ParameterDescriptor with description, range and read-only flag."""
+        descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.choices:
+            descriptor.additional_constraints = self.allowed()
+        if isinstance(self.default, float) and (self.low is not None or self.high is not None):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=-1e308 if self.low is None else float(self.low),
+                to_value=1e308 if self.high is None else float(self.high), step=0.0)]
+        if (isinstance(self.default, int) and not isinstance(self.default, bool)
+                and (self.low is not None or self.high is not None)):
+            descriptor.integer_range = [IntegerRange(
+                from_value=-2 ** 63 if self.low is None else int(self.low),
+                to_value=2 ** 63 - 1 if self.high is None else int(self.high), step=1)]
+        return descriptor
+
+
+Validator = Callable[[Dict[str, Any]], Optional[str]]
+"""A check over all values together; returns the refusal reason or None."""
+
+
+def declare(node: Node, specs: Sequence[Spec],
+            on_change: Optional[Callable[[Dict[str, Any]], None]] = None) -> Dict[str, Any]:
+    """
+    Declare every parameter of ``specs`` and return their values.
+
+    Overrides are checked before declaration so that a bad one gives our one-line reason
+    (StartupError); afterwards a set at run time is refused with the same reason. Accepted
+    changes of writable parameters are passed to ``on_change``.
+    """
+    table = {spec.name: spec for spec in specs}
+    overrides = getattr(node, '_parameter_overrides', {})
+    for spec in specs:
+        if spec.name in overrides:
+            reason = spec.check(overrides[spec.name].value)
+            if reason:
+                raise StartupError(reason)
+
+    def validate(parameters: List[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            spec = table.get(parameter.name)
+            if spec is None:
+                continue
+            reason = spec.check(parameter.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(validate)
+    values: Dict[str, Any] = {}
+    for spec in specs:
+        declared = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        value = declared.value
+        values[spec.name] = float(value) if isinstance(spec.default, float) else value
+    if on_change is not None:
+        def changed(parameters: List[Parameter]) -> None:
+            updates = {p.name: p.value for p in parameters if p.name in table}
+            if updates:
+                on_change(updates)
+        node.add_post_set_parameters_callback(changed)
+    return values
+
+
+def qos_specs(depth: int = 1000) -> List[Spec]:
+    """The QoS parameters every pipeline node has."""
+    return [
+        Spec('qos_reliability', 'reliable',
+             'reliable (default; matches every consumer) or best_effort (sensor-data style)',
+             choices=('reliable', 'best_effort')),
+        Spec('qos_depth', depth, 'KEEP_LAST history depth of publishers and subscriptions',
+             low=1, high=100000),
+    ]
