@@ -87,8 +87,12 @@ class StampMatcher:
         return stamp_ns, error
 
     def status(self) -> Dict[str, float]:
-        """Drift rate (segment), largest error, counts; a truth waiting for its estimate is
-        pending, not unmatched, until pushed out of the buffer or the run ends."""
+        """
+        Drift rate of the segment, largest error and counts.
+
+        A truth waiting for its estimate is pending, not unmatched, until it is pushed out of
+        the buffer or the run ends.
+        """
         result: Dict[str, float] = {
             'matched': self.matched, 'unmatched_truth': self.unmatched_truth,
             'unmatched_estimate': self.unmatched_estimate, 'pending_truth': len(self.truth),

@@ -17,14 +17,13 @@ from typing import Any, Dict, List, Optional
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
-from rclpy.node import Node
-from sensor_msgs.msg import Imu
-
 from qref_ros import conversions
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
-from qref_ros.core.sequence import GAP, NEXT, FIRST, RESTART, StampTracker
+from qref_ros.core.sequence import FIRST, GAP, NEXT, RESTART, StampTracker
 from qref_ros.nodes.common import qos_profile, run_node
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
 
 TRUTH_BUFFER = 4096
 """Truth quaternions kept by stamp for (re-)alignment."""

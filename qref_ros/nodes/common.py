@@ -5,13 +5,12 @@ import struct
 import sys
 from typing import Any, Callable, Dict, List, Optional
 
+from qref_ros.conversions import NS_PER_S
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-from qref_ros.conversions import NS_PER_S
 
 FLOW_CONTROL_TYPES = ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
                       'sensor_msgs/msg/Imu')
@@ -19,7 +18,7 @@ FLOW_CONTROL_TYPES = ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/Qua
 
 
 def qos_profile(values: Dict[str, Any], depth: Optional[int] = None) -> QoSProfile:
-    """QoS of a pipeline topic from the node's ``qos_reliability`` and ``qos_depth``."""
+    """Return the QoS of a pipeline topic from the node's ``qos_reliability`` and ``qos_depth``."""
     reliability = (ReliabilityPolicy.RELIABLE if values['qos_reliability'] == 'reliable'
                    else ReliabilityPolicy.BEST_EFFORT)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, reliability=reliability,
@@ -31,7 +30,7 @@ _HEADER_STAMP = struct.Struct('<iI')
 
 def stamp_ns_of_cdr(cdr: bytes) -> int:
     """
-    Stamp of a serialized message whose first field is a std_msgs/Header.
+    Return the stamp (ns) of a serialized message whose first field is a std_msgs/Header.
 
     CDR starts with a 4-byte encapsulation header; the stamp follows as int32 sec, uint32
     nanosec (little endian, as rmw_fastrtps writes it).
@@ -44,14 +43,14 @@ def stamp_ns_of_cdr(cdr: bytes) -> int:
 
 
 def message_class(type_name: str) -> type:
-    """The Python class of ``pkg/msg/Type``."""
+    """Return the Python class of ``pkg/msg/Type``."""
     package, _, name = type_name.split('/')
     module = __import__(f'{package}.msg', fromlist=[name])
     return getattr(module, name)
 
 
 def make_executor():
-    """The executor the nodes spin in (QREF_EXECUTOR=events|single, default single)."""
+    """Return the executor the nodes spin in (QREF_EXECUTOR=events|single, default single)."""
     import os
     if os.environ.get('QREF_EXECUTOR', 'single') == 'events':
         from rclpy.experimental import EventsExecutor

@@ -16,16 +16,15 @@ from typing import Any, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped
-from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import Imu
-
 from qref_ros import conversions
 from qref_ros.bag import BagError, BagWriter, QosProfile
 from qref_ros.core.evaluation import StampMatcher
 from qref_ros.nodes.common import message_class, qos_profile, run_node, stamp_ns_of_cdr
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from qref_ros.topics import absolute, DEFAULT_BAG_TOPICS, EVALUATOR_OUTPUTS, PIPELINE_TOPICS
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Imu
 
 ESTIMATE_TYPES = {'QuaternionStamped': 'geometry_msgs/msg/QuaternionStamped',
                   'Imu': 'sensor_msgs/msg/Imu'}
@@ -160,7 +159,7 @@ class DriftEvaluator(Node):
                 self.exit_code = 1
 
     def status_values(self) -> Dict[str, Any]:
-        """What drift/status reports: the matcher's figures and the recorded counts."""
+        """Return what drift/status reports: the matcher's figures and the recorded counts."""
         values: Dict[str, Any] = dict(self.matcher.status())
         if self.writer is not None:
             values.update({f'recorded {t}': n for t, n in self.writer.counts.items()})
@@ -194,7 +193,7 @@ class DriftEvaluator(Node):
 
     @property
     def finished(self) -> bool:
-        """The node stops on its own only when its bag failed."""
+        """Tell whether the node must stop on its own: only when its bag failed."""
         return self.exit_code != 0
 
     def close(self) -> None:

@@ -16,18 +16,17 @@ import time
 from typing import Any, Dict, List, Optional
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from qref_ros import conversions
+from qref_ros.core.models import make_model, model_parameter_names, MODELS
+from qref_ros.core.stream import GyroStream, StreamBatch
+from qref_ros.nodes.common import (FLOW_CONTROL_TYPES, message_class, qos_profile, run_node,
+                                   stamp_ns_of_cdr)
+from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
-
-from qref_ros import conversions
-from qref_ros.core.models import make_model, MODELS, model_parameter_names
-from qref_ros.core.stream import GyroStream, StreamBatch
-from qref_ros.nodes.common import (FLOW_CONTROL_TYPES, message_class, qos_profile, run_node,
-                                   stamp_ns_of_cdr)
-from qref_ros.nodes.parameters import declare, qos_specs, Spec
 
 SPECS: List[Spec] = [
     Spec('model', 'precession', 'reference model', choices=tuple(MODELS)),
@@ -183,7 +182,7 @@ class GyroEmulator(Node):
         self.finished = True
 
     def published_tacts(self) -> int:
-        """Number of increments published so far."""
+        """Return the number of increments published so far."""
         return max(0, self.next_index - 1)
 
     def close(self) -> None:

@@ -63,7 +63,7 @@ class Spec:
         return None
 
     def descriptor(self) -> ParameterDescriptor:
-        """ParameterDescriptor with description, range and read-only flag."""
+        """Return the ParameterDescriptor with description, range and read-only flag."""
         descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.choices:
             descriptor.additional_constraints = self.allowed()
@@ -126,7 +126,7 @@ def declare(node: Node, specs: Sequence[Spec],
 
 
 def qos_specs(depth: int = 1000) -> List[Spec]:
-    """The QoS parameters every pipeline node has."""
+    """Return the QoS parameters every pipeline node has."""
     return [
         Spec('qos_reliability', 'reliable',
              'reliable (default; matches every consumer) or best_effort (sensor-data style)',
