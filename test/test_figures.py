@@ -1,0 +1,55 @@
+"""qref figures: eight PNGs, summary.csv and summary.md; the growth verdicts."""
+import csv
+import math
+
+from qref_ros import cli, figures
+from qref_ros.core.algorithms import algorithm_names
+from qref_ros.core.drift import DriftSummary
+from qref_ros.core.experiment import run_experiment
+
+PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+def test_figures_command_writes_everything(tmp_path, capsys):
+    out = tmp_path / 'figs'
+    assert cli.main(['figures', '--out', str(out), '--dt', '1', '--duration', '400',
+                     '--quiet']) == 0
+    listed = capsys.readouterr().out.split()
+    names = [f'fig{n}.png' for n in range(1, 9)] + ['summary.csv', 'summary.md']
+    assert [p.rsplit('/', 1)[-1] for p in listed] == names
+    for n in range(1, 9):
+        data = (out / f'fig{n}.png').read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000
+    with open(out / 'summary.csv', newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == len(algorithm_names()) * 4
+    assert {r['algorithm'] for r in rows} == set(algorithm_names())
+    third = {int(r['drift_figure']): r for r in rows if r['algorithm'] == 'third_order'}
+    case = figures.paper_case(3)
+    ref = run_experiment(case.model(), 'third_order', 1.0, 400.0).summary
+    assert float(third[7]['drift_rate_y_rad_s']) == ref.drift_rate_rad_s[1]
+    assert float(third[7]['harmonic_amplitude_rad']) == ref.harmonic_amplitude_rad
+    text = (out / 'summary.md').read_text()
+    assert 'Do figures 5–8 show what the paper claims?' in text
+    assert 'Δt = 1 s, duration = 400 s' in text
+    assert 'Figure 8 (regular precession) looks' in text
+
+
+def _summary(rate: float, amplitude: float, duration: float = 100.0) -> DriftSummary:
+    return DriftSummary((rate, 0.0, 0.0), 0.0, 0.0, (0.0, 0.0, 0.0), amplitude, 10, duration,
+                        10)
+
+
+def test_verdicts():
+    assert figures.verdict(_summary(1e-3, 1e-3)) == 'growing'
+    assert figures.verdict(_summary(1e-6, 1e-3)) == 'harmonic'
+    assert figures.verdict(_summary(3e-5, 1e-3)) == 'mixed'
+    assert math.isinf(figures.growth_ratio(_summary(1.0, 0.0)))
+
+
+def test_paper_cases_match_config():
+    cases = figures.paper_cases()
+    assert [c.figure for c in cases] == [1, 2, 3, 4]
+    assert cases[1].params['xi'] == 40 / 41 and cases[3].params['k3'] == -0.025
+    assert figures.paper_case(8).params == cases[3].params
+    assert max(figures.rate_periods_s(cases[0])) == 2 * math.pi / abs(2 * -0.015 - 0.025 + 0.045)
