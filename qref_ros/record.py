@@ -17,11 +17,9 @@ from pathlib import Path
 import time
 from typing import Callable, Dict, List, Optional, Tuple
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from numpy.typing import NDArray
 
-from qref_ros import conversions
 from qref_ros.bag import BagError, BagWriter, iter_messages, QosProfile, read_bag_info
 from qref_ros.bag import cdr
 from qref_ros.core.algorithms import CoefficientAlgorithm
@@ -30,7 +28,6 @@ from qref_ros.core.drift import RAD_S_TO_DEG_H, summarize
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.stream import GyroStream, NS_PER_S
 from qref_ros.topics import absolute, DEFAULT_BAG_TOPICS, PIPELINE_TOPICS
-from rclpy.serialization import serialize_message
 
 SENSOR_FRAME = 'imu_link'
 """gyro_emulator frame_id."""
@@ -40,6 +37,8 @@ QOS = QosProfile(depth=1000, reliability='reliable')
 """What the nodes offer by default (qos_depth 1000, reliable)."""
 BUFFER_LIMIT = 10000
 """drift_evaluator buffer_limit: unmatched truths kept before they count as unmatched."""
+LEVEL_OK, LEVEL_WARN = 0, 1
+"""diagnostic_msgs/DiagnosticStatus OK and WARN."""
 CHUNK_TACTS = 4096
 """Tacts encoded per batch."""
 RECORD_ORDER = ('truth/orientation', 'attitude/orientation', 'imu/data_raw', 'imu/delta_angle',
@@ -104,15 +103,13 @@ class _Drift:
 
 def status_cdr(values: Dict[str, object], stamp_ns: int) -> bytes:
     """drift/status as drift_evaluator builds it (level, message, repr'd key/values)."""
-    status = DiagnosticStatus(name='drift_evaluator', hardware_id='qref_ros')
     lost = int(values['unmatched_truth']) + int(values['unmatched_estimate'])  # type: ignore
-    status.level = DiagnosticStatus.OK if lost == 0 else DiagnosticStatus.WARN
-    status.message = ('%.6g deg/h' % values['drift_rate_deg_h']
-                      if 'drift_rate_deg_h' in values else 'waiting for matches')
-    status.values = [KeyValue(key=k, value=repr(x)) for k, x in values.items()]
-    array = DiagnosticArray(status=[status])
-    array.header.stamp = conversions.time_from_ns(stamp_ns)
-    return serialize_message(array)
+    message = ('%.6g deg/h' % values['drift_rate_deg_h'] if 'drift_rate_deg_h' in values
+               else 'waiting for matches')
+    pairs = [(k, repr(x)) for k, x in values.items()]
+    return cdr.encode_diagnostic_array(stamp_ns, '', [(LEVEL_OK if lost == 0 else LEVEL_WARN,
+                                                       'drift_evaluator', message, 'qref_ros',
+                                                       pairs)])
 
 
 def _status_due(index: NDArray[np.int64], dt_ns: int, last: int) -> NDArray[np.bool_]:

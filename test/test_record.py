@@ -2,7 +2,7 @@
 import json
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 import pytest
 from qref_ros import cli, conversions
@@ -63,6 +63,24 @@ def test_cdr_decode_round_trip():
              for i, s in enumerate(stamps)]
     got_s, got_q = cdr.decode_quaternion_stamped(mixed)
     assert np.array_equal(got_s, stamps) and np.array_equal(got_q, q)
+
+
+def test_diagnostic_array_cdr_equals_rclpy():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        statuses = [(int(rng.integers(0, 4)), *('n' * int(rng.integers(0, 6)) for _ in range(3)),
+                     [('k' * int(rng.integers(0, 7)), 'ü' * int(rng.integers(0, 9)))
+                      for _ in range(rng.integers(0, 5))]) for _ in range(rng.integers(0, 4))]
+        stamp, frame_id = int(rng.integers(0, 2 ** 31 * 10 ** 9)), 'f' * int(rng.integers(0, 5))
+        ref = DiagnosticArray(status=[DiagnosticStatus(
+            level=bytes([level]), name=name, message=message, hardware_id=hardware,
+            values=[KeyValue(key=k, value=v) for k, v in values])
+            for level, name, message, hardware, values in statuses])
+        ref.header.stamp = conversions.time_from_ns(stamp)
+        ref.header.frame_id = frame_id
+        ours = cdr.encode_diagnostic_array(stamp, frame_id, statuses)
+        assert len(ours) == len(serialize_message(ref))
+        assert deserialize_message(ours, DiagnosticArray) == ref
 
 
 def test_cdr_refuses_out_of_range_stamps():

@@ -174,3 +174,36 @@ def decode_quaternion_stamped(messages: Sequence[bytes]
     """Stamps (n,) ns and scalar-first quaternions (n, 4) of QuaternionStamped CDR."""
     stamps, xyzw = decode_trailing(messages, 4)
     return stamps, np.roll(xyzw, 1, axis=1)
+
+
+def _string(out: bytearray, text: str) -> None:
+    """Append a CDR string (uint32 length with NUL, bytes, NUL) aligned to 4."""
+    data = text.encode()
+    out += bytes(-(len(out) - 4) % 4)
+    out += (len(data) + 1).to_bytes(4, 'little')
+    out += data
+    out += b'\x00'
+
+
+def encode_diagnostic_array(stamp_ns: int, frame_id: str,
+                            statuses: Sequence[Tuple[int, str, str, str,
+                                                     Sequence[Tuple[str, str]]]]) -> bytes:
+    """
+    diagnostic_msgs/DiagnosticArray CDR of (level, name, message, hardware_id, key/values).
+
+    Variable-length, so one message per call; padding bytes are zeros.
+    """
+    sec, nanosec = split_stamps([stamp_ns])
+    out = bytearray(ENCAPSULATION)
+    out += int(sec[0]).to_bytes(4, 'little') + int(nanosec[0]).to_bytes(4, 'little')
+    _string(out, frame_id)
+    out += bytes(-(len(out) - 4) % 4) + len(statuses).to_bytes(4, 'little')
+    for level, name, message, hardware_id, values in statuses:
+        out += bytes([level & 0xFF])
+        for text in (name, message, hardware_id):
+            _string(out, text)
+        out += bytes(-(len(out) - 4) % 4) + len(values).to_bytes(4, 'little')
+        for key, value in values:
+            _string(out, key)
+            _string(out, value)
+    return bytes(out)
