@@ -133,28 +133,34 @@ def _rate_figure(case: PaperCase, dt: float, duration: float, path: Path) -> Non
     plt.close(fig)
 
 
-def _drift_figure(case: PaperCase, result: ExperimentResult, dt: float, path: Path) -> None:
+def plot_error_series(t: np.ndarray, e: np.ndarray, title: str, path: Path) -> Path:
+    """Plot φ1..3 and |φ| against t into ``path`` (PNG)."""
     plt = _pyplot()
-    s = result.summary
-    t, e = result.t, result.error
-    assert t is not None and e is not None
     fig, ax = plt.subplots(figsize=(9, 4.8))
     for axis in range(3):
         ax.plot(t, e[:, axis], label=f'φ{axis + 1}', linewidth=1.0)
     ax.plot(t, np.linalg.norm(e, axis=1), 'k', label='|φ|', linewidth=0.8, alpha=0.6)
     ax.set_xlabel('t, s')
     ax.set_ylabel('error vector φ, rad')
-    ax.set_title(f'Fig. {case.figure + 4}: drift error of third order (9), (10); fig. '
-                 f'{case.figure} case, {case.label()}\nΔt = {dt:g} s, {s.duration:g} s: drift '
-                 f'{math.hypot(*s.drift_rate_rad_s):.3g} rad/s ({s.drift_rate_deg_h:.3g} deg/h), '
-                 f'harmonic amplitude {s.harmonic_amplitude_rad:.3g} rad → {verdict(s)}',
-                 fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.ticklabel_format(axis='y', style='sci', scilimits=(-3, 3))
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
+
+
+def _drift_figure(case: PaperCase, result: ExperimentResult, dt: float, path: Path) -> None:
+    s = result.summary
+    assert result.t is not None and result.error is not None
+    plot_error_series(
+        result.t, result.error,
+        f'Fig. {case.figure + 4}: drift error of third order (9), (10); fig. '
+        f'{case.figure} case, {case.label()}\nΔt = {dt:g} s, {s.duration:g} s: drift '
+        f'{math.hypot(*s.drift_rate_rad_s):.3g} rad/s ({s.drift_rate_deg_h:.3g} deg/h), '
+        f'harmonic amplitude {s.harmonic_amplitude_rad:.3g} rad → {verdict(s)}', path)
 
 
 def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT_DURATION_S,

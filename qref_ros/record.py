@@ -225,13 +225,20 @@ class BagDrift:
     frame_id: str
 
 
-def bag_drift(path: str | Path) -> Optional[BagDrift]:
-    """
-    Exact drift summary (core.drift.summarize) of the whole recorded /drift/error series.
+@dataclass(frozen=True)
+class BagErrorSeries:
+    """The recorded /drift/error series: time since the bag's first stamp, φ, frame."""
 
-    Time is the stamp minus the bag's first stamp (tact 0); ``steps`` counts
-    /imu/delta_angle when recorded. None when fewer than 2 errors were recorded.
-    """
+    t: NDArray[np.float64]
+    errors: NDArray[np.float64]
+    frame_id: str
+    increments: int
+    """Number of /imu/delta_angle messages recorded (0 when that topic is not in the bag)."""
+    end_s: float
+
+
+def bag_error_series(path: str | Path) -> Optional[BagErrorSeries]:
+    """Read /drift/error (and count /imu/delta_angle); None when fewer than 2 errors."""
     info = read_bag_info(path)
     wanted = {'/drift/error', '/imu/delta_angle'}
     messages: List[bytes] = []
@@ -247,9 +254,24 @@ def bag_drift(path: str | Path) -> Optional[BagDrift]:
     t = (stamps - info.start_ns).astype(np.float64) * 1e-9
     first = messages[0]
     length = int.from_bytes(first[12:16], 'little')
-    summary = summarize(t, errors, steps=increments or len(messages),
-                        duration=float((stamps[-1] - info.start_ns) * 1e-9))
-    return BagDrift(summary, first[16:16 + length - 1].decode(errors='replace'))
+    return BagErrorSeries(t, errors, first[16:16 + length - 1].decode(errors='replace'),
+                          increments, float((stamps[-1] - info.start_ns) * 1e-9))
 
 
-__all__ = ['BagDrift', 'BagError', 'RecordResult', 'bag_drift', 'record_bag', 'status_cdr']
+def bag_drift(path: str | Path) -> Optional[BagDrift]:
+    """
+    Exact drift summary (core.drift.summarize) of the whole recorded /drift/error series.
+
+    Time is the stamp minus the bag's first stamp (tact 0); ``steps`` counts
+    /imu/delta_angle when recorded. None when fewer than 2 errors were recorded.
+    """
+    series = bag_error_series(path)
+    if series is None:
+        return None
+    summary = summarize(series.t, series.errors,
+                        steps=series.increments or series.t.size, duration=series.end_s)
+    return BagDrift(summary, series.frame_id)
+
+
+__all__ = ['BagDrift', 'BagError', 'BagErrorSeries', 'bag_drift', 'bag_error_series',
+           'RecordResult', 'record_bag', 'status_cdr']

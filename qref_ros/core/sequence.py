@@ -10,6 +10,8 @@ GAP = 'gap'
 DUPLICATE = 'duplicate'
 REORDERED = 'reordered'
 RESTART = 'restart'
+RESTART_TACTS = 1000
+"""A jump of this many tacts or more is a restart whatever ``restart_after_ns`` says."""
 
 
 @dataclass
@@ -18,9 +20,10 @@ class StampTracker:
     Classifies each stamp (integer ns) against the stream seen so far.
 
     The tact is learnt from the first two stamps unless given. A stamp one tact after the
-    last is ``next``; later by less than ``restart_after_ns`` a ``gap``; equal a
-    ``duplicate``; earlier by less than ``restart_after_ns`` ``reordered``; otherwise — a
-    jump of at least ``restart_after_ns`` either way — a ``restart`` of the source.
+    last is ``next``; equal a ``duplicate``; a jump back or ahead of at least the restart
+    threshold a ``restart`` of the source; a smaller jump back ``reordered`` and a smaller
+    jump ahead a ``gap``. The threshold is the larger of ``restart_after_ns`` and
+    ``RESTART_TACTS`` tacts, so slow streams (Δt ≥ 1 s) are not mistaken for restarts.
     """
 
     tact_ns: Optional[int] = None
@@ -43,13 +46,19 @@ class StampTracker:
             self.last_ns = stamp_ns
         return kind
 
+    def restart_threshold_ns(self) -> int:
+        """Smallest stamp jump taken as a restart."""
+        return max(self.restart_after_ns, RESTART_TACTS * (self.tact_ns or 0))
+
     def _kind(self, stamp_ns: int) -> str:
         if self.last_ns is None:
             return FIRST
         step = stamp_ns - self.last_ns
         if step == 0:
             return DUPLICATE
-        if abs(step) >= self.restart_after_ns:
+        if self.tact_ns is None and step > 0:
+            return NEXT
+        if abs(step) >= self.restart_threshold_ns():
             return RESTART
         if step < 0:
             return REORDERED

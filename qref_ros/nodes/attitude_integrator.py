@@ -20,9 +20,10 @@ import numpy as np
 from qref_ros import conversions
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.sequence import FIRST, GAP, NEXT, RESTART, StampTracker
-from qref_ros.nodes.common import qos_profile, run_node
+from qref_ros.nodes.common import qos_profile, run_node, subscribe_draining
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 TRUTH_BUFFER = 4096
@@ -69,12 +70,19 @@ class AttitudeIntegrator(Node):
         self.aligned_ns: Optional[int] = None
         self.updates = 0
         self.realignments = 0
-        self.create_subscription(QuaternionStamped, 'truth/orientation', self._on_truth, qos)
+        subscribe_draining(self, QuaternionStamped, 'truth/orientation',
+                           self._typed(QuaternionStamped, self._on_truth), qos)
         if v['input'] == 'delta_angle':
-            self.create_subscription(Vector3Stamped, 'imu/delta_angle', self._on_delta, qos)
+            subscribe_draining(self, Vector3Stamped, 'imu/delta_angle',
+                               self._typed(Vector3Stamped, self._on_delta), qos)
         else:
-            self.create_subscription(Imu, 'imu/data_raw', self._on_imu, qos)
+            subscribe_draining(self, Imu, 'imu/data_raw', self._typed(Imu, self._on_imu), qos)
         self.create_timer(1.0, self._report)
+
+    @staticmethod
+    def _typed(msg_type: type, handle: Any) -> Any:
+        """Deserialize raw CDR for a typed handler."""
+        return lambda cdr: handle(deserialize_message(cdr, msg_type))
 
     def _on_truth(self, msg: QuaternionStamped) -> None:
         self.truth[conversions.ns_from_time(msg.header.stamp)] = \

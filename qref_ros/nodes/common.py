@@ -11,6 +11,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 FLOW_CONTROL_TYPES = ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
                       'sensor_msgs/msg/Imu')
@@ -47,6 +48,30 @@ def message_class(type_name: str) -> type:
     package, _, name = type_name.split('/')
     module = __import__(f'{package}.msg', fromlist=[name])
     return getattr(module, name)
+
+
+def subscribe_draining(node: Node, msg_type: type, topic: str, handle: Callable[[bytes], None],
+                       qos: QoSProfile) -> Subscription:
+    """
+    Subscribe with raw CDR; each executor wake-up hands over every message waiting.
+
+    The rclpy executor costs about 300 µs per wake-up on this machine while a take costs 3 µs,
+    so draining the reader queue per wake-up is what lets a node keep up with kHz streams.
+    Messages of one topic stay in order.
+    """
+    subscription: Optional[Subscription] = None
+
+    def callback(cdr: bytes) -> None:
+        handle(cdr)
+        with subscription.handle:
+            while True:
+                taken = subscription.handle.take_message(msg_type, True)
+                if taken is None:
+                    return
+                handle(taken[0])
+
+    subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
+    return subscription
 
 
 def make_executor():

@@ -19,7 +19,8 @@ from geometry_msgs.msg import QuaternionStamped
 from qref_ros import conversions
 from qref_ros.bag import BagError, BagWriter, QosProfile
 from qref_ros.core.evaluation import StampMatcher
-from qref_ros.nodes.common import message_class, qos_profile, run_node, stamp_ns_of_cdr
+from qref_ros.nodes.common import (message_class, qos_profile, run_node, stamp_ns_of_cdr,
+                                   subscribe_draining)
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from qref_ros.topics import absolute, DEFAULT_BAG_TOPICS, EVALUATOR_OUTPUTS, PIPELINE_TOPICS
 from rclpy.node import Node
@@ -67,14 +68,15 @@ class DriftEvaluator(Node):
         self.estimate_class = message_class(ESTIMATE_TYPES[v['estimate_type']])
         self.writer: Optional[BagWriter] = None
         self.channels: Dict[str, int] = {}
+        self.subscriptions_by_topic: Dict[str, Any] = {}
         topics = self._topics()
         if v['bag']:
             self.writer = self._open_bag(topics)
         for topic, type_name in topics.items():
             if topic in EVALUATOR_OUTPUTS:
                 continue
-            self.create_subscription(message_class(type_name), topic,
-                                     self._handler(topic), qos, raw=True)
+            self.subscriptions_by_topic[topic] = subscribe_draining(
+                self, message_class(type_name), topic, self._handler(topic), qos)
         self.create_timer(1.0, self._report)
         if self.writer is not None:
             self.create_timer(v['flush_period'], self._flush)
@@ -163,6 +165,8 @@ class DriftEvaluator(Node):
         values: Dict[str, Any] = dict(self.matcher.status())
         if self.writer is not None:
             values.update({f'recorded {t}': n for t, n in self.writer.counts.items()})
+        values.update({f'publishers {t}': s.get_publisher_count()
+                       for t, s in self.subscriptions_by_topic.items()})
         return values
 
     def _report(self) -> None:

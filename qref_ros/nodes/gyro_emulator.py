@@ -20,7 +20,7 @@ from qref_ros import conversions
 from qref_ros.core.models import make_model, model_parameter_names, MODELS
 from qref_ros.core.stream import GyroStream, StreamBatch
 from qref_ros.nodes.common import (FLOW_CONTROL_TYPES, message_class, qos_profile, run_node,
-                                   stamp_ns_of_cdr)
+                                   stamp_ns_of_cdr, subscribe_draining)
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -55,8 +55,8 @@ SPECS: List[Spec] = [
          choices=FLOW_CONTROL_TYPES),
     Spec('flow_control_window', 200, 'fast only: tacts allowed ahead of flow_control_topic',
          low=1, high=100000),
-    Spec('min_subscribers', 1, 'fast only: wait for this many subscriptions on each topic',
-         low=0, high=100),
+    Spec('min_subscribers', [1, 1, 1], 'fast only: matched subscriptions to wait for on '
+         'imu/data_raw, imu/delta_angle, truth/orientation'),
     Spec('batch', 50, 'tacts computed per batch (vectorised core call)', low=1, high=10000),
 ]
 
@@ -70,6 +70,10 @@ class GyroEmulator(Node):
         v = self.values
         name = v['model']
         model = make_model(name, **{k: v[k] for k in model_parameter_names(name)})
+        need = list(v['min_subscribers'])
+        if len(need) != 3 or any(n < 0 for n in need):
+            raise ValueError(f'min_subscribers = {need} is not allowed: must be 3 integers >= 0 '
+                             '(imu/data_raw, imu/delta_angle, truth/orientation)')
         start_ns = round(v['start_time'] * 1e9) if v['start_time'] > 0 else time.time_ns()
         self.stream = GyroStream(model, v['dt'], start_ns, v['duration'], v['gravity'])
         qos = qos_profile(v)
@@ -86,10 +90,10 @@ class GyroEmulator(Node):
         self._stop = threading.Event()
         self._rate_changed = False
         if v['flow_control_topic']:
-            self.create_subscription(message_class(v['flow_control_type']),
-                                     v['flow_control_topic'], self._on_flow, qos, raw=True)
+            subscribe_draining(self, message_class(v['flow_control_type']),
+                               v['flow_control_topic'], self._on_flow, qos)
         if v['clock'] == 'fast':
-            self.create_timer(0.0, self._fast_tick)
+            self.create_timer(0.005, self._fast_tick)
             self._thread: Optional[threading.Thread] = None
         else:
             self._thread = threading.Thread(target=self._realtime_loop, daemon=True)
@@ -101,6 +105,7 @@ class GyroEmulator(Node):
 
     def _on_flow(self, cdr: bytes) -> None:
         self.flow_stamp_ns = max(self.flow_stamp_ns, stamp_ns_of_cdr(cdr))
+        self._pump()
 
     def _publish(self, batch: StreamBatch) -> None:
         frame, reference = self.values['frame_id'], self.values['reference_frame_id']
@@ -124,9 +129,9 @@ class GyroEmulator(Node):
 
     def _ready(self) -> bool:
         """Fast mode: every topic has its subscribers and the flow-control topic a publisher."""
-        need = self.values['min_subscribers']
         publishers = (self.imu_pub, self.delta_pub, self.truth_pub)
-        if any(p.get_subscription_count() < need for p in publishers):
+        if any(p.get_subscription_count() < need
+               for p, need in zip(publishers, self.values['min_subscribers'])):
             return False
         topic = self.values['flow_control_topic']
         return not topic or self.count_publishers(topic) > 0
@@ -135,22 +140,39 @@ class GyroEmulator(Node):
         return self.stream.steps is not None and self.next_index > self.stream.steps
 
     def _fast_tick(self) -> None:
+        """Start once the graph is ready; without flow control, one acknowledged batch a tick."""
         if self.finished:
             return
         if self.next_index == 0:
             if not self._ready():
                 return
             self._publish_initial_truth()
-        if self._done():
-            self.finished = self._flow_caught_up()
+        if not self.values['flow_control_topic'] and not self._done():
+            self._publish_next(self.values['batch'])
+            for publisher in (self.imu_pub, self.delta_pub, self.truth_pub):
+                publisher.wait_for_all_acked(Duration(seconds=1))
+        self._pump()
+
+    def _pump(self) -> None:
+        """Publish as far ahead of the flow-control stamp as the window allows."""
+        if self.next_index == 0 or self.finished:
             return
-        count = self.values['batch']
         if self.values['flow_control_topic']:
             window = self.values['flow_control_window']
             acked = max(0, (self.flow_stamp_ns - self.stream.start_ns) // self.stream.dt_ns)
-            count = min(count, acked + window - self.next_index + 1)
-            if count <= 0:
-                return
+            # Publish only whole batches (or the tail): one vectorised core call per batch.
+            room = acked + window - self.next_index + 1
+            remaining = (self.stream.steps - self.next_index + 1 if self.stream.steps is not None
+                         else room)
+            while not self._done() and room >= min(self.values['batch'], remaining):
+                count = min(self.values['batch'], room)
+                self._publish_next(count)
+                room -= count
+                remaining -= count
+        if self._done():
+            self.finished = self._flow_caught_up()
+
+    def _publish_next(self, count: int) -> None:
         batch = self.stream.batch(self.next_index, count)
         self._publish(batch)
         self.next_index += batch.index.size

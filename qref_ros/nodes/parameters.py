@@ -36,19 +36,25 @@ class Spec:
 
     def allowed(self) -> str:
         """Human-readable rule, as used in the error messages."""
-        kind = type(self.default).__name__.replace('str', 'string').replace('float', 'double')
+        kind = _type_name(self.default)
         if self.choices:
             return 'must be one of ' + ', '.join(self.choices)
         if self.low is not None or self.high is not None:
             low = '-inf' if self.low is None else f'{self.low:g}'
             high = 'inf' if self.high is None else f'{self.high:g}'
             bracket = '(' if self.low_open else '['
-            return f'must be a {kind} in {bracket}{low}, {high}]'
-        return f'must be a {kind}'
+            return f'must be {_article(kind)} {kind} in {bracket}{low}, {high}]'
+        return f'must be {_article(kind)} {kind}'
 
     def check(self, value: Any) -> Optional[str]:
         """Return why ``value`` is refused, or None when it is allowed."""
         expected = type(self.default)
+        if isinstance(self.default, list):
+            element = type(self.default[0])
+            if not isinstance(value, list) or not all(
+                    isinstance(x, element) and not isinstance(x, bool) for x in value):
+                return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+            return None
         if isinstance(value, bool) != (expected is bool) or not isinstance(value, expected):
             if not (expected is float and isinstance(value, int) and not isinstance(value, bool)):
                 return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
@@ -79,8 +85,15 @@ class Spec:
         return descriptor
 
 
-Validator = Callable[[Dict[str, Any]], Optional[str]]
-"""A check over all values together; returns the refusal reason or None."""
+def _type_name(value: Any) -> str:
+    """ROS parameter type name of a Python default value."""
+    if isinstance(value, list):
+        return 'list of ' + _type_name(value[0]) + 's'
+    return {bool: 'bool', int: 'integer', float: 'double', str: 'string'}[type(value)]
+
+
+def _article(word: str) -> str:
+    return 'an' if word[0] in 'aeiou' else 'a'
 
 
 def declare(node: Node, specs: Sequence[Spec],

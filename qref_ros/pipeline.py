@@ -1,0 +1,232 @@
+"""
+``qref run``: the three nodes over real DDS, one process each, until the run is recorded.
+
+Three processes rather than one process with an executor: measured here, the pipeline is
+CPU-bound in rclpy (each node used 50–70 % of a core at once in fast mode), and one Python
+process would put all three behind one interpreter lock, i.e. on one core.
+
+Order: start drift_evaluator and attitude_integrator; wait until the evaluator reports that it
+is matched with the integrator's publishers; start gyro_emulator, which itself waits until its
+three topics have their subscribers (and, in fast mode, paces itself by ``drift/error``); wait
+for it to finish; wait until the evaluator has recorded every published message; SIGINT both;
+print the drift summary of the bag and plot it next to the bag.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Optional
+
+from qref_ros.core.experiment import steps_for
+
+NODE_START_TIMEOUT_S = 60.0
+DRAIN_TIMEOUT_S = 60.0
+
+
+def _param(name: str, value: object) -> List[str]:
+    if isinstance(value, bool):
+        text = 'true' if value else 'false'
+    elif isinstance(value, float):
+        text = repr(value)
+    elif isinstance(value, (list, tuple)):
+        text = '[' + ','.join(str(v) for v in value) + ']'
+    else:
+        text = str(value)
+    return ['-p', f'{name}:={text}']
+
+
+def _node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
+    args = [sys.executable, '-m', f'qref_ros.nodes.{name}', '--ros-args']
+    for key, value in params.items():
+        args += _param(key, value)
+    return subprocess.Popen(args, stdout=log.open('w'), stderr=subprocess.STDOUT)
+
+
+class StatusProbe:
+    """Reads drift/status in this process: what the evaluator has matched and recorded."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._rclpy = rclpy
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('qref_run_probe', context=self.context)
+        self.values: Dict[str, str] = {}
+        self.node.create_subscription(DiagnosticArray, 'drift/status', self._on_status, 10)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on_status(self, msg) -> None:
+        for status in msg.status:
+            if status.name == 'drift_evaluator':
+                self.values = {kv.key: kv.value for kv in status.values}
+
+    def spin(self, seconds: float) -> None:
+        """Process incoming status for about ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=max(0.0, deadline - time.monotonic()))
+
+    def number(self, key: str) -> float:
+        """Return a numeric status value, or -1 when not reported yet."""
+        try:
+            return float(self.values[key])
+        except (KeyError, ValueError):
+            return -1.0
+
+    def close(self) -> None:
+        """Shut the probe's node and context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def _wait(probe: StatusProbe, ready, timeout_s: float, procs: List[subprocess.Popen]) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if ready():
+            return True
+        if any(p.poll() is not None for p in procs):
+            return False
+        probe.spin(0.2)
+    return ready()
+
+
+def _stop(procs: List[subprocess.Popen], timeout_s: float = 20.0) -> List[Optional[int]]:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    codes: List[Optional[int]] = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(timeout=timeout_s))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes.append(proc.wait())
+    return codes
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the pipeline as ``qref run`` describes; return the exit code."""
+    from qref_ros.cli import run_inputs
+
+    inputs = run_inputs(args)
+    steps = steps_for(inputs.dt, inputs.duration)
+    bag = Path(args.bag or 'out/qref_run')
+    if bag.exists() and not args.overwrite:
+        raise ValueError(f'bag = {str(bag)!r} is not allowed: it exists (use --overwrite)')
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    logs = bag.parent / f'{bag.name}_logs'
+    logs.mkdir(exist_ok=True)
+    fast = args.clock == 'fast'
+
+    def interrupt(signum, frame) -> None:
+        raise _Interrupted()
+
+    previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    probe = StatusProbe()
+    procs: List[subprocess.Popen] = []
+    emulator: Optional[subprocess.Popen] = None
+    interrupted = False
+    try:
+        procs.append(_node('drift_evaluator', {
+            'bag': str(bag), 'overwrite': bool(args.overwrite), 'frame': inputs.frame},
+            logs / 'drift_evaluator.log'))
+        procs.append(_node('attitude_integrator', {
+            'algorithm': inputs.algorithm.name, 'normalize': inputs.algorithm.normalize},
+            logs / 'attitude_integrator.log'))
+        linked = _wait(probe, lambda: probe.number('publishers attitude/orientation') >= 1
+                       and probe.number('publishers imu/data') >= 1, NODE_START_TIMEOUT_S, procs)
+        if not linked:
+            print(f'qref run: error: the evaluator and integrator did not connect within '
+                  f'{NODE_START_TIMEOUT_S:g} s (logs in {logs})', file=sys.stderr)
+            _stop(procs)
+            return 1
+        emulator = _node('gyro_emulator', {
+            'model': inputs.model_name, **inputs.params, 'dt': inputs.dt,
+            'duration': inputs.duration, 'clock': args.clock, 'rate_factor': args.rate_factor,
+            'flow_control_topic': 'drift/error' if fast else '',
+            'min_subscribers': [1, 2, 2]}, logs / 'gyro_emulator.log')
+        started = time.monotonic()
+        while emulator.poll() is None:
+            probe.spin(0.5)
+            if not getattr(args, 'quiet', False):
+                done = max(0.0, probe.number('matched'))
+                print(f'\rqref run: {done:.0f} / {steps} tacts matched', end='', file=sys.stderr)
+        if not getattr(args, 'quiet', False):
+            print(file=sys.stderr)
+        wall_s = time.monotonic() - started
+        expected = {'recorded /imu/delta_angle': steps, 'recorded /truth/orientation': steps + 1,
+                    'recorded /attitude/orientation': steps, 'recorded /drift/error': steps}
+        complete = _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
+                         DRAIN_TIMEOUT_S, procs)
+    except _Interrupted:
+        interrupted, complete, wall_s = True, False, 0.0
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if emulator is not None:
+            _stop([emulator])
+        codes = _stop(procs)
+        probe.close()
+    return _report(bag, steps, codes, complete, interrupted, wall_s, logs)
+
+
+def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
+            interrupted: bool, wall_s: float, logs: Path) -> int:
+    from qref_ros.bag import read_bag_info
+
+    info = read_bag_info(bag)
+    print(f'bag               {bag} ({info.message_count} messages)')
+    for name, topic in info.topics.items():
+        print(f'  {name:<24} {topic.message_count}')
+    if wall_s > 0:
+        print(f'throughput        {steps / wall_s:.0f} tacts/s ({steps} tacts in {wall_s:.2f} s '
+              'wall, emulator start to finish)')
+    plot = _plot(bag)
+    if plot is not None:
+        print(f'plot              {plot}')
+    if any(code != 0 for code in codes):
+        print(f'qref run: error: node exit codes {codes} (logs in {logs})', file=sys.stderr)
+        return 1
+    if interrupted:
+        print('qref run: interrupted; the bag holds what was recorded', file=sys.stderr)
+        return 0
+    if not complete:
+        print(f'qref run: error: the bag does not hold every published message of the {steps} '
+              f'tacts (logs in {logs})', file=sys.stderr)
+        return 1
+    return 0
+
+
+def _plot(bag: Path) -> Optional[Path]:
+    """Plot the recorded drift error next to the bag and print its summary."""
+    from qref_ros.figures import plot_error_series
+    from qref_ros.record import bag_error_series
+    from qref_ros.core.drift import summarize
+
+    series = bag_error_series(bag)
+    if series is None:
+        return None
+    summary = summarize(series.t, series.errors, steps=series.increments or series.t.size,
+                        duration=series.end_s)
+    print(f'drift rate        {summary.drift_rate_deg_h:.6e} deg/h '
+          f'({", ".join(f"{x:.6e}" for x in summary.drift_rate_rad_s)} rad/s)')
+    print(f'max error         {summary.max_error_rad:.6e} rad')
+    print(f'harmonic amplitude {summary.harmonic_amplitude_rad:.6e} rad')
+    path = bag.parent / f'{bag.name}_drift.png'
+    plot_error_series(series.t, series.errors, f'drift error, {bag.name}', path)
+    return path
