@@ -162,12 +162,9 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
             rate = batch.increment[at] / (stream.dt_ns * 1e-9)
             la_cov = np.zeros(9)
             la_cov[0] = -1.0
-            columns = (
-                cdr.encode_imu(stamps, SENSOR_FRAME, np.tile([1.0, 0, 0, 0], (stamps.size, 1)),
-                               batch.rate, batch.specific_force,
-                               orientation_covariance=np.r_[-1.0, np.zeros(8)]),
-                cdr.encode_vector3_stamped(stamps, SENSOR_FRAME, batch.increment),
-                cdr.encode_quaternion_stamped(stamps, REFERENCE_FRAME, batch.truth))
+            columns = cdr.encode_tacts(stamps, batch.rate, batch.specific_force,
+                                       batch.increment, batch.truth, SENSOR_FRAME,
+                                       REFERENCE_FRAME)
             updates = (
                 cdr.encode_quaternion_stamped(est_stamps, REFERENCE_FRAME, estimate),
                 cdr.encode_imu(est_stamps, SENSOR_FRAME, estimate, rate, np.zeros_like(rate),

@@ -207,3 +207,25 @@ def encode_diagnostic_array(stamp_ns: int, frame_id: str,
             _string(out, key)
             _string(out, value)
     return bytes(out)
+
+
+RAW_ORIENTATION_COVARIANCE = np.r_[-1.0, np.zeros(8)]
+"""orientation_covariance of imu/data_raw: element 0 = −1, orientation not reported."""
+
+
+def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike,
+                 increment: ArrayLike, truth: ArrayLike, sensor_frame: str,
+                 reference_frame: str) -> Tuple[List[bytes], List[bytes], List[bytes]]:
+    """
+    The gyro emulator's messages of a batch of tacts, as CDR.
+
+    Returns (imu/data_raw Imu, imu/delta_angle Vector3Stamped, truth/orientation
+    QuaternionStamped) lists, REP-145 fields as in conversions.imu_raw.
+    """
+    stamps = np.asarray(stamp_ns)
+    identity = np.tile([1.0, 0.0, 0.0, 0.0], (stamps.size, 1))
+    return (encode_imu(stamps, sensor_frame, identity, rate, specific_force,
+                       orientation_covariance=RAW_ORIENTATION_COVARIANCE),
+            encode_vector3_stamped(stamps, sensor_frame, increment),
+            encode_quaternion_stamped(stamps, reference_frame, truth))
+

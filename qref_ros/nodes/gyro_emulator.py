@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Optional
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from qref_ros import conversions
+from qref_ros.bag.cdr import encode_tacts
 from qref_ros.core.models import make_model, model_parameter_names, MODELS
 from qref_ros.core.stream import GyroStream, StreamBatch
 from qref_ros.nodes.common import (FLOW_CONTROL_TYPES, message_class, qos_profile, run_node,
@@ -108,14 +109,13 @@ class GyroEmulator(Node):
         self._pump()
 
     def _publish(self, batch: StreamBatch) -> None:
-        frame, reference = self.values['frame_id'], self.values['reference_frame_id']
+        imu, delta, truth = encode_tacts(batch.stamp_ns, batch.rate, batch.specific_force,
+                                         batch.increment, batch.truth, self.values['frame_id'],
+                                         self.values['reference_frame_id'])
         for k in range(batch.index.size):
-            stamp = int(batch.stamp_ns[k])
-            self.imu_pub.publish(conversions.imu_raw(stamp, frame, batch.rate[k],
-                                                     batch.specific_force[k]))
-            self.delta_pub.publish(conversions.vector3_stamped(stamp, frame, batch.increment[k]))
-            self.truth_pub.publish(conversions.quaternion_stamped(stamp, reference,
-                                                                  batch.truth[k]))
+            self.imu_pub.publish(imu[k])
+            self.delta_pub.publish(delta[k])
+            self.truth_pub.publish(truth[k])
         if self.clock_pub is not None and batch.index.size:
             self.clock_pub.publish(conversions.clock(int(batch.stamp_ns[-1])))
 
