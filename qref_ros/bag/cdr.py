@@ -217,7 +217,7 @@ def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike
                  increment: ArrayLike, truth: ArrayLike, sensor_frame: str,
                  reference_frame: str) -> Tuple[List[bytes], List[bytes], List[bytes]]:
     """
-    The gyro emulator's messages of a batch of tacts, as CDR.
+    Encode the gyro emulator's messages of a batch of tacts as CDR.
 
     Returns (imu/data_raw Imu, imu/delta_angle Vector3Stamped, truth/orientation
     QuaternionStamped) lists, REP-145 fields as in conversions.imu_raw.
@@ -228,4 +228,3 @@ def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike
                        orientation_covariance=RAW_ORIENTATION_COVARIANCE),
             encode_vector3_stamped(stamps, sensor_frame, increment),
             encode_quaternion_stamped(stamps, reference_frame, truth))
-
