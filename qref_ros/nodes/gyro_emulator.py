@@ -11,6 +11,7 @@ tacts ahead of the last stamp seen there (e.g. ``drift/error``, the end of the p
 """
 from __future__ import annotations
 
+from decimal import Decimal
 import threading
 import time
 from typing import Any, Dict, List, Optional
@@ -62,6 +63,16 @@ SPECS: List[Spec] = [
 ]
 
 
+def _start_ns(seconds: float) -> int:
+    """
+    Stamp of tact 0 in integer ns from the ``start_time`` parameter (s since the epoch).
+
+    ``seconds * 1e9`` would round to 256 ns near today's epoch seconds (doubles there are 256
+    apart), so the decimal text of the double, i.e. what was written, is scaled exactly.
+    """
+    return int((Decimal(repr(seconds)) * 10 ** 9).to_integral_value())
+
+
 class GyroEmulator(Node):
     """Publishes the increments, mean rates, specific force and truth of a reference model."""
 
@@ -75,7 +86,7 @@ class GyroEmulator(Node):
         if len(need) != 3 or any(n < 0 for n in need):
             raise ValueError(f'min_subscribers = {need} is not allowed: must be 3 integers >= 0 '
                              '(imu/data_raw, imu/delta_angle, truth/orientation)')
-        start_ns = round(v['start_time'] * 1e9) if v['start_time'] > 0 else time.time_ns()
+        start_ns = _start_ns(v['start_time']) if v['start_time'] > 0 else time.time_ns()
         self.stream = GyroStream(model, v['dt'], start_ns, v['duration'], v['gravity'])
         qos = qos_profile(v)
         self.imu_pub = self.create_publisher(Imu, 'imu/data_raw', qos)
