@@ -16,6 +16,7 @@ $(STAMP): requirements.txt constraints.txt setup.py package.xml
 	touch $(STAMP)
 
 run: venv
+	$(PY) -m qref_ros table
 	$(PY) -m qref_ros run --config config/paper_fig3.yaml --dt 0.1 --duration 600 --bag $(OUT)/paper_fig3 --overwrite --quiet
 
 test: venv
