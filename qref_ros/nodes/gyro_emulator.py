@@ -218,13 +218,21 @@ class GyroEmulator(Node):
         """Return the number of increments published so far."""
         return max(0, self.next_index - 1)
 
-    def close(self) -> None:
-        """Stop publishing and give reliable subscribers a moment to acknowledge the tail."""
+    def _stop_thread(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+    def close(self) -> None:
+        """Stop publishing and give reliable subscribers a moment to acknowledge the tail."""
+        self._stop_thread()
         for publisher in (self.imu_pub, self.delta_pub, self.truth_pub):
             publisher.wait_for_all_acked(Duration(seconds=2))
+
+    def destroy_node(self) -> None:
+        """Stop the realtime thread first: it must not publish on destroyed publishers."""
+        self._stop_thread()
+        super().destroy_node()
 
 
 def main(args: Optional[List[str]] = None) -> int:
