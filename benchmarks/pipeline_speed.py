@@ -21,7 +21,7 @@ import sys
 import tempfile
 import textwrap
 
-BASELINE_SUBSCRIBER = textwrap.dedent('''
+BASELINE_SUBSCRIBER = textwrap.dedent("""
     import sys, time, rclpy
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import Imu
@@ -35,8 +35,8 @@ BASELINE_SUBSCRIBER = textwrap.dedent('''
         rclpy.spin_once(node, timeout_sec=0.05)
     span = got[-1] - got[0] if len(got) > 1 else float('nan')
     print(len(got), span)
-''')
-BASELINE_PUBLISHER = textwrap.dedent('''
+""")
+BASELINE_PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import Imu
@@ -50,7 +50,7 @@ BASELINE_PUBLISHER = textwrap.dedent('''
     for i in range(int(sys.argv[1])):
         pub.publish(msg)
     pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
-''')
+""")
 
 
 def baseline(messages: int, env: dict) -> float:

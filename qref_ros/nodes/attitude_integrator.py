@@ -12,12 +12,14 @@ A stamp gap or a restart of the source re-aligns from the truth instead of integ
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any, Dict, List, Optional
+from itertools import groupby
+from typing import Any, Dict, List, NamedTuple, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 from qref_ros import conversions
+from qref_ros.bag.cdr import encode_imu, encode_quaternion_stamped
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.sequence import FIRST, GAP, NEXT, RESTART, StampTracker
 from qref_ros.nodes.common import qos_profile, run_node, subscribe_draining
@@ -25,6 +27,24 @@ from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
+
+NO_FORCE = np.zeros(3)
+ZERO_COVARIANCE = np.zeros(9)
+UNREPORTED = np.r_[-1.0, np.zeros(8)]
+"""Covariance with element 0 = −1: the field is not reported (REP-145)."""
+
+
+class Output(NamedTuple):
+    """One update: the estimate and what imu/data carries with it."""
+
+    stamp_ns: int
+    q: np.ndarray
+    sensor_frame: str
+    rate: np.ndarray
+    force: np.ndarray
+    rate_covariance: np.ndarray
+    force_covariance: np.ndarray
+
 
 TRUTH_BUFFER = 4096
 """Truth quaternions kept by stamp for (re-)alignment."""
@@ -70,13 +90,15 @@ class AttitudeIntegrator(Node):
         self.aligned_ns: Optional[int] = None
         self.updates = 0
         self.realignments = 0
+        self.outputs: List[Output] = []
         subscribe_draining(self, QuaternionStamped, 'truth/orientation',
-                           self._typed(QuaternionStamped, self._on_truth), qos)
+                           self._typed(QuaternionStamped, self._on_truth), qos, self._publish)
         if v['input'] == 'delta_angle':
             subscribe_draining(self, Vector3Stamped, 'imu/delta_angle',
-                               self._typed(Vector3Stamped, self._on_delta), qos)
+                               self._typed(Vector3Stamped, self._on_delta), qos, self._publish)
         else:
-            subscribe_draining(self, Imu, 'imu/data_raw', self._typed(Imu, self._on_imu), qos)
+            subscribe_draining(self, Imu, 'imu/data_raw', self._typed(Imu, self._on_imu), qos,
+                               self._publish)
         self.create_timer(1.0, self._report)
 
     @staticmethod
@@ -147,16 +169,38 @@ class AttitudeIntegrator(Node):
         if q is None:
             return
         self.updates += 1
-        self.attitude_pub.publish(conversions.quaternion_stamped(stamp, self.values['frame_id'],
-                                                                 q))
+        if isinstance(source, Imu):
+            self.outputs.append(Output(
+                stamp, q, source.header.frame_id, value,
+                conversions.vector_from_msg(source.linear_acceleration),
+                np.asarray(source.angular_velocity_covariance),
+                np.asarray(source.linear_acceleration_covariance)))
+        else:
+            self.outputs.append(Output(stamp, q, source, increment / interval_s, NO_FORCE,
+                                       ZERO_COVARIANCE, UNREPORTED))
+
+    def _publish(self) -> None:
+        """Publish the updates of one drained batch, encoded to CDR together."""
+        outputs, self.outputs = self.outputs, []
+        if not outputs:
+            return
+        stamps = np.array([o.stamp_ns for o in outputs], dtype=np.int64)
+        quaternions = np.array([o.q for o in outputs])
+        for cdr in encode_quaternion_stamped(stamps, self.values['frame_id'], quaternions):
+            self.attitude_pub.publish(cdr)
         if self.imu_pub is None:
             return
-        if isinstance(source, Imu):
-            self.imu_pub.publish(conversions.imu_with_orientation(source, q))
-        else:
-            raw = conversions.imu_raw(stamp, source, increment / interval_s, (0.0, 0.0, 0.0))
-            raw.linear_acceleration_covariance[0] = -1.0
-            self.imu_pub.publish(conversions.imu_with_orientation(raw, q))
+        start = 0
+        for frame, group in groupby(outputs, key=lambda o: o.sensor_frame):
+            part = list(group)
+            end = start + len(part)
+            for cdr in encode_imu(
+                    stamps[start:end], frame, quaternions[start:end],
+                    np.array([o.rate for o in part]), np.array([o.force for o in part]),
+                    angular_velocity_covariance=np.array([o.rate_covariance for o in part]),
+                    linear_acceleration_covariance=np.array([o.force_covariance for o in part])):
+                self.imu_pub.publish(cdr)
+            start = end
 
     def _report(self) -> None:
         status = DiagnosticStatus(name='attitude_integrator', hardware_id='qref_ros')

@@ -51,13 +51,15 @@ def message_class(type_name: str) -> type:
 
 
 def subscribe_draining(node: Node, msg_type: type, topic: str, handle: Callable[[bytes], None],
-                       qos: QoSProfile) -> Subscription:
+                       qos: QoSProfile,
+                       drained: Optional[Callable[[], None]] = None) -> Subscription:
     """
     Subscribe with raw CDR; each executor wake-up hands over every message waiting.
 
     The rclpy executor costs about 300 µs per wake-up on this machine while a take costs 3 µs,
     so draining the reader queue per wake-up is what lets a node keep up with kHz streams.
-    Messages of one topic stay in order.
+    Messages of one topic stay in order. ``drained`` runs after each drain, e.g. to publish
+    the outputs of the whole batch at once.
     """
     subscription: Optional[Subscription] = None
 
@@ -67,8 +69,10 @@ def subscribe_draining(node: Node, msg_type: type, topic: str, handle: Callable[
             while True:
                 taken = subscription.handle.take_message(msg_type, True)
                 if taken is None:
-                    return
+                    break
                 handle(taken[0])
+        if drained is not None:
+            drained()
 
     subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
     return subscription

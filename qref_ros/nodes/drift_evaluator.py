@@ -18,6 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped
 from qref_ros import conversions
 from qref_ros.bag import BagError, BagWriter, QosProfile
+from qref_ros.bag.cdr import encode_vector3_stamped
 from qref_ros.core.evaluation import StampMatcher
 from qref_ros.nodes.common import (message_class, qos_profile, run_node, stamp_ns_of_cdr,
                                    subscribe_draining)
@@ -76,7 +77,8 @@ class DriftEvaluator(Node):
             if topic in EVALUATOR_OUTPUTS:
                 continue
             self.subscriptions_by_topic[topic] = subscribe_draining(
-                self, message_class(type_name), topic, self._handler(topic), qos)
+                self, message_class(type_name), topic, self._handler(topic), qos,
+                self._publish_matches)
         self.create_timer(1.0, self._report)
         if self.writer is not None:
             self.create_timer(v['flush_period'], self._flush)
@@ -122,24 +124,24 @@ class DriftEvaluator(Node):
                 self._record(channel, stamp, cdr)
             if is_truth:
                 msg = deserialize_message(cdr, QuaternionStamped)
-                self._matched(self.matcher.add_truth(
-                    stamp, conversions.quaternion_from_msg(msg.quaternion)))
+                self.matcher.add_truth(stamp, conversions.quaternion_from_msg(msg.quaternion))
             if is_estimate:
                 msg = deserialize_message(cdr, self.estimate_class)
                 q = msg.orientation if isinstance(msg, Imu) else msg.quaternion
-                self._matched(self.matcher.add_estimate(stamp,
-                                                        conversions.quaternion_from_msg(q)))
+                self.matcher.add_estimate(stamp, conversions.quaternion_from_msg(q))
         return handle
 
-    def _matched(self, match) -> None:
-        if match is None:
+    def _publish_matches(self) -> None:
+        """Publish (and record) drift/error of the pairs matched in one drained batch."""
+        stamps, errors = self.matcher.flush()
+        if not stamps.size:
             return
-        stamp, error = match
-        msg = conversions.vector3_stamped(stamp, self.values['frame'], error)
-        self.error_pub.publish(msg)
         channel = self.channels.get('drift/error')
-        if channel is not None:
-            self._record(channel, stamp, serialize_message(msg))
+        for stamp, cdr in zip(stamps.tolist(),
+                              encode_vector3_stamped(stamps, self.values['frame'], errors)):
+            self.error_pub.publish(cdr)
+            if channel is not None:
+                self._record(channel, stamp, cdr)
 
     def _record(self, channel: int, stamp_ns: int, cdr: bytes) -> None:
         if self.writer is None:
