@@ -163,6 +163,12 @@ def decode_trailing(messages: Sequence[bytes], doubles: int
     return stamps, values
 
 
+def frame_id(message: bytes) -> str:
+    """Return the header frame_id of a little-endian stamped CDR message."""
+    length = int.from_bytes(message[12:16], 'little')
+    return message[16:16 + length - 1].decode(errors='replace')
+
+
 def decode_vector3_stamped(messages: Sequence[bytes]
                            ) -> Tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Stamps (n,) ns and vectors (n, 3) of Vector3Stamped CDR messages."""

@@ -18,20 +18,27 @@ from typing import Any, Dict, List, NamedTuple, Optional
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
-from qref_ros import conversions
 from qref_ros.bag.cdr import encode_imu, encode_quaternion_stamped
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.sequence import FIRST, GAP, NEXT, RESTART, StampTracker
-from qref_ros.nodes.common import qos_profile, run_node, subscribe_draining
+from qref_ros.nodes.common import decode, qos_profile, run_node, subscribe_batches
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 NO_FORCE = np.zeros(3)
 ZERO_COVARIANCE = np.zeros(9)
 UNREPORTED = np.r_[-1.0, np.zeros(8)]
 """Covariance with element 0 = −1: the field is not reported (REP-145)."""
+
+
+class ImuSample(NamedTuple):
+    """What an input Imu carries besides its stamp and rate."""
+
+    frame_id: str
+    force: np.ndarray
+    rate_covariance: np.ndarray
+    force_covariance: np.ndarray
 
 
 class Output(NamedTuple):
@@ -91,39 +98,36 @@ class AttitudeIntegrator(Node):
         self.updates = 0
         self.realignments = 0
         self.outputs: List[Output] = []
-        subscribe_draining(self, QuaternionStamped, 'truth/orientation',
-                           self._typed(QuaternionStamped, self._on_truth), qos, self._publish)
+        subscribe_batches(self, QuaternionStamped, 'truth/orientation', self._on_truth, qos)
         if v['input'] == 'delta_angle':
-            subscribe_draining(self, Vector3Stamped, 'imu/delta_angle',
-                               self._typed(Vector3Stamped, self._on_delta), qos, self._publish)
+            subscribe_batches(self, Vector3Stamped, 'imu/delta_angle', self._on_delta, qos)
         else:
-            subscribe_draining(self, Imu, 'imu/data_raw', self._typed(Imu, self._on_imu), qos,
-                               self._publish)
+            subscribe_batches(self, Imu, 'imu/data_raw', self._on_imu, qos)
         self.create_timer(1.0, self._report)
 
-    @staticmethod
-    def _typed(msg_type: type, handle: Any) -> Any:
-        """Deserialize raw CDR for a typed handler."""
-        return lambda cdr: handle(deserialize_message(cdr, msg_type))
-
-    def _on_truth(self, msg: QuaternionStamped) -> None:
-        self.truth[conversions.ns_from_time(msg.header.stamp)] = \
-            conversions.quaternion_from_msg(msg.quaternion)
+    def _on_truth(self, batch: List[bytes]) -> None:
+        stamps, quaternions, _ = decode(batch, QuaternionStamped)
+        self.truth.update(zip(stamps.tolist(), quaternions))
         while len(self.truth) > TRUTH_BUFFER:
             self.truth.popitem(last=False)
         if self.stepper is None and self.pending:
             self._drain()
+        self._publish()
 
-    def _on_delta(self, msg: Vector3Stamped) -> None:
-        stamp = conversions.ns_from_time(msg.header.stamp)
-        self._accept(stamp, conversions.vector_from_msg(msg.vector), msg.header.frame_id)
+    def _on_delta(self, batch: List[bytes]) -> None:
+        stamps, increments, frames = decode(batch, Vector3Stamped)
+        for stamp, increment, frame in zip(stamps.tolist(), increments, frames):
+            self._accept(stamp, increment, frame)
+        self._publish()
 
-    def _on_imu(self, msg: Imu) -> None:
-        self._accept(conversions.ns_from_time(msg.header.stamp),
-                     conversions.vector_from_msg(msg.angular_velocity), msg)
+    def _on_imu(self, batch: List[bytes]) -> None:
+        stamps, values, frames = decode(batch, Imu)
+        for stamp, row, frame in zip(stamps.tolist(), values, frames):
+            self._accept(stamp, row[13:16], ImuSample(frame, row[25:28], row[16:25], row[28:37]))
+        self._publish()
 
     def _accept(self, stamp: int, value: np.ndarray, source: Any) -> None:
-        """Take one sample; ``source`` is the input Imu, or the sensor frame of a delta-angle."""
+        """Take one sample; ``source`` is an ImuSample, or the sensor frame of a delta-angle."""
         kind = self.tracker.classify(stamp)
         if kind in (FIRST, GAP, RESTART):
             if kind != FIRST:
@@ -164,17 +168,14 @@ class AttitudeIntegrator(Node):
     def _integrate(self, stamp: int, value: np.ndarray, source: Any) -> None:
         interval_s = (stamp - self.last_input_ns) * 1e-9
         self.last_input_ns = stamp
-        increment = value * interval_s if isinstance(source, Imu) else value
+        increment = value * interval_s if isinstance(source, ImuSample) else value
         q = self.stepper.push(increment)
         if q is None:
             return
         self.updates += 1
-        if isinstance(source, Imu):
-            self.outputs.append(Output(
-                stamp, q, source.header.frame_id, value,
-                conversions.vector_from_msg(source.linear_acceleration),
-                np.asarray(source.angular_velocity_covariance),
-                np.asarray(source.linear_acceleration_covariance)))
+        if isinstance(source, ImuSample):
+            self.outputs.append(Output(stamp, q, source.frame_id, value, source.force,
+                                       source.rate_covariance, source.force_covariance))
         else:
             self.outputs.append(Output(stamp, q, source, increment / interval_s, NO_FORCE,
                                        ZERO_COVARIANCE, UNREPORTED))

@@ -3,15 +3,21 @@ from __future__ import annotations
 
 import struct
 import sys
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from qref_ros.conversions import NS_PER_S
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+from numpy.typing import NDArray
+from qref_ros.bag import cdr
+from qref_ros.conversions import ns_from_time, NS_PER_S
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
+from sensor_msgs.msg import Imu
 
 FLOW_CONTROL_TYPES = ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
                       'sensor_msgs/msg/Imu')
@@ -50,32 +56,63 @@ def message_class(type_name: str) -> type:
     return getattr(module, name)
 
 
-def subscribe_draining(node: Node, msg_type: type, topic: str, handle: Callable[[bytes], None],
-                       qos: QoSProfile,
-                       drained: Optional[Callable[[], None]] = None) -> Subscription:
+def subscribe_batches(node: Node, msg_type: type, topic: str,
+                      handle: Callable[[List[bytes]], None], qos: QoSProfile) -> Subscription:
     """
-    Subscribe with raw CDR; each executor wake-up hands over every message waiting.
+    Subscribe with raw CDR; each executor wake-up hands over every message waiting, in order.
 
     The rclpy executor costs about 300 µs per wake-up on this machine while a take costs 3 µs,
-    so draining the reader queue per wake-up is what lets a node keep up with kHz streams.
-    Messages of one topic stay in order. ``drained`` runs after each drain, e.g. to publish
-    the outputs of the whole batch at once.
+    so draining the reader queue per wake-up (and decoding the batch with numpy) is what lets a
+    node keep up with kHz streams.
     """
     subscription: Optional[Subscription] = None
 
     def callback(cdr: bytes) -> None:
-        handle(cdr)
+        batch = [cdr]
         with subscription.handle:
             while True:
                 taken = subscription.handle.take_message(msg_type, True)
                 if taken is None:
                     break
-                handle(taken[0])
-        if drained is not None:
-            drained()
+                batch.append(taken[0])
+        handle(batch)
 
     subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
     return subscription
+
+
+def decode(messages: List[bytes],
+           msg_type: type) -> Tuple[NDArray[np.int64], NDArray[np.float64], List[str]]:
+    """
+    Stamps (n,) ns, payload doubles and frame ids of stamped CDR messages.
+
+    Payload: QuaternionStamped → (n, 4) scalar first; Vector3Stamped → (n, 3); Imu → (n, 37)
+    in field order with the orientation scalar first. Little-endian CDR is decoded with numpy;
+    anything else through rclpy.
+    """
+    doubles = {Vector3Stamped: 3, QuaternionStamped: 4, Imu: cdr.IMU_DOUBLES}[msg_type]
+    try:
+        stamps, values = cdr.decode_trailing(messages, doubles)
+        frames = [cdr.frame_id(m) for m in messages]
+    except ValueError:
+        typed = [deserialize_message(m, msg_type) for m in messages]
+        stamps = np.array([ns_from_time(m.header.stamp) for m in typed], dtype=np.int64)
+        values = np.array([_payload(m) for m in typed]).reshape(len(typed), doubles)
+        frames = [m.header.frame_id for m in typed]
+    if msg_type is not Vector3Stamped:  # (x, y, z, w) → scalar first
+        values[:, :4] = np.roll(values[:, :4], 1, axis=1)
+    return stamps, values, frames
+
+
+def _payload(msg: Any) -> List[float]:
+    if isinstance(msg, Vector3Stamped):
+        return [msg.vector.x, msg.vector.y, msg.vector.z]
+    if isinstance(msg, QuaternionStamped):
+        q = msg.quaternion
+        return [q.x, q.y, q.z, q.w]
+    q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+    return [q.x, q.y, q.z, q.w, *msg.orientation_covariance, w.x, w.y, w.z,
+            *msg.angular_velocity_covariance, a.x, a.y, a.z, *msg.linear_acceleration_covariance]
 
 
 def make_executor():

@@ -20,13 +20,12 @@ from qref_ros import conversions
 from qref_ros.bag import BagError, BagWriter, QosProfile
 from qref_ros.bag.cdr import encode_vector3_stamped
 from qref_ros.core.evaluation import StampMatcher
-from qref_ros.nodes.common import (message_class, qos_profile, run_node, stamp_ns_of_cdr,
-                                   subscribe_draining)
+from qref_ros.nodes.common import (decode, message_class, qos_profile, run_node,
+                                   stamp_ns_of_cdr, subscribe_batches)
 from qref_ros.nodes.parameters import declare, qos_specs, Spec
 from qref_ros.topics import absolute, DEFAULT_BAG_TOPICS, EVALUATOR_OUTPUTS, PIPELINE_TOPICS
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import Imu
+from rclpy.serialization import serialize_message
 
 ESTIMATE_TYPES = {'QuaternionStamped': 'geometry_msgs/msg/QuaternionStamped',
                   'Imu': 'sensor_msgs/msg/Imu'}
@@ -76,9 +75,8 @@ class DriftEvaluator(Node):
         for topic, type_name in topics.items():
             if topic in EVALUATOR_OUTPUTS:
                 continue
-            self.subscriptions_by_topic[topic] = subscribe_draining(
-                self, message_class(type_name), topic, self._handler(topic), qos,
-                self._publish_matches)
+            self.subscriptions_by_topic[topic] = subscribe_batches(
+                self, message_class(type_name), topic, self._handler(topic), qos)
         self.create_timer(1.0, self._report)
         if self.writer is not None:
             self.create_timer(v['flush_period'], self._flush)
@@ -118,17 +116,19 @@ class DriftEvaluator(Node):
         is_truth = topic == self.values['truth_topic']
         is_estimate = topic == self.values['estimate_topic']
 
-        def handle(cdr: bytes) -> None:
-            stamp = stamp_ns_of_cdr(cdr)
+        def handle(batch: List[bytes]) -> None:
             if channel is not None:
-                self._record(channel, stamp, cdr)
+                for cdr in batch:
+                    self._record(channel, stamp_ns_of_cdr(cdr), cdr)
             if is_truth:
-                msg = deserialize_message(cdr, QuaternionStamped)
-                self.matcher.add_truth(stamp, conversions.quaternion_from_msg(msg.quaternion))
+                stamps, quaternions, _ = decode(batch, QuaternionStamped)
+                for stamp, q in zip(stamps.tolist(), quaternions):
+                    self.matcher.add_truth(stamp, q)
             if is_estimate:
-                msg = deserialize_message(cdr, self.estimate_class)
-                q = msg.orientation if isinstance(msg, Imu) else msg.quaternion
-                self.matcher.add_estimate(stamp, conversions.quaternion_from_msg(q))
+                stamps, values, _ = decode(batch, self.estimate_class)
+                for stamp, q in zip(stamps.tolist(), values[:, :4]):
+                    self.matcher.add_estimate(stamp, q)
+            self._publish_matches()
         return handle
 
     def _publish_matches(self) -> None:
