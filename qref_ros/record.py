@@ -235,24 +235,33 @@ class BagErrorSeries:
 
 
 def bag_error_series(path: str | Path) -> Optional[BagErrorSeries]:
-    """Read /drift/error (and count /imu/delta_angle); None when fewer than 2 errors."""
+    """
+    Read /drift/error (and count /imu/delta_angle); None when fewer than 2 errors.
+
+    Time runs from the first /truth/orientation stamp (tact 0), or from the bag's first log
+    time when the truth is not recorded.
+    """
     info = read_bag_info(path)
-    wanted = {'/drift/error', '/imu/delta_angle'}
+    wanted = {'/drift/error', '/imu/delta_angle', '/truth/orientation'}
     messages: List[bytes] = []
     increments = 0
-    for topic, _, _, data in iter_messages(path, wanted):
+    truth_start: Optional[int] = None
+    for topic, _, log_ns, data in iter_messages(path, wanted):
         if topic == '/drift/error':
             messages.append(data)
-        else:
+        elif topic == '/imu/delta_angle':
             increments += 1
+        else:
+            truth_start = log_ns if truth_start is None else min(truth_start, log_ns)
+    start_ns = info.start_ns if truth_start is None else truth_start
     if len(messages) < 2:
         return None
     stamps, errors = cdr.decode_vector3_stamped(messages)
-    t = (stamps - info.start_ns).astype(np.float64) * 1e-9
+    t = (stamps - start_ns).astype(np.float64) * 1e-9
     first = messages[0]
     length = int.from_bytes(first[12:16], 'little')
     return BagErrorSeries(t, errors, first[16:16 + length - 1].decode(errors='replace'),
-                          increments, float((stamps[-1] - info.start_ns) * 1e-9))
+                          increments, float((stamps[-1] - start_ns) * 1e-9))
 
 
 def bag_drift(path: str | Path) -> Optional[BagDrift]:

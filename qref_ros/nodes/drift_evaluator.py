@@ -184,7 +184,8 @@ class DriftEvaluator(Node):
             self.matcher.truth_tracker.last_ns or time.time_ns())
         self.status_pub.publish(array)
         channel = self.channels.get('drift/status')
-        if channel is not None:
+        if channel is not None and self.matcher.truth_tracker.last_ns is not None:
+            # Recorded in model time only: a status before the first truth has no model stamp.
             self._record(channel, conversions.ns_from_time(array.header.stamp),
                          serialize_message(array))
 
