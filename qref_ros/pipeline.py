@@ -26,6 +26,9 @@ from qref_ros.core.experiment import steps_for
 
 NODE_START_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 60.0
+REALTIME_PRIORITY = 20
+"""SCHED_FIFO priority asked for the emulator's publishing thread in realtime mode; without
+the privilege the emulator warns in its log and runs at normal priority."""
 
 
 def _param(name: str, value: object) -> List[str]:
@@ -158,8 +161,10 @@ def run(args: argparse.Namespace) -> int:
         emulator = _node('gyro_emulator', {
             'model': inputs.model_name, **inputs.params, 'dt': inputs.dt,
             'duration': inputs.duration, 'clock': args.clock, 'rate_factor': args.rate_factor,
-            'flow_control_topic': 'drift/error' if fast else '',
-            'min_subscribers': [1, 2, 2]}, logs / 'gyro_emulator.log')
+            **({'flow_control_topic': 'drift/error'} if fast
+               else {'realtime_priority': REALTIME_PRIORITY}),
+            'min_subscribers': [1, 2, 2], **getattr(args, 'emulator_params', {})},
+            logs / 'gyro_emulator.log')
         started = time.monotonic()
         while emulator.poll() is None:
             probe.spin(0.5)
