@@ -16,16 +16,18 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from qref_ros.core.experiment import steps_for
 
 NODE_START_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 60.0
+INTERRUPT_DRAIN_TIMEOUT_S = 10.0
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority asked for the emulator's publishing thread in realtime mode; without
 the privilege the emulator warns in its log and runs at normal priority."""
@@ -43,11 +45,46 @@ def _param(name: str, value: object) -> List[str]:
     return ['-p', f'{name}:={text}']
 
 
+def _die_with_parent() -> None:
+    """In the child: SIGTERM when ``qref run`` dies (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 def _node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
+    """
+    Start one node process in a session of its own.
+
+    Its own session: a Ctrl-C in the terminal reaches ``qref run`` alone, which then stops
+    the nodes in order (emulator first, the recorder after it has drained); the nodes still
+    get SIGTERM if ``qref run`` itself is killed.
+    """
     args = [sys.executable, '-m', f'qref_ros.nodes.{name}', '--ros-args']
     for key, value in params.items():
         args += _param(key, value)
-    return subprocess.Popen(args, stdout=log.open('w'), stderr=subprocess.STDOUT)
+    return subprocess.Popen(args, stdout=log.open('w'), stderr=subprocess.STDOUT,
+                            start_new_session=True, preexec_fn=_die_with_parent)
+
+
+def published_counts(log: Path) -> Optional[Tuple[int, int]]:
+    """(increments, truths) the emulator says it published (its last log line), if it did."""
+    try:
+        text = log.read_text()
+    except OSError:
+        return None
+    found = re.findall(r'gyro_emulator: published (\d+) tacts \((\d+) truths\)', text)
+    return (int(found[-1][0]), int(found[-1][1])) if found else None
+
+
+def expected_records(increments: int, truths: int) -> Dict[str, int]:
+    """drift/status counts that mean every published message of the run is in the bag."""
+    return {'recorded /imu/delta_angle': increments, 'recorded /imu/data_raw': increments,
+            'recorded /truth/orientation': truths,
+            'recorded /attitude/orientation': increments, 'recorded /imu/data': increments,
+            'recorded /drift/error': increments}
 
 
 class StatusProbe:
@@ -174,8 +211,7 @@ def run(args: argparse.Namespace) -> int:
         if not getattr(args, 'quiet', False):
             print(file=sys.stderr)
         wall_s = time.monotonic() - started
-        expected = {'recorded /imu/delta_angle': steps, 'recorded /truth/orientation': steps + 1,
-                    'recorded /attitude/orientation': steps, 'recorded /drift/error': steps}
+        expected = expected_records(steps, steps + 1)
         complete = _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
                          DRAIN_TIMEOUT_S, procs)
     except _Interrupted:
@@ -183,11 +219,42 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        codes = []
         if emulator is not None:
-            _stop([emulator])
-        codes = _stop(procs)
+            codes = _stop([emulator])
+        if interrupted:
+            complete = _drain_after_interrupt(probe, procs, logs)
+        codes = _stop(procs) + codes
         probe.close()
     return _report(bag, steps, codes, complete, interrupted, wall_s, logs)
+
+
+def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
+                           logs: Path) -> bool:
+    """
+    After SIGINT/SIGTERM: let the recorder take what the stopped emulator had published.
+
+    The emulator is stopped first and says how many tacts it published; the evaluator is
+    stopped once it has recorded all of them (or after ``INTERRUPT_DRAIN_TIMEOUT_S``, or at
+    a second signal), so an interrupted run's bag holds exactly what was published.
+    """
+    counts = published_counts(logs / 'gyro_emulator.log')
+    if counts is None:
+        return True
+    expected = expected_records(*counts)
+    previous = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
+                     INTERRUPT_DRAIN_TIMEOUT_S, procs)
+    except _Interrupted:
+        return False
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _raise_interrupted(signum, frame) -> None:
+    raise _Interrupted()
 
 
 def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
@@ -208,7 +275,10 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
         print(f'qref run: error: node exit codes {codes} (logs in {logs})', file=sys.stderr)
         return 1
     if interrupted:
-        print('qref run: interrupted; the bag holds what was recorded', file=sys.stderr)
+        print('qref run: interrupted; the bag holds '
+              + ('every message published until then' if complete else
+                 'what was recorded (the recorder had not taken everything published)'),
+              file=sys.stderr)
         return 0
     if not complete:
         print(f'qref run: error: the bag does not hold every published message of the {steps} '

@@ -1,6 +1,7 @@
 """What the three nodes share: QoS from parameters, stamps from raw CDR, the main() idiom."""
 from __future__ import annotations
 
+import signal
 import struct
 import sys
 from typing import Any, Callable, Dict, List, Optional, Tuple
@@ -16,6 +17,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu
 
@@ -132,14 +134,22 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
     Exit codes: the node's ``exit_code`` (default 0) after SIGINT/SIGTERM or when
     ``finished(node)`` becomes true; 2 when the node refuses its parameters (one line on
     stderr, no traceback).
+
+    SIGINT and SIGTERM are handled here, not by rclpy: they end the spin loop (within 0.1 s)
+    while the context is still valid, so ``close`` can still wait for reliable subscribers to
+    acknowledge the last messages and finalise a bag; the context is shut down after it.
     """
-    rclpy.init(args=args if args is not None else sys.argv)
+    stop: List[int] = []
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
     node: Optional[Node] = None
     try:
         node = factory()
         executor = make_executor()
         executor.add_node(node)
-        while rclpy.ok() and not finished(node):
+        while not stop and rclpy.ok() and not finished(node):
             executor.spin_once(timeout_sec=0.1)
         return getattr(node, 'exit_code', 0)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -154,3 +164,5 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

@@ -420,8 +420,12 @@ class GyroEmulator(Node):
         self.lateness.close()
         if self.lateness.count:
             print(self.lateness_line(), flush=True)
-        for publisher in (self.imu_pub, self.delta_pub, self.truth_pub):
-            publisher.wait_for_all_acked(Duration(seconds=2))
+        truths = self.published_tacts() + 1 if self.next_index else 0
+        print(f'gyro_emulator: published {self.published_tacts()} tacts ({truths} truths)',
+              flush=True)
+        if self.context.ok():
+            for publisher in (self.imu_pub, self.delta_pub, self.truth_pub):
+                publisher.wait_for_all_acked(Duration(seconds=2))
 
     def destroy_node(self) -> None:
         """Stop the realtime thread first: it must not publish on destroyed publishers."""
