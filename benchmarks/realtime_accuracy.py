@@ -1,0 +1,225 @@
+"""
+Real-time accuracy of ``qref run --clock realtime``: rate, stamps, lag and lateness.
+
+For each rate the whole pipeline runs (three node processes, the evaluator recording every
+topic) and is judged on
+
+* stamps, from the bag: consecutive differences of ``/imu/delta_angle`` log times (= header
+  stamps), gaps (a difference that is not Δt), and every stamp equal to start + n·Δt;
+* counts: every topic holds what was published (steps, truth steps + 1);
+* lateness, from the emulator (``lateness_file``): send time of tact n minus its due time
+  t0 + n·Δt on the monotonic clock, p50/p99/max, the mean of the first and last 1000 tacts
+  and the least-squares trend (cumulative lag shows as a positive trend);
+* rate: tacts per wall second at the recorder (bag receive times, first to last) against
+  1/Δt, and the recorder's end-to-end lag (receive time of tact n − n·Δt, less its minimum
+  over the run), which also catches consumers falling behind;
+* CPU seconds of each node (psutil).
+
+    .venv/bin/python benchmarks/realtime_accuracy.py [--rates 200,1000,2000] [--seconds 60]
+        [--priority 20] [--spin-before 0.0002] [--keep DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+from pathlib import Path
+import shutil
+import sys
+import tempfile
+import threading
+from typing import Dict, List, Optional
+
+import numpy as np
+import psutil
+from qref_ros import cli, pipeline
+from qref_ros.bag.reader import mcap_files, McapScan
+from qref_ros.core.experiment import steps_for
+
+NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
+WINDOW = 1000
+
+
+class CpuSampler(threading.Thread):
+    """CPU seconds of the node children of this process, sampled until stopped."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        self.stop = threading.Event()
+        self.cpu_s: Dict[str, float] = {}
+
+    def run(self) -> None:
+        """Sample every 0.5 s; the last sample before a node exits is its total."""
+        while not self.stop.wait(0.5):
+            for child in psutil.Process().children():
+                try:
+                    line = ' '.join(child.cmdline())
+                    times = child.cpu_times()
+                except psutil.Error:
+                    continue
+                for name in NODES:
+                    if f'qref_ros.nodes.{name}' in line:
+                        self.cpu_s[name] = times.user + times.system
+
+
+def bag_times(bag: Path) -> Dict[str, Dict[str, np.ndarray]]:
+    """Log times (stamps) and publish times (receive times) per topic, ns, in file order."""
+    stamps: Dict[str, List[int]] = {}
+    received: Dict[str, List[int]] = {}
+    for file in mcap_files(bag)[1]:
+        scan = McapScan(file)
+        for channel, message in scan.messages():
+            stamps.setdefault(channel.topic, []).append(message.log_time)
+            received.setdefault(channel.topic, []).append(message.publish_time)
+    return {topic: {'stamp': np.array(stamps[topic], dtype=np.int64),
+                    'received': np.array(received[topic], dtype=np.int64)} for topic in stamps}
+
+
+def percentiles_us(values_ns: np.ndarray) -> Dict[str, float]:
+    """p50, p99 and max of ``values_ns`` in µs."""
+    if values_ns.size == 0:
+        return {'p50': float('nan'), 'p99': float('nan'), 'max': float('nan')}
+    return {'p50': float(np.percentile(values_ns, 50)) / 1e3,
+            'p99': float(np.percentile(values_ns, 99)) / 1e3,
+            'max': float(values_ns.max()) / 1e3}
+
+
+def trend_us_per_s(values_ns: np.ndarray, dt: float) -> float:
+    """Least-squares slope of ``values_ns`` over model time, µs per s (0 = no lag builds)."""
+    if values_ns.size < 2:
+        return 0.0
+    t = np.arange(values_ns.size) * dt
+    return float(np.polyfit(t, values_ns / 1e3, 1)[0])
+
+
+def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[str, object]:
+    """Judge one run by its bag and the emulator's lateness file."""
+    steps = steps_for(dt, duration)
+    dt_ns = round(dt * 1e9)
+    times = bag_times(bag)
+    counts = {topic: int(t['stamp'].size) for topic, t in times.items()}
+    delta = times.get('/imu/delta_angle', {'stamp': np.zeros(0, np.int64),
+                                           'received': np.zeros(0, np.int64)})
+    truth = times.get('/truth/orientation', {'stamp': np.zeros(0, np.int64)})
+    start_ns = int(truth['stamp'][0]) if truth['stamp'].size else 0
+    stamps = np.sort(delta['stamp'])
+    steps_seen = np.diff(stamps)
+    exact = (stamps.size == steps and bool(np.all(
+        stamps == start_ns + dt_ns * np.arange(1, steps + 1, dtype=np.int64))))
+    received = delta['received']
+    order = np.argsort(delta['stamp'], kind='stable')
+    received = received[order]
+    # Receive time minus schedule, offset so that the fastest delivery of the run is 0.
+    lag = received - dt_ns * np.arange(received.size, dtype=np.int64)
+    lag = lag - lag.min() if lag.size else lag
+    span_s = (received[-1] - received[0]) * 1e-9 if received.size > 1 else float('nan')
+    rate = (received.size - 1) / span_s if received.size > 1 else float('nan')
+    late = np.fromfile(lateness_file, dtype=np.int64) if lateness_file.exists() \
+        else np.zeros(0, np.int64)
+    return {
+        'steps': steps, 'counts': counts,
+        'gaps': int(np.count_nonzero(steps_seen != dt_ns)),
+        'stamps_exact': exact,
+        'rate_hz': rate, 'rate_error_pct': 100.0 * (rate * dt - 1.0),
+        'lateness': percentiles_us(late), 'lateness_count': int(late.size),
+        'lateness_first_last_us': (float(late[:WINDOW].mean()) / 1e3 if late.size else 0.0,
+                                   float(late[-WINDOW:].mean()) / 1e3 if late.size else 0.0),
+        'lateness_trend_us_s': trend_us_per_s(late, dt),
+        'late_over_1ms': int(np.count_nonzero(late >= 1_000_000)),
+        'recorder_lag': percentiles_us(lag),
+        'recorder_lag_first_last_us': (float(lag[:WINDOW].mean()) / 1e3 if lag.size else 0.0,
+                                       float(lag[-WINDOW:].mean()) / 1e3 if lag.size else 0.0),
+        'recorder_lag_trend_us_s': trend_us_per_s(lag, dt),
+    }
+
+
+def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_before: float,
+             domain: int) -> Dict[str, object]:
+    """Run the pipeline at ``rate_hz`` for ``seconds`` and analyse it."""
+    dt = round(1.0 / rate_hz, 9)
+    bag = root / f'rt_{rate_hz:g}hz'
+    lateness_file = root / f'rt_{rate_hz:g}hz_lateness.bin'
+    argv = ['run', '--config', str(Path(__file__).resolve().parents[1] / 'config'
+                                   / 'paper_fig3.yaml'),
+            '--dt', repr(dt), '--duration', repr(float(seconds)), '--clock', 'realtime',
+            '--bag', str(bag), '--overwrite', '--quiet']
+    args = cli.build_parser().parse_args(argv)
+    args.emulator_params = {'lateness_file': str(lateness_file), 'realtime_priority': priority,
+                            'spin_before': spin_before}
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    sampler = CpuSampler()
+    sampler.start()
+    output = io.StringIO()
+    with contextlib.redirect_stdout(output):
+        code = pipeline.run(args)
+    sampler.stop.set()
+    sampler.join()
+    result = analyse(bag, lateness_file, dt, seconds)
+    result.update({'rate': rate_hz, 'dt': dt, 'seconds': seconds, 'exit_code': code,
+                   'cpu_s': dict(sampler.cpu_s), 'output': output.getvalue()})
+    log = bag.parent / f'{bag.name}_logs' / 'gyro_emulator.log'
+    result['emulator_line'] = next((line for line in log.read_text().splitlines()
+                                    if 'lateness over' in line or 'refused' in line), '')
+    return result
+
+
+def print_result(r: Dict[str, object]) -> None:
+    """Print the figures of one rate."""
+    expected = {'/imu/data_raw': r['steps'], '/imu/delta_angle': r['steps'],
+                '/truth/orientation': r['steps'] + 1, '/attitude/orientation': r['steps'],
+                '/imu/data': r['steps'], '/drift/error': r['steps']}
+    lost = {t: n - r['counts'].get(t, 0) for t, n in expected.items()
+            if r['counts'].get(t, 0) != n}
+    late, lag = r['lateness'], r['recorder_lag']
+    print(f'--- {r["rate"]:g} Hz (dt {r["dt"]:g} s) for {r["seconds"]:g} s: {r["steps"]} tacts, '
+          f'qref run exit {r["exit_code"]}')
+    print(f'  counts            {"all topics complete" if not lost else f"short: {lost}"}')
+    print(f'  stamps            {r["gaps"]} gaps, '
+          f'{"every stamp = start + n*dt" if r["stamps_exact"] else "NOT exact"}')
+    print(f'  rate at recorder  {r["rate_hz"]:.3f} Hz ({r["rate_error_pct"]:+.4f} % of nominal)')
+    print(f'  lateness          p50 {late["p50"]:.0f} us, p99 {late["p99"]:.0f} us, '
+          f'max {late["max"]:.0f} us; {r["late_over_1ms"]} of {r["lateness_count"]} >= 1 ms')
+    first, last = r['lateness_first_last_us']
+    print(f'  cumulative lag    lateness mean first/last {WINDOW}: {first:.1f}/{last:.1f} us, '
+          f'trend {r["lateness_trend_us_s"]:+.3f} us/s')
+    first, last = r['recorder_lag_first_last_us']
+    print(f'  recorder lag      p50 {lag["p50"]:.0f} us, p99 {lag["p99"]:.0f} us, '
+          f'max {lag["max"]:.0f} us; mean first/last {WINDOW}: {first:.0f}/{last:.0f} us, '
+          f'trend {r["recorder_lag_trend_us_s"]:+.3f} us/s')
+    print('  cpu               ' + ', '.join(f'{name} {r["cpu_s"].get(name, 0):.1f} s'
+                                             for name in NODES))
+    print(f'  emulator          {r["emulator_line"]}')
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Run every rate and print its figures."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--rates', default='200,1000,2000', help='Hz, comma separated')
+    parser.add_argument('--seconds', type=float, default=60.0, help='model time per rate')
+    parser.add_argument('--priority', type=int, default=pipeline.REALTIME_PRIORITY,
+                        help='SCHED_FIFO priority of the emulator thread (0 = normal)')
+    parser.add_argument('--spin-before', type=float, default=0.0002,
+                        help='busy-wait before each due time, s')
+    parser.add_argument('--keep', help='keep bags and lateness files in this directory')
+    args = parser.parse_args(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    base_domain = int(os.environ.get('ROS_DOMAIN_ID', '60'))
+    root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix='qref_rt_'))
+    root.mkdir(parents=True, exist_ok=True)
+    print(f'load average before: {os.getloadavg()}, cpus {os.cpu_count()}, priority '
+          f'{args.priority}, spin_before {args.spin_before:g} s')
+    try:
+        for k, rate in enumerate(float(x) for x in args.rates.split(',')):
+            result = run_rate(rate, args.seconds, root, args.priority, args.spin_before,
+                              (base_domain + k) % 100 + 100 * (base_domain >= 100))
+            print_result(result)
+            sys.stdout.flush()
+    finally:
+        if not args.keep:
+            shutil.rmtree(root, ignore_errors=True)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
