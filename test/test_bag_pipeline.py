@@ -113,7 +113,7 @@ def _q(q: Any) -> list:
 def test_qref_run_exits_0_and_reports(run):
     proc = run['proc']
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert f'bag               {run["bag"]}' in proc.stdout
+    assert str(run['bag']) in proc.stdout
     assert 'drift rate' in proc.stdout
     assert (run['out'] / 'bag_drift.png').stat().st_size > 0
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Callable, List
 
@@ -36,12 +37,21 @@ EXIT_TIMEOUT_S = 15.0
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _start(name: str, *params: str, stderr=subprocess.PIPE) -> subprocess.Popen:
+def _start(name: str, *params: str) -> subprocess.Popen:
+    """Start a node; its stderr goes to a file (a pipe could fill and block it)."""
     args = [sys.executable, '-m', f'qref_ros.nodes.{name}', '--ros-args']
     for param in params:
         args += ['-p', param]
-    return subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=stderr, text=True,
+    log = tempfile.TemporaryFile(mode='w+')
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log, text=True,
                             env=dict(os.environ))
+    proc.log = log
+    return proc
+
+
+def _stderr(proc: subprocess.Popen) -> str:
+    proc.log.seek(0)
+    return proc.log.read()
 
 
 def _end(proc: subprocess.Popen, signum: int = signal.SIGINT) -> int:
@@ -69,7 +79,7 @@ class Probe:
         while not done():
             assert time.monotonic() < deadline, 'timed out'
             for proc in procs:
-                assert proc.poll() is None, f'node exited early: {proc.stderr.read()}'
+                assert proc.poll() is None, f'node exited early: {_stderr(proc)}'
             self.executor.spin_once(timeout_sec=0.02)
 
     def close(self) -> None:
@@ -92,8 +102,9 @@ def probe():
 ])
 def test_bad_parameter_exits_2_with_one_line(name, param, reason):
     proc = _start(name, param)
-    _, err = proc.communicate(timeout=TIMEOUT_S)
-    assert proc.returncode == 2
+    proc.wait(timeout=TIMEOUT_S)
+    err = _stderr(proc)
+    assert proc.returncode == 2, err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith(f'{name}: error: {reason}'), err
 
@@ -109,7 +120,7 @@ def test_emulator_ends_on_sigint(probe):
         probe.spin_until(lambda: len(got) >= 10, [proc])
     finally:
         code = _end(proc)
-    assert code == 0, proc.stderr.read()
+    assert code == 0, _stderr(proc)
     stamps = np.array([conversions.ns_from_time(m.header.stamp) for m in got])
     # Late joiners miss the first tacts; what arrives is on the grid start + n·dt.
     assert np.all((stamps - 1_700_000_000_500_000_000) % 10_000_000 == 0)
@@ -123,7 +134,7 @@ def test_integrator_ends_on_sigint(probe):
                          and probe.node.count_subscribers('/imu/delta_angle') >= 1, [proc])
     finally:
         code = _end(proc)
-    assert code == 0, proc.stderr.read()
+    assert code == 0, _stderr(proc)
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
@@ -154,7 +165,7 @@ def test_evaluator_bag_is_complete_after_signal(probe, tmp_path: Path, signum):
         probe.spin_until(lambda: len(errors) == n, [proc])
     finally:
         code = _end(proc, signum)
-    assert code == 0, proc.stderr.read()
+    assert code == 0, _stderr(proc)
     got = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in errors])
     # δΛ = Λ_est ∘ Λ̃_ref of unit quaternions: ~4 roundings of O(1) terms per component, and
     # φ ≈ 2·vec δΛ, so 8ε absolute.
