@@ -203,14 +203,18 @@ def run(args: argparse.Namespace) -> int:
             'min_subscribers': [1, 2, 2], **getattr(args, 'emulator_params', {})},
             logs / 'gyro_emulator.log')
         started = time.monotonic()
+        consumer_died = False
         while emulator.poll() is None:
+            consumer_died = any(p.poll() is not None for p in procs)
+            if consumer_died:
+                break  # e.g. the recorder's disk is full: no point publishing on
             probe.spin(0.5)
             if not getattr(args, 'quiet', False):
                 done = max(0.0, probe.number('matched'))
                 print(f'\rqref run: {done:.0f} / {steps} tacts matched', end='', file=sys.stderr)
         if not getattr(args, 'quiet', False):
             print(file=sys.stderr)
-        wall_s = time.monotonic() - started
+        wall_s = 0.0 if consumer_died else time.monotonic() - started
         expected = expected_records(steps, steps + 1)
         complete = _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
                          DRAIN_TIMEOUT_S, procs)
@@ -272,7 +276,10 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
     if plot is not None:
         print(f'plot              {plot}')
     if any(code != 0 for code in codes):
-        print(f'qref run: error: node exit codes {codes} (logs in {logs})', file=sys.stderr)
+        reasons = [line for line in (_error_line(log) for log in sorted(logs.glob('*.log')))
+                   if line]
+        print(f'qref run: error: {"; ".join(reasons) or "a node failed"} (node exit codes '
+              f'{codes}, logs in {logs})', file=sys.stderr)
         return 1
     if interrupted:
         print('qref run: interrupted; the bag holds '
@@ -285,6 +292,21 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
               f'tacts (logs in {logs})', file=sys.stderr)
         return 1
     return 0
+
+
+def _error_line(log: Path) -> str:
+    """Return the last error a node logged, as ``node: message``, or ''."""
+    try:
+        lines = log.read_text(errors='replace').splitlines()
+    except OSError:
+        return ''
+    for line in reversed(lines):
+        found = re.match(r'\[ERROR\] \[[\d.]+\] \[(\w+)\]: (.*)', line)
+        if found:
+            return f'{found.group(1)}: {found.group(2)}'
+        if re.match(r'\w+: error: ', line):
+            return line
+    return ''
 
 
 def _plot(bag: Path) -> Optional[Path]:

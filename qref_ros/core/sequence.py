@@ -19,11 +19,14 @@ class StampTracker:
     """
     Classifies each stamp (integer ns) against the stream seen so far.
 
-    The tact is learnt from the first two stamps unless given. A stamp one tact after the
-    last is ``next``; equal a ``duplicate``; a jump back or ahead of at least the restart
-    threshold a ``restart`` of the source; a smaller jump back ``reordered`` and a smaller
-    jump ahead a ``gap``. The threshold is the larger of ``restart_after_ns`` and
-    ``RESTART_TACTS`` tacts, so slow streams (Δt ≥ 1 s) are not mistaken for restarts.
+    The tact is learnt unless given: the smallest forward step seen so far (so a stream that
+    loses messages from its start, e.g. under best_effort QoS, still learns Δt once two
+    consecutive tacts arrive). A stamp one tact after the last is ``next``; equal a
+    ``duplicate``; a jump back or ahead of at least the restart threshold a ``restart`` of the
+    source; a smaller jump back ``reordered`` and a smaller jump ahead a ``gap``. The
+    threshold is the larger of ``restart_after_ns`` and ``RESTART_TACTS`` tacts, so slow
+    streams (Δt ≥ 1 s) are not mistaken for restarts. ``missing`` is worked out from the
+    forward steps with the tact as known now, so an early wrong guess is not counted.
     """
 
     tact_ns: Optional[int] = None
@@ -31,18 +34,35 @@ class StampTracker:
     last_ns: Optional[int] = None
     counts: Dict[str, int] = field(default_factory=lambda: {
         NEXT: 0, FIRST: 0, GAP: 0, DUPLICATE: 0, REORDERED: 0, RESTART: 0})
-    missing: int = 0
-    """Tacts skipped over by gaps (when the tact is known)."""
+    learn_tact: Optional[bool] = None
+    """Learn the tact from the stamps; default: when ``tact_ns`` is not given."""
+    forward_ns: int = 0
+    forward_steps: int = 0
+    """Sum and number of the forward steps within segments (next and gap)."""
+
+    def __post_init__(self) -> None:
+        if self.learn_tact is None:
+            self.learn_tact = self.tact_ns is None
+
+    @property
+    def missing(self) -> int:
+        """Tacts skipped over by gaps, by the tact as known now (0 while it is unknown)."""
+        if not self.tact_ns:
+            return 0
+        return self.forward_ns // self.tact_ns - self.forward_steps
 
     def classify(self, stamp_ns: int) -> str:
         """Classify ``stamp_ns`` and advance the stream when it moves forward."""
+        if self.learn_tact and self.last_ns is not None:
+            step = stamp_ns - self.last_ns
+            if 0 < step < (self.tact_ns or step + 1) and step < self.restart_after_ns:
+                self.tact_ns = step
         kind = self._kind(stamp_ns)
         self.counts[kind] += 1
         if kind in (NEXT, FIRST, GAP, RESTART):
-            if kind == NEXT and self.tact_ns is None and self.last_ns is not None:
-                self.tact_ns = stamp_ns - self.last_ns
-            if kind == GAP and self.tact_ns:
-                self.missing += (stamp_ns - self.last_ns) // self.tact_ns - 1
+            if kind in (NEXT, GAP):
+                self.forward_ns += stamp_ns - self.last_ns
+                self.forward_steps += 1
             self.last_ns = stamp_ns
         return kind
 

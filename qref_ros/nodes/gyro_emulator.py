@@ -209,6 +209,7 @@ class GyroEmulator(Node):
         self.flow_stamp_ns = -1
         self.finished = False
         self.exit_code = 0
+        self.started_ns = 0
         self.lateness = LatenessStats(v['lateness_file'] if v['clock'] == 'realtime' else '')
         self.scheduling = 'normal'
         self.status_pub = self.create_publisher(DiagnosticArray, 'emulator/status', 10)
@@ -251,6 +252,7 @@ class GyroEmulator(Node):
         if self.clock_pub is not None:
             self.clock_pub.publish(conversions.clock(stamp))
         self.next_index = 1
+        self.started_ns = time.monotonic_ns()
 
     def _ready(self) -> bool:
         """Fast mode: every topic has its subscribers and the flow-control topic a publisher."""
@@ -421,7 +423,9 @@ class GyroEmulator(Node):
         if self.lateness.count:
             print(self.lateness_line(), flush=True)
         truths = self.published_tacts() + 1 if self.next_index else 0
-        print(f'gyro_emulator: published {self.published_tacts()} tacts ({truths} truths)',
+        span = (f' in {(time.monotonic_ns() - self.started_ns) * 1e-9:.3f} s from tact 0'
+                if self.next_index else '')
+        print(f'gyro_emulator: published {self.published_tacts()} tacts ({truths} truths){span}',
               flush=True)
         if self.context.ok():
             for publisher in (self.imu_pub, self.delta_pub, self.truth_pub):

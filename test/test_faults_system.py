@@ -1,0 +1,198 @@
+"""
+The system around the pipeline: a full disk, stale shared memory, fast mode and best effort.
+
+Fast mode must never drop a message (the bag is compared with the core, count and content);
+under best_effort QoS messages may be lost and the evaluator must say how many.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import resource
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+from qref_ros.bag import iter_messages, read_bag_info
+from qref_ros.bag.cdr import decode_trailing
+from qref_ros.core.models import make_model
+from qref_ros.core.stream import GyroStream
+from test_faults_support import (bag_counts, bag_stamps, FIG3, new_domain, NodeProcess, Probe,
+                                 published, recorded, run_qref)
+
+pytestmark = pytest.mark.ros
+
+TOPICS = ('/imu/data_raw', '/imu/delta_angle', '/truth/orientation', '/attitude/orientation',
+          '/imu/data', '/drift/error')
+
+
+@pytest.fixture
+def graph(tmp_path):
+    """Domain, probe and node processes that are killed at the end whatever happened."""
+    domain = new_domain()
+    probe = Probe(domain)
+    nodes = []
+
+    def start(name, params, **popen):
+        node = NodeProcess(name, params, domain, tmp_path, **popen)
+        nodes.append(node)
+        return node
+
+    yield domain, probe, start
+    for node in nodes:
+        node.stop()
+    probe.close()
+
+
+@pytest.fixture
+def tiny_dir(tmp_path):
+    """Mount a 200 kB tmpfs (needs root); skip the test where that is not possible."""
+    path = tmp_path / 'tiny'
+    path.mkdir()
+    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=200k', 'tmpfs', str(path)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip('cannot mount a tmpfs here (not root); the RLIMIT_FSIZE case covers it')
+    yield path
+    subprocess.run(['umount', '-l', str(path)], capture_output=True)
+
+
+def _limit_file_size(limit: int):
+    def apply() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG from write(), not a signal
+    return apply
+
+
+def _emulator(**extra):
+    return {**FIG3, 'clock': 'realtime', 'dt': 0.001, 'duration': 0.0,
+            'min_subscribers': [1, 2, 3], **extra}
+
+
+def test_disk_full_under_the_evaluator_one_line_exit_1_bag_readable(graph, tiny_dir):
+    domain, probe, start = graph
+    bag = tiny_dir / 'bag'
+    # 0.1 s chunks (about 110 kB at 1 kHz): some complete chunks fit in the 200 kB.
+    ev = start('drift_evaluator', {'bag': str(bag), 'flush_period': 0.1})
+    it = start('attitude_integrator', {})
+    probe.wait_for(lambda: probe.number('drift_evaluator', 'publishers attitude/orientation')
+                   >= 1, what='evaluator matched', nodes=[ev, it])
+    emu = start('gyro_emulator', _emulator())
+    assert ev.wait(timeout=60) == 1
+    out = ev.output()
+    errors = [line for line in out.splitlines() if 'ERROR' in line or 'error' in line]
+    assert len(errors) == 1 and 'the disk is full' in errors[0], out
+    assert 'Traceback' not in out
+    info = run_qref(['bag-info', str(bag)], domain)
+    assert info.returncode == 0, info.stderr
+    meta = read_bag_info(bag)
+    in_bag = bag_counts(bag)
+    assert sum(in_bag.values()) > 0
+    # What metadata.yaml lists is exactly what the complete chunks hold.
+    assert {t: m.message_count for t, m in meta.topics.items() if m.message_count} == in_bag
+    for node in (emu, it):
+        node.signal(signal.SIGINT)
+        assert node.wait() == 0
+
+
+def test_disk_full_under_qref_run_one_error_line_nonzero_exit(graph, tmp_path):
+    """RLIMIT_FSIZE = 3 MB (Fast DDS's 0.5 MB shared-memory segments still fit)."""
+    domain, _, _ = graph
+    bag = tmp_path / 'run'
+    run = run_qref(['run', '--dt', '0.001', '--duration', '60', '--clock', 'realtime',
+                    '--bag', str(bag), '--quiet'], domain, timeout=90,
+                   preexec_fn=_limit_file_size(3_000_000))
+    assert run.returncode == 1, run.stdout + run.stderr
+    ours = [line for line in run.stderr.splitlines() if line.startswith('qref run: error:')]
+    assert len(ours) == 1, run.stderr
+    assert 'drift_evaluator: the file size limit is reached' in ours[0]
+    assert 'Traceback' not in run.stdout + run.stderr
+    assert read_bag_info(bag).message_count > 0
+    assert run_qref(['bag-info', str(bag)], domain).returncode == 0
+
+
+def test_stale_fast_dds_shared_memory_does_not_stop_the_next_run(graph, tmp_path):
+    domain, probe, start = graph
+    before = set(os.listdir('/dev/shm')) if os.path.isdir('/dev/shm') else set()
+    victim = start('attitude_integrator', {})
+    probe.wait_for(lambda: probe.node.count_publishers('attitude/orientation') >= 1,
+                   what='integrator up', nodes=[victim])
+    victim.signal(signal.SIGKILL)
+    assert victim.wait() == -signal.SIGKILL
+    left = {n for n in set(os.listdir('/dev/shm')) - before if n.startswith('fastrtps_')} \
+        if before or os.path.isdir('/dev/shm') else set()
+    print(f'shared-memory files left by the killed node: {sorted(left)}')
+    bag = tmp_path / 'after_kill'
+    run = run_qref(['run', '--dt', '0.01', '--duration', '2', '--bag', str(bag), '--quiet'],
+                   domain)
+    assert run.returncode == 0, run.stderr
+    assert bag_counts(bag)['/drift/error'] == 200
+
+
+@pytest.mark.parametrize('dt, duration', [(0.001, 3.0), (0.0001, 0.4)])
+def test_fast_mode_drops_nothing_the_bag_equals_the_core(graph, tmp_path, dt, duration):
+    domain, _, _ = graph
+    bag = tmp_path / 'fast'
+    run = run_qref(['run', '--dt', repr(dt), '--duration', repr(duration), '--clock', 'fast',
+                    '--bag', str(bag), '--quiet'], domain)
+    assert run.returncode == 0, run.stderr
+    steps = round(duration / dt)
+    in_bag = bag_counts(bag)
+    assert {t: in_bag[t] for t in TOPICS} == {
+        t: steps + 1 if t == '/truth/orientation' else steps for t in TOPICS}
+    log = (tmp_path / 'fast_logs' / 'gyro_emulator.log').read_text()
+    assert published(log) == (steps, steps + 1)
+    truth_stamps = bag_stamps(bag, '/truth/orientation')
+    params = {k: v for k, v in FIG3.items() if k != 'model'}
+    stream = GyroStream(make_model('precession', **params), dt, truth_stamps[0])
+    core = stream.batch(1, steps)
+    messages = {t: [d for _, _, _, d in iter_messages(bag, [t])] for t in TOPICS}
+    stamps, increments = decode_trailing(messages['/imu/delta_angle'], 3)
+    np.testing.assert_array_equal(stamps, core.stamp_ns)
+    np.testing.assert_array_equal(increments, core.increment)
+    stamps, truth = decode_trailing(messages['/truth/orientation'], 4)
+    np.testing.assert_array_equal(stamps[1:], core.stamp_ns)
+    np.testing.assert_array_equal(truth[1:], np.roll(core.truth, -1, axis=1))  # x, y, z, w
+    for topic in ('/attitude/orientation', '/drift/error'):
+        stamps, _ = decode_trailing(messages[topic], 4 if 'attitude' in topic else 3)
+        np.testing.assert_array_equal(np.sort(stamps), core.stamp_ns)
+
+
+def _missing(stamps: np.ndarray, dt_ns: int = 1_000_000, restart_ns: int = 10 ** 9) -> int:
+    """Tacts missing between the stamps; a hole of 1 s or more is a restart (not counted)."""
+    steps = np.diff(stamps)
+    steps = steps[steps < restart_ns]
+    return int(np.sum(steps // dt_ns - 1))
+
+
+def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
+    """Bursts of 500 tacts into KEEP_LAST 5 best-effort readers: losses are certain."""
+    domain, probe, start = graph
+    bag = tmp_path / 'lossy'
+    qos = {'qos_reliability': 'best_effort', 'qos_depth': 5}
+    ev = start('drift_evaluator', {'bag': str(bag), **qos})
+    it = start('attitude_integrator', qos)
+    probe.wait_for(lambda: probe.number('drift_evaluator', 'publishers attitude/orientation')
+                   >= 1, what='evaluator matched', nodes=[ev, it])
+    emu = start('gyro_emulator', {**FIG3, 'clock': 'fast', 'dt': 0.001, 'duration': 20.0,
+                                  'batch': 500, 'min_subscribers': [1, 2, 2], **qos})
+    assert emu.wait(timeout=60) == 0
+    increments, truths = published(emu.output())
+    probe.wait_for(lambda: recorded(probe, '/truth/orientation') > 0, what='status')
+    probe.spin_for(2.5)  # the evaluator has taken what reached it; two more statuses
+    status = probe.status['drift_evaluator']
+    for node in (it, ev):
+        node.signal(signal.SIGINT)
+        assert node.wait() == 0
+    truth = np.array(bag_stamps(bag, '/truth/orientation'))
+    estimate = np.array(bag_stamps(bag, '/attitude/orientation'))
+    assert truth.size < truths, 'no loss happened: the test proves nothing'
+    print(f'best effort: {truths} truths published, {truth.size} received, status {status}')
+    assert int(status['missing_truth_tacts']) == _missing(truth) > 0
+    assert int(status['missing_estimate_tacts']) == _missing(estimate) > 0
+    # Every truth that arrived is accounted for: matched, still pending, or unmatched.
+    assert (int(status['matched']) + int(status['pending_truth'])
+            + int(status['unmatched_truth'])) == truth.size
+    assert int(status['matched']) == len(bag_stamps(bag, '/drift/error'))
+    assert Path(bag).exists() and read_bag_info(bag).complete
