@@ -1,6 +1,7 @@
 """What the three nodes share: QoS from parameters, stamps from raw CDR, the main() idiom."""
 from __future__ import annotations
 
+import re
 import signal
 import struct
 import sys
@@ -12,6 +13,7 @@ from numpy.typing import NDArray
 from qref_ros.bag import cdr
 from qref_ros.conversions import ns_from_time, NS_PER_S
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -140,8 +142,15 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
     acknowledge the last messages and finalise a bag; the context is shut down after it.
     """
     stop: List[int] = []
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:  # e.g. a malformed --params-file or -p rule
+        reason = re.sub(r', at /\S+:\d+', '', str(error))
+        reason = reason.replace('failed to initialize rcl: ', '')
+        print(f'{name}: error: the ROS arguments are not allowed: {reason} (--params-file '
+              'must be a ROS 2 parameter YAML file, -p must be name:=value)', file=sys.stderr)
+        return 2
     previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
     node: Optional[Node] = None

@@ -70,7 +70,10 @@ class Spec:
 
     def descriptor(self) -> ParameterDescriptor:
         """Return the ParameterDescriptor with description, range and read-only flag."""
-        descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        # dynamic_typing: rclpy's own type check would refuse a wrong type before our check
+        # with a reason naming neither the parameter nor the value; ``check`` refuses it.
+        descriptor = ParameterDescriptor(description=self.description, read_only=self.read_only,
+                                         dynamic_typing=True)
         if self.choices:
             descriptor.additional_constraints = self.allowed()
         if isinstance(self.default, float) and (self.low is not None or self.high is not None):
