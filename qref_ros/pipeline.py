@@ -79,6 +79,15 @@ def published_counts(log: Path) -> Optional[Tuple[int, int]]:
     return (int(found[-1][0]), int(found[-1][1])) if found else None
 
 
+def publishing_span_s(log: Path) -> Optional[float]:
+    """Seconds from tact 0 to the end of publishing, as the emulator reports at exit."""
+    try:
+        found = re.findall(r'tacts \(\d+ truths\) in ([0-9.]+) s from tact 0', log.read_text())
+    except OSError:
+        return None
+    return float(found[-1]) if found else None
+
+
 def expected_records(increments: int, truths: int) -> Dict[str, int]:
     """drift/status counts that mean every published message of the run is in the bag."""
     return {'recorded /imu/delta_angle': increments, 'recorded /imu/data_raw': increments,
@@ -269,9 +278,10 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
     print(f'bag               {bag} ({info.message_count} messages)')
     for name, topic in info.topics.items():
         print(f'  {name:<24} {topic.message_count}')
-    if wall_s > 0:
-        print(f'throughput        {steps / wall_s:.0f} tacts/s ({steps} tacts in {wall_s:.2f} s '
-              'wall, emulator start to finish)')
+    span_s = publishing_span_s(logs / 'gyro_emulator.log')
+    if wall_s > 0 and span_s:
+        print(f'throughput        {steps / span_s:.0f} tacts/s ({steps} tacts in {span_s:.3f} s '
+              f'from tact 0 to the last one recorded; {wall_s:.2f} s with start-up)')
     plot = _plot(bag)
     if plot is not None:
         print(f'plot              {plot}')
