@@ -142,6 +142,9 @@ def soak(minutes: float, dt: float, bag: Path, warmup_s: float,
             'peak_rss': sampler.peak_rss, 'cpu_s': sampler.cpu_s,
             'sampled_s': (sampler.samples[-1][0] - sampler.samples[0][0]
                           if len(sampler.samples) > 1 else 0.0),
+            'rss_quarters': [sampler.samples[min(len(sampler.samples) - 1,
+                                                 k * len(sampler.samples) // 4)][1]
+                             for k in range(5)] if sampler.samples else [],
             'lateness': lateness}
 
 
@@ -162,6 +165,10 @@ def print_report(r: Dict[str, object], minutes: float, dt: float) -> None:
         peak = r['peak_rss'].get(name, 0) / MB
         print(f'  {name:<20} {start:7.1f} -> {end:7.1f} ({peak:7.1f}), growth '
               f'{end - start:+.1f} MB, cpu {r["cpu_s"].get(name, 0.0):.0f} s')
+    if r['rss_quarters']:
+        print('rss at 0/25/50/75/100 % of the run (MB): ' + '; '.join(
+            f'{name} ' + ' '.join(f'{q.get(name, 0) / MB:.1f}' for q in r['rss_quarters'])
+            for name in NODES))
     if r['lateness']:
         print(r['lateness'])
 
