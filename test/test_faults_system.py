@@ -196,3 +196,8 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
             + int(status['unmatched_truth'])) == truth.size
     assert int(status['matched']) == len(bag_stamps(bag, '/drift/error'))
     assert Path(bag).exists() and read_bag_info(bag).complete
+    # The integrator re-aligns across every hole at the truth just before the increments it
+    # has, so the estimate stays exact: the largest error is the third-order error of one
+    # stretch of at most 20 s at Δt = 1 ms on figure 3 (below 1e-12 rad over the whole run
+    # without loss), not an attitude jump from integrating across missing increments.
+    assert float(status['max_error_rad']) < 1e-9

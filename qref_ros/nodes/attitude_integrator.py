@@ -144,26 +144,46 @@ class AttitudeIntegrator(Node):
         self._drain()
 
     def _drain(self) -> None:
-        if self.stepper is None and not self._align(self.pending[0][0]):
-            return
+        if self.stepper is None:
+            start = self._align()
+            if start is None:
+                return
+            self.pending = self.pending[start:]
         for stamp, value, source in self.pending:
             self._integrate(stamp, value, source)
         self.pending = []
 
-    def _align(self, first_stamp: int) -> bool:
-        """Start the algorithm at the truth just before ``first_stamp`` (or the given Λ0)."""
+    def _align(self) -> Optional[int]:
+        """
+        Start the algorithm at a truth Λ(t_a) with every later pending increment at hand.
+
+        t_a is the tact just before a pending increment (the first one whose predecessor's
+        truth has arrived), so after a gap the attitude restarts exactly where the increments
+        continue. Return the index of the first pending increment to integrate, or None to
+        wait for more truth. Before the tact is known (the first increment of a stream) t_a is
+        the latest truth before it: the emulator's tact 0.
+        """
+        stamps = [p[0] for p in self.pending]
         if self.values['alignment'] == 'given' and self.aligned_ns is None:
-            q0, stamp0 = self.given_q0, None
-        else:
-            earlier = [s for s in self.truth if s < first_stamp]
+            self.stepper = self.algorithm.stepper(self.given_q0)
+            self.aligned_ns = self.last_input_ns = stamps[0] - (self.tracker.tact_ns or 0)
+            return 0
+        tact = self.tracker.tact_ns
+        if tact is None:
+            earlier = [s for s in self.truth if s < stamps[0]]
             if not earlier:
-                return False
-            stamp0 = max(earlier)
-            q0 = self.truth[stamp0]
-        self.stepper = self.algorithm.stepper(q0)
-        self.aligned_ns = stamp0 if stamp0 is not None else first_stamp
-        self.last_input_ns = self.aligned_ns
-        return True
+                return None
+            found: Optional[tuple] = (max(earlier), 0)
+        else:
+            candidates = [(stamps[0] - tact, 0)] + [(stamps[i - 1], i)
+                                                    for i in range(1, len(stamps) + 1)]
+            found = next(((a, i) for a, i in candidates if a in self.truth), None)
+        if found is None:
+            return None
+        stamp0, index = found
+        self.stepper = self.algorithm.stepper(self.truth[stamp0])
+        self.aligned_ns = self.last_input_ns = stamp0
+        return index
 
     def _integrate(self, stamp: int, value: np.ndarray, source: Any) -> None:
         interval_s = (stamp - self.last_input_ns) * 1e-9
