@@ -160,30 +160,32 @@ class AttitudeIntegrator(Node):
         t_a is the tact just before a pending increment (the first one whose predecessor's
         truth has arrived), so after a gap the attitude restarts exactly where the increments
         continue. Return the index of the first pending increment to integrate, or None to
-        wait for more truth. Before the tact is known (the first increment of a stream) t_a is
-        the latest truth before it: the emulator's tact 0.
+        wait: for more truth, or for the tact, which comes from the increments or, before there
+        are two of them, from the truth stream (the emulator's tact 0 and tact 1).
         """
         stamps = [p[0] for p in self.pending]
         if self.values['alignment'] == 'given' and self.aligned_ns is None:
             self.stepper = self.algorithm.stepper(self.given_q0)
             self.aligned_ns = self.last_input_ns = stamps[0] - (self.tracker.tact_ns or 0)
             return 0
-        tact = self.tracker.tact_ns
+        tact = self.tracker.tact_ns or self._truth_tact()
         if tact is None:
-            earlier = [s for s in self.truth if s < stamps[0]]
-            if not earlier:
-                return None
-            found: Optional[tuple] = (max(earlier), 0)
-        else:
-            candidates = [(stamps[0] - tact, 0)] + [(stamps[i - 1], i)
-                                                    for i in range(1, len(stamps) + 1)]
-            found = next(((a, i) for a, i in candidates if a in self.truth), None)
+            return None
+        candidates = [(stamps[0] - tact, 0)] + [(stamps[i - 1], i)
+                                                for i in range(1, len(stamps) + 1)]
+        found = next(((a, i) for a, i in candidates if a in self.truth), None)
         if found is None:
             return None
         stamp0, index = found
         self.stepper = self.algorithm.stepper(self.truth[stamp0])
         self.aligned_ns = self.last_input_ns = stamp0
         return index
+
+    def _truth_tact(self) -> Optional[int]:
+        """Smallest forward step of the truth stamps seen, or None with fewer than two."""
+        stamps = sorted(self.truth)
+        steps = [b - a for a, b in zip(stamps, stamps[1:]) if b > a]
+        return min(steps) if steps else None
 
     def _integrate(self, stamp: int, value: np.ndarray, source: Any) -> None:
         interval_s = (stamp - self.last_input_ns) * 1e-9
