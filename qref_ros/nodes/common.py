@@ -1,6 +1,7 @@
 """What the three nodes share: QoS from parameters, stamps from raw CDR, the main() idiom."""
 from __future__ import annotations
 
+import os
 import re
 import signal
 import struct
@@ -165,6 +166,12 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
         return getattr(node, 'exit_code', 0)
     except (ValueError, ParameterException) as error:
         print(f'{name}: error: {error}', file=sys.stderr)
+        if node is None:
+            # Refused at start: nothing was written, so leave at once. Tearing down a node
+            # whose constructor failed hung in DDS shutdown in about 1 of 20 loaded starts.
+            sys.stderr.flush()
+            sys.stdout.flush()
+            os._exit(2)
         return 2
     finally:
         if node is not None:
