@@ -56,17 +56,19 @@ def _die_with_parent() -> None:
 
 def _node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
     """
-    Start one node process in a session of its own.
+    Start one node process in a process group of its own (same session).
 
-    Its own session: a Ctrl-C in the terminal reaches ``qref run`` alone, which then stops
-    the nodes in order (emulator first, the recorder after it has drained); the nodes still
-    get SIGTERM if ``qref run`` itself is killed.
+    Its own process group: a Ctrl-C in the terminal reaches ``qref run`` alone, which then
+    stops the nodes in order (emulator first, the recorder after it has drained); the nodes
+    still get SIGTERM if ``qref run`` itself is killed. Not a session of its own: with the
+    kernel's scheduler autogroups (one per session) the three nodes' message ping-pong ran
+    about 5 times slower (1.1k instead of 5.8k tacts/s here).
     """
     args = [sys.executable, '-m', f'qref_ros.nodes.{name}', '--ros-args']
     for key, value in params.items():
         args += _param(key, value)
     return subprocess.Popen(args, stdout=log.open('w'), stderr=subprocess.STDOUT,
-                            start_new_session=True, preexec_fn=_die_with_parent)
+                            process_group=0, preexec_fn=_die_with_parent)
 
 
 def published_counts(log: Path) -> Optional[Tuple[int, int]]:
