@@ -18,6 +18,7 @@ from qref_ros.bag import iter_messages, read_bag_info
 from qref_ros.bag.cdr import decode_trailing
 from qref_ros.core.models import make_model
 from qref_ros.core.stream import GyroStream
+from qref_ros.record import bag_error_series
 from test_faults_support import (bag_counts, bag_stamps, FIG3, new_domain, NodeProcess, Probe,
                                  published, recorded, run_qref)
 
@@ -199,5 +200,8 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
     # The integrator re-aligns across every hole at the truth just before the increments it
     # has, so the estimate stays exact: the largest error is the third-order error of one
     # stretch of at most 20 s at Δt = 1 ms on figure 3 (below 1e-12 rad over the whole run
-    # without loss), not an attitude jump from integrating across missing increments.
-    assert float(status['max_error_rad']) < 1e-9
+    # without loss), not an attitude jump from integrating across missing increments. Taken
+    # from every recorded drift/error: holes of 1 s or more also start new fit segments.
+    series = bag_error_series(bag)
+    assert series is not None and series.errors.shape[0] == int(status['matched'])
+    assert float(np.max(np.linalg.norm(series.errors, axis=1))) < 1e-9
