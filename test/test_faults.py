@@ -15,8 +15,8 @@ import pytest
 from qref_ros.bag import iter_messages, read_bag_info
 from qref_ros.bag.cdr import decode_trailing
 from rosbags.rosbag2 import Reader
-from test_faults_support import (bag_counts, bag_stamps, FIG3, new_domain, node_env,
-                                 NodeProcess, Probe, published, PYTHON, recorded, run_qref)
+from test_faults_support import (bag_counts, bag_stamps, FIG3, node_env, published, PYTHON,
+                                 recorded, run_qref)
 
 pytestmark = pytest.mark.ros
 
@@ -33,24 +33,6 @@ def _emulator(**extra):
 
 def _expected(increments: int, truths: int):
     return {t: (truths if t == '/truth/orientation' else increments) for t in TOPICS}
-
-
-@pytest.fixture
-def graph(tmp_path):
-    """Domain, probe and a list of node processes killed at the end whatever happened."""
-    domain = new_domain()
-    probe = Probe(domain)
-    nodes = []
-
-    def start(name, params, **popen):
-        node = NodeProcess(name, params, domain, tmp_path, **popen)
-        nodes.append(node)
-        return node
-
-    yield domain, probe, start
-    for node in nodes:
-        node.stop()
-    probe.close()
 
 
 def _start_consumers(probe, start, bag, **evaluator):

@@ -19,31 +19,12 @@ from qref_ros.bag.cdr import decode_trailing
 from qref_ros.core.models import make_model
 from qref_ros.core.stream import GyroStream
 from qref_ros.record import bag_error_series
-from test_faults_support import (bag_counts, bag_stamps, FIG3, new_domain, NodeProcess, Probe,
-                                 published, recorded, run_qref)
+from test_faults_support import bag_counts, bag_stamps, FIG3, published, recorded, run_qref
 
 pytestmark = pytest.mark.ros
 
 TOPICS = ('/imu/data_raw', '/imu/delta_angle', '/truth/orientation', '/attitude/orientation',
           '/imu/data', '/drift/error')
-
-
-@pytest.fixture
-def graph(tmp_path):
-    """Domain, probe and node processes that are killed at the end whatever happened."""
-    domain = new_domain()
-    probe = Probe(domain)
-    nodes = []
-
-    def start(name, params, **popen):
-        node = NodeProcess(name, params, domain, tmp_path, **popen)
-        nodes.append(node)
-        return node
-
-    yield domain, probe, start
-    for node in nodes:
-        node.stop()
-    probe.close()
 
 
 @pytest.fixture
