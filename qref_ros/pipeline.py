@@ -124,7 +124,9 @@ class StatusProbe:
         """Process incoming status for about ``seconds``."""
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=max(0.0, deadline - time.monotonic()))
+            self.executor.spin_once(timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
+            if SIGNALS:
+                raise _Interrupted()
 
     def number(self, key: str) -> float:
         """Return a numeric status value, or -1 when not reported yet."""
@@ -169,6 +171,10 @@ class _Interrupted(Exception):
     pass
 
 
+SIGNALS: List[int] = []
+"""SIGINT/SIGTERM received by ``qref run``; checked between spins of the probe."""
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the pipeline as ``qref run`` describes; return the exit code."""
     from qref_ros.cli import run_inputs
@@ -185,7 +191,9 @@ def run(args: argparse.Namespace) -> int:
     fast = args.clock == 'fast'
 
     def interrupt(signum, frame) -> None:
-        raise _Interrupted()
+        # Only note it: raising here could land inside an rclpy (pybind11) call, which turns
+        # the exception into a RuntimeError. The probe raises _Interrupted between spins.
+        SIGNALS.append(signum)
 
     previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     probe = StatusProbe()
@@ -257,7 +265,9 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
     if counts is None:
         return True
     expected = expected_records(*counts)
-    previous = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
+    SIGNALS.clear()  # the first signal is handled; a second one ends the drain
+    previous = {s: signal.signal(s, lambda signum, frame: SIGNALS.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         return _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
                      INTERRUPT_DRAIN_TIMEOUT_S, procs)
@@ -266,10 +276,6 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-
-
-def _raise_interrupted(signum, frame) -> None:
-    raise _Interrupted()
 
 
 def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
