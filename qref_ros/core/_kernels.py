@@ -1,10 +1,15 @@
 """
-Compiled (numba) loops of the batch path: attitude recursion, error vector, LS sums, models.
+Compiled (numba) loops of the batch path: attitude recursion, model samplers, error, LS sums.
 
-Private to qref_ros.core. The per-sample plain-Python path lives in algorithms.py; tests hold
-the two equal to rounding. Compiled code is cached (``cache=True``) beside this file, or, when
-that directory is not writable, in numba's user-wide cache; when neither is writable,
-in ``<tmp>/qref_ros_numba`` (set before the first decoration).
+Private to qref_ros.core; each kernel has a numpy twin that tests hold equal to rounding
+(docs/architecture.md, "compiled twins"): the recursion ``advance``/``advance_model`` ↔
+``algorithms.reference_integrate``, the samplers ↔ the numpy models, ``error_vectors`` ↔
+``drift.error_vector``, ``accumulate`` ↔ ``drift.DriftAccumulator``. Compiled code is cached
+(``cache=True``) beside this file, or, when that directory is not writable, in numba's
+user-wide cache; when neither is writable, in ``<tmp>/qref_ros_numba``.
+
+Arguments come in groups: ``alg`` = (kind, n_window, n_prev, coef, normalize) of an
+algorithm; ``model`` = (code, k, params, table, half, anchor) of a packed model.
 """
 from __future__ import annotations
 
@@ -14,32 +19,16 @@ import tempfile
 
 import numba
 from numba import njit
-import numpy as np
 
-KIND_FIRST = 0
-KIND_SECOND = 1
-KIND_THIRD = 2
-KIND_EXP = 3
+from qref_ros.core.algorithms import KIND_FIRST, KIND_SECOND, KIND_THIRD
+from qref_ros.core.drift import FRAME_CODES
+from qref_ros.core.models import KERNEL_CONING, KERNEL_THREE_FREQUENCY
 
-FRAME_INERTIAL = 0
-FRAME_BODY = 1
+FRAME_INERTIAL = FRAME_CODES['inertial']
+FRAME_BODY = FRAME_CODES['body']
 
 SERIES_LIMIT = 0.125
 """Below this |v|/w (error angles below 0.25 rad) the error vector uses the atan series."""
-
-SUMS_SIZE = 10
-"""Layout of LS sums: n, Στ, Στ², Σφ (3), Στφ (3), max |φ|²; τ = t − t_center."""
-
-SOURCE_ARRAY = 0
-SOURCE_PRECESSION = 1
-SOURCE_THREE_FREQUENCY = 2
-SOURCE_CONING = 3
-"""Where ``engine`` takes increments and Λ_ref from: given arrays, or a model formula."""
-
-MODE_QUATERNIONS = 0
-MODE_SUMS = 1
-MODE_RESIDUAL = 2
-"""What ``engine`` produces: Λ per update; error φ per update and LS sums; residual peak."""
 
 
 def _writable(path: str) -> bool:
@@ -66,8 +55,17 @@ _ensure_cache_dir()
 
 
 @njit(cache=True, nogil=True, inline='always')
+def _hamilton(a0, a1, a2, a3, b0, b1, b2, b3):
+    """Hamilton product a ∘ b of scalar-first quaternions (as quaternion.multiply)."""
+    return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
+
+
+@njit(cache=True, nogil=True, inline='always')
 def _tact(kind, sx, sy, sz, cx, cy, cz):
-    """Tact quaternion ΔΛ from Σθ and the pair correction c (forms of algorithms.py)."""
+    """Tact quaternion ΔΛ from Σθ and the pair correction c (algorithms.tact_quaternions)."""
     s2 = sx * sx + sy * sy + sz * sz
     if kind == KIND_FIRST:
         return 1.0, 0.5 * sx, 0.5 * sy, 0.5 * sz
@@ -86,18 +84,11 @@ def _tact(kind, sx, sy, sz, cx, cy, cz):
 
 @njit(cache=True, nogil=True, inline='always')
 def _error(e0, e1, e2, e3, r0, r1, r2, r3, frame):
-    """Error vector φ of ARCHITECTURE.md from Λ_est = e and Λ_ref = r (as drift.py)."""
-    r1, r2, r3 = -r1, -r2, -r3
+    """Error vector φ (docs/conventions.md) of Λ_est = e against Λ_ref = r (drift.py)."""
     if frame == FRAME_INERTIAL:  # Λ_est ∘ Λ̃_ref
-        a0, a1, a2, a3 = e0, e1, e2, e3
-        b0, b1, b2, b3 = r0, r1, r2, r3
+        w, x, y, z = _hamilton(e0, e1, e2, e3, r0, -r1, -r2, -r3)
     else:  # Λ̃_ref ∘ Λ_est
-        a0, a1, a2, a3 = r0, r1, r2, r3
-        b0, b1, b2, b3 = e0, e1, e2, e3
-    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-    x = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-    y = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-    z = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+        w, x, y, z = _hamilton(r0, -r1, -r2, -r3, e0, e1, e2, e3)
     if w < 0.0:
         w, x, y, z = -w, -x, -y, -z
     ss = x * x + y * y + z * z
@@ -198,57 +189,73 @@ def _coning(m, dt, mp, table, half, anchor):
 
 
 @njit(cache=True, nogil=True, inline='always')
-def _sample(source, m, i, dt, mp, table, half, anchor, incs, refs, u):
-    """Increment i of the chunk (m steps past the anchor) and Λ_ref at update u of it."""
-    if source == SOURCE_PRECESSION:
-        return _precession(m, dt, mp, table, half, anchor, False)
-    if source == SOURCE_THREE_FREQUENCY:
-        return _precession(m, dt, mp, table, half, anchor, True)
-    if source == SOURCE_CONING:
-        return _coning(m, dt, mp, table, half, anchor)
-    if u < refs.shape[0]:
-        return (incs[i, 0], incs[i, 1], incs[i, 2], refs[u, 0], refs[u, 1], refs[u, 2],
-                refs[u, 3])
-    return incs[i, 0], incs[i, 1], incs[i, 2], 1.0, 0.0, 0.0, 0.0
+def _window(alg, hist, pending, x, y, z):
+    """
+    Put θ into the window; when it is full return (True, pending, Σθ, c), c = Σ k_ij θ_i × θ_j.
+
+    ``hist`` holds the n_prev samples before the window, then the window; after a full
+    window the last n_prev samples move to the front (θ_0 = 0 before the first update).
+    """
+    kind, n_window, n_prev, coef, normalize = alg
+    size = n_prev + n_window
+    hist[n_prev + pending, 0] = x
+    hist[n_prev + pending, 1] = y
+    hist[n_prev + pending, 2] = z
+    pending += 1
+    if pending < n_window:
+        return False, pending, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    sx = sy = sz = 0.0
+    for b in range(n_prev, size):
+        sx += hist[b, 0]
+        sy += hist[b, 1]
+        sz += hist[b, 2]
+    cx = cy = cz = 0.0
+    for a in range(size):
+        for b in range(a + 1, size):
+            c = coef[a, b]
+            if c != 0.0:
+                ax, ay, az = hist[a, 0], hist[a, 1], hist[a, 2]
+                bx, by, bz = hist[b, 0], hist[b, 1], hist[b, 2]
+                cx += c * (ay * bz - az * by)
+                cy += c * (az * bx - ax * bz)
+                cz += c * (ax * by - ay * bx)
+    for b in range(n_prev):
+        hist[b, 0] = hist[size - n_prev + b, 0]
+        hist[b, 1] = hist[size - n_prev + b, 1]
+        hist[b, 2] = hist[size - n_prev + b, 2]
+    return True, 0, sx, sy, sz, cx, cy, cz
+
+
+@njit(cache=True, nogil=True, inline='always')
+def _update(alg, q0, q1, q2, q3, sx, sy, sz, cx, cy, cz):
+    """Λ_m = Λ_{m−1} ∘ ΔΛ_m, renormalised when the algorithm asks."""
+    kind, n_window, n_prev, coef, normalize = alg
+    d0, d1, d2, d3 = _tact(kind, sx, sy, sz, cx, cy, cz)
+    e0, e1, e2, e3 = _hamilton(q0, q1, q2, q3, d0, d1, d2, d3)
+    if normalize:
+        nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
+        e0 /= nrm
+        e1 /= nrm
+        e2 /= nrm
+        e3 /= nrm
+    return e0, e1, e2, e3
 
 
 @njit(cache=True, nogil=True)
-def engine(source, start, n, dt, k, mp, table, half, anchor, incs, refs,
-           kind, n_window, n_prev, coef, normalize, q, hist, pending,
-           mode, frame, first_update, step_time, t_center, line, sums, out, ref_out, phi):
+def advance(alg, q, hist, pending, incs, out):
     """
-    One chunk of the chain: increments → Λ_m = Λ_{m−1} ∘ ΔΛ_m → error φ → LS sums.
+    Continue the recursion over increments ``incs`` (n, 3); Λ after each update into ``out``.
 
-    Increments of steps start+1 … start+n come from ``incs`` (SOURCE_ARRAY, with Λ_ref of the
-    chunk's updates in ``refs``) or from a model formula. The algorithm state is ``q`` (4,),
-    ``hist`` (n_prev + n_window, 3): the n_prev samples before the current window, then
-    ``pending`` samples of it; both are updated in place. ``first_update`` counts updates
-    before this chunk (update u ends at t = u·step_time). Λ per update goes to ``out`` (m, 4)
-    and, for a model source, Λ_ref to ``ref_out`` (m, 4). MODE_SUMS then writes φ to ``phi``
-    (m, 3) and adds to ``sums``; MODE_RESIDUAL returns the largest ‖φ − (line[1] +
-    line[0]·τ)‖². Returns (updates completed, new pending, residual peak). The error is a
-    second loop over the chunk: fused into the recursion it ran three times slower.
+    ``q`` (4,) and ``hist`` (n_prev + n_window, 3) are the state, updated in place; returns
+    (updates completed, new pending).
     """
-    size = n_prev + n_window
+    kind, n_window, n_prev, coef, normalize = alg
     q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
     k01 = coef[0, 1] if n_prev == 1 and n_window == 1 else 0.0
     px, py, pz = hist[0, 0], hist[0, 1], hist[0, 2]
     count = 0
-    st = stt = s0 = s1 = s2 = p0 = p1 = p2 = 0.0
-    peak = sums[9]
-    residual = 0.0
-    size_b = table.shape[0]
-    m = (start + 1) % size_b
-    if source != SOURCE_ARRAY:
-        _anchor(k, dt, start + 1 - m, anchor)
-    for i in range(n):
-        if m == size_b:
-            m = 0
-            if source != SOURCE_ARRAY:
-                _anchor(k, dt, start + i + 1, anchor)
-        x, y, z, r0, r1, r2, r3 = _sample(source, m, i, dt, mp, table, half, anchor, incs,
-                                          refs, count)
-        m += 1
+    for i in range(incs.shape[0]):
+        x, y, z = incs[i, 0], incs[i, 1], incs[i, 2]
         if n_window == 1:
             # One sample per update: the previous one (if used) stays in registers.
             sx, sy, sz = x, y, z
@@ -257,129 +264,163 @@ def engine(source, start, n, dt, k, mp, table, half, anchor, incs, refs,
             cz = k01 * (px * y - py * x)
             px, py, pz = x, y, z
         else:
-            hist[n_prev + pending, 0] = x
-            hist[n_prev + pending, 1] = y
-            hist[n_prev + pending, 2] = z
-            pending += 1
-            if pending < n_window:
+            full, pending, sx, sy, sz, cx, cy, cz = _window(alg, hist, pending, x, y, z)
+            if not full:
                 continue
-            pending = 0
-            # Σθ over the window and the pair correction Σ k_ij θ_i × θ_j.
-            sx = sy = sz = 0.0
-            for b in range(n_prev, size):
-                sx += hist[b, 0]
-                sy += hist[b, 1]
-                sz += hist[b, 2]
-            cx = cy = cz = 0.0
-            for a in range(size):
-                for b in range(a + 1, size):
-                    c = coef[a, b]
-                    if c != 0.0:
-                        ax, ay, az = hist[a, 0], hist[a, 1], hist[a, 2]
-                        bx, by, bz = hist[b, 0], hist[b, 1], hist[b, 2]
-                        cx += c * (ay * bz - az * by)
-                        cy += c * (az * bx - ax * bz)
-                        cz += c * (ax * by - ay * bx)
-            for b in range(n_prev):
-                hist[b, 0] = hist[size - n_prev + b, 0]
-                hist[b, 1] = hist[size - n_prev + b, 1]
-                hist[b, 2] = hist[size - n_prev + b, 2]
-        d0, d1, d2, d3 = _tact(kind, sx, sy, sz, cx, cy, cz)
-        e0 = q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3
-        e1 = q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2
-        e2 = q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1
-        e3 = q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0
-        if normalize:
-            nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3)
-            e0 /= nrm
-            e1 /= nrm
-            e2 /= nrm
-            e3 /= nrm
-        q0, q1, q2, q3 = e0, e1, e2, e3
+        q0, q1, q2, q3 = _update(alg, q0, q1, q2, q3, sx, sy, sz, cx, cy, cz)
         out[count, 0] = q0
         out[count, 1] = q1
         out[count, 2] = q2
         out[count, 3] = q3
-        if source != SOURCE_ARRAY:
-            ref_out[count, 0] = r0
-            ref_out[count, 1] = r1
-            ref_out[count, 2] = r2
-            ref_out[count, 3] = r3
         count += 1
-    if mode != MODE_QUATERNIONS:
-        ref = refs if source == SOURCE_ARRAY else ref_out
-        for u in range(count):
-            fx, fy, fz = _error(out[u, 0], out[u, 1], out[u, 2], out[u, 3],
-                                ref[u, 0], ref[u, 1], ref[u, 2], ref[u, 3], frame)
-            tau = (first_update + u + 1) * step_time - t_center
-            if mode == MODE_SUMS:
-                phi[u, 0] = fx
-                phi[u, 1] = fy
-                phi[u, 2] = fz
-                st += tau
-                stt += tau * tau
-                s0 += fx
-                s1 += fy
-                s2 += fz
-                p0 += tau * fx
-                p1 += tau * fy
-                p2 += tau * fz
-                mag = fx * fx + fy * fy + fz * fz
-                if mag > peak:
-                    peak = mag
-            else:
-                dx = fx - line[1, 0] - line[0, 0] * tau
-                dy = fy - line[1, 1] - line[0, 1] * tau
-                dz = fz - line[1, 2] - line[0, 2] * tau
-                mag = dx * dx + dy * dy + dz * dz
-                if mag > residual:
-                    residual = mag
     if n_window == 1 and n_prev == 1:
         hist[0, 0], hist[0, 1], hist[0, 2] = px, py, pz
     q[0], q[1], q[2], q[3] = q0, q1, q2, q3
-    if mode == MODE_SUMS:
-        sums[0] += count
-        sums[1] += st
-        sums[2] += stt
-        sums[3] += s0
-        sums[4] += s1
-        sums[5] += s2
-        sums[6] += p0
-        sums[7] += p1
-        sums[8] += p2
-        sums[9] = peak
-    return count, pending, residual
+    return count, pending
 
 
 @njit(cache=True, nogil=True)
-def sample(source, start, n, n_window, dt, k, mp, table, half, incs, refs):
+def advance_model(model, start, n, dt, alg, q, hist, pending, out, ref_out):
     """
-    Fill ``incs`` with the model increments of steps start+1 … start+n, ``refs`` with Λ_ref.
+    Run the recursion over steps start+1 … start+n of a packed model.
 
-    Λ_ref is taken at the updates (every n_window-th step, start a multiple of it). These are
-    the formulas ``engine`` uses, exposed for tests against the numpy models.
+    Λ_est goes into ``out`` and Λ_ref at the same updates into ``ref_out``; returns (updates
+    completed, new pending).
+
+    e^{i k t} comes from the exact anchor at the multiple of the phase table's length at or
+    below each step (docs/architecture.md): the numbers do not depend on the chunking.
     """
-    anchor = np.empty((k.shape[0], 2))
+    kind, n_window, n_prev, coef, normalize = alg
+    code, k, mp, table, half, anchor = model
+    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
+    k01 = coef[0, 1] if n_prev == 1 and n_window == 1 else 0.0
+    px, py, pz = hist[0, 0], hist[0, 1], hist[0, 2]
+    count = 0
     size_b = table.shape[0]
     m = (start + 1) % size_b
     _anchor(k, dt, start + 1 - m, anchor)
+    coning = code == KERNEL_CONING
+    three_frequency = code == KERNEL_THREE_FREQUENCY
     for i in range(n):
-        j = start + i + 1
         if m == size_b:
             m = 0
-            _anchor(k, dt, j, anchor)
-        x, y, z, r0, r1, r2, r3 = _sample(source, m, i, dt, mp, table, half, anchor, incs,
-                                          refs, 0)
+            _anchor(k, dt, start + i + 1, anchor)
+        if coning:
+            x, y, z, r0, r1, r2, r3 = _coning(m, dt, mp, table, half, anchor)
+        else:
+            x, y, z, r0, r1, r2, r3 = _precession(m, dt, mp, table, half, anchor,
+                                                  three_frequency)
+        m += 1
+        if n_window == 1:
+            sx, sy, sz = x, y, z
+            cx = k01 * (py * z - pz * y)
+            cy = k01 * (pz * x - px * z)
+            cz = k01 * (px * y - py * x)
+            px, py, pz = x, y, z
+        else:
+            full, pending, sx, sy, sz, cx, cy, cz = _window(alg, hist, pending, x, y, z)
+            if not full:
+                continue
+        q0, q1, q2, q3 = _update(alg, q0, q1, q2, q3, sx, sy, sz, cx, cy, cz)
+        out[count, 0] = q0
+        out[count, 1] = q1
+        out[count, 2] = q2
+        out[count, 3] = q3
+        ref_out[count, 0] = r0
+        ref_out[count, 1] = r1
+        ref_out[count, 2] = r2
+        ref_out[count, 3] = r3
+        count += 1
+    if n_window == 1 and n_prev == 1:
+        hist[0, 0], hist[0, 1], hist[0, 2] = px, py, pz
+    q[0], q[1], q[2], q[3] = q0, q1, q2, q3
+    return count, pending
+
+
+@njit(cache=True, nogil=True)
+def sample(model, start, n, dt, incs, refs):
+    """Increments of steps start+1 … start+n into ``incs`` and Λ at their ends into ``refs``."""
+    code, k, mp, table, half, anchor = model
+    size_b = table.shape[0]
+    m = (start + 1) % size_b
+    _anchor(k, dt, start + 1 - m, anchor)
+    coning = code == KERNEL_CONING
+    three_frequency = code == KERNEL_THREE_FREQUENCY
+    for i in range(n):
+        if m == size_b:
+            m = 0
+            _anchor(k, dt, start + i + 1, anchor)
+        if coning:
+            x, y, z, r0, r1, r2, r3 = _coning(m, dt, mp, table, half, anchor)
+        else:
+            x, y, z, r0, r1, r2, r3 = _precession(m, dt, mp, table, half, anchor,
+                                                  three_frequency)
         m += 1
         incs[i, 0], incs[i, 1], incs[i, 2] = x, y, z
-        if j % n_window == 0:
-            u = j // n_window - 1 - start // n_window
-            refs[u, 0], refs[u, 1], refs[u, 2], refs[u, 3] = r0, r1, r2, r3
+        refs[i, 0], refs[i, 1], refs[i, 2], refs[i, 3] = r0, r1, r2, r3
+
+
+@njit(cache=True, nogil=True)
+def accumulate(q_est, q_ref, frame, first_update, step_time, t_center, sums, phi):
+    """
+    Error φ of each update into ``phi`` and the LS sums of the chunk added to ``sums``.
+
+    ``sums`` = (n, Στ, Στ², Σφ (3), Στφ (3), max |φ|²), τ = t − t_center, t_u = u·step_time;
+    the chunk's sums are formed first and added once (as DriftAccumulator.add).
+    """
+    st = stt = s0 = s1 = s2 = p0 = p1 = p2 = 0.0
+    peak = sums[9]
+    count = q_est.shape[0]
+    for u in range(count):
+        fx, fy, fz = _error(q_est[u, 0], q_est[u, 1], q_est[u, 2], q_est[u, 3],
+                            q_ref[u, 0], q_ref[u, 1], q_ref[u, 2], q_ref[u, 3], frame)
+        tau = (first_update + u + 1) * step_time - t_center
+        phi[u, 0] = fx
+        phi[u, 1] = fy
+        phi[u, 2] = fz
+        st += tau
+        stt += tau * tau
+        s0 += fx
+        s1 += fy
+        s2 += fz
+        p0 += tau * fx
+        p1 += tau * fy
+        p2 += tau * fz
+        mag = fx * fx + fy * fy + fz * fz
+        if mag > peak:
+            peak = mag
+    sums[0] += count
+    sums[1] += st
+    sums[2] += stt
+    sums[3] += s0
+    sums[4] += s1
+    sums[5] += s2
+    sums[6] += p0
+    sums[7] += p1
+    sums[8] += p2
+    sums[9] = peak
+
+
+@njit(cache=True, nogil=True)
+def residual_peak(q_est, q_ref, frame, first_update, step_time, t_center, line):
+    """Largest ‖φ_u − (line[1] + line[0]·τ_u)‖² of the errors of Λ_est against Λ_ref."""
+    peak = 0.0
+    for u in range(q_est.shape[0]):
+        fx, fy, fz = _error(q_est[u, 0], q_est[u, 1], q_est[u, 2], q_est[u, 3],
+                            q_ref[u, 0], q_ref[u, 1], q_ref[u, 2], q_ref[u, 3], frame)
+        tau = (first_update + u + 1) * step_time - t_center
+        dx = fx - line[1, 0] - line[0, 0] * tau
+        dy = fy - line[1, 1] - line[0, 1] * tau
+        dz = fz - line[1, 2] - line[0, 2] * tau
+        mag = dx * dx + dy * dy + dz * dz
+        if mag > peak:
+            peak = mag
+    return peak
 
 
 @njit(cache=True, nogil=True)
 def error_vectors(q_est, q_ref, frame, phi):
-    """Error vectors φ (m, 3) of Λ_est against Λ_ref, the formula ``engine`` uses."""
+    """Error vectors φ (m, 3) of Λ_est against Λ_ref, the formula of ``accumulate``."""
     for i in range(q_est.shape[0]):
         phi[i, 0], phi[i, 1], phi[i, 2] = _error(
             q_est[i, 0], q_est[i, 1], q_est[i, 2], q_est[i, 3],

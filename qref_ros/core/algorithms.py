@@ -2,10 +2,10 @@
 Strapdown attitude update algorithms behind one interface, chosen from a registry by name.
 
 Every algorithm turns gyro increments θ_n (rad, eq. (1)) into the attitude after each update,
-Λ_m = Λ_{m−1} ∘ ΔΛ_m (Hamilton, scalar first, body to reference; MODEL.md conventions). An
+Λ_m = Λ_{m−1} ∘ ΔΛ_m (Hamilton, scalar first, body to reference; docs/conventions.md). An
 update consumes ``samples_per_update`` increments (its window); some algorithms also use the
 sample just before the window (θ_0 = 0 before the first update). From the window's Σθ and a
-pair correction c = Σ k_ij θ_i × θ_j (i earlier than j; strapdown-algorithms.md 1.2, 1.3):
+pair correction c = Σ k_ij θ_i × θ_j (i earlier than j; docs/model.md, algorithms):
 
 - ``first_order``: ΔΛ = [1, θ/2];
 - ``second_order``: ΔΛ = [1 − θ²/8, θ/2];
@@ -20,18 +20,20 @@ pair correction c = Σ k_ij θ_i × θ_j (i earlier than j; strapdown-algorithms
 the last four with ΔΛ = exp(φ/2). No algorithm renormalises Λ unless ``normalize=True``: the
 paper shows no renormalisation, so the default keeps |Λ| drift as part of the result.
 
-Two paths compute the same numbers: ``integrate``/``advance`` (compiled batch, resumable over
-chunks) and ``stepper`` (plain Python, one sample at a time, for ROS nodes); tests hold them
-equal to rounding.
+The batch path ``integrate``/``advance`` is compiled (qref_ros.core._kernels) and resumable
+over chunks bit for bit; ``reference_integrate`` is its numpy twin, which tests hold equal
+to rounding. Adding an algorithm is one ``AlgorithmSpec`` entry in ``ALGORITHMS``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-import math
-from typing import Dict, List, Mapping, Optional, Protocol, Tuple
+from dataclasses import dataclass
+from typing import Dict, Mapping, Optional, Protocol, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from qref_ros.core import quaternion as quat
+from qref_ros.core.checks import refuse
 
 FloatArray = NDArray[np.float64]
 
@@ -39,7 +41,7 @@ KIND_FIRST = 0
 KIND_SECOND = 1
 KIND_THIRD = 2
 KIND_EXP = 3
-"""Tact-quaternion forms; the values match qref_ros.core._kernels."""
+"""Tact-quaternion forms (the kernels switch on these codes)."""
 
 
 @dataclass(frozen=True)
@@ -76,8 +78,9 @@ ALGORITHMS: Mapping[str, AlgorithmSpec] = {
 """Algorithm registry: name → specification. The third-order (10) coning term (1/24) θ_{n−1}
 × θ_n is stored as k = 1/12 on ½(θ(1 − θ²/24) + c)."""
 
-OPTIONS: Tuple[str, ...] = ('normalize',)
-"""Options every algorithm accepts."""
+DEFAULT_ALGORITHM = 'third_order'
+OPTIONS: Dict[str, object] = {'normalize': False}
+"""Options every algorithm accepts, with their defaults."""
 
 
 @dataclass
@@ -97,16 +100,6 @@ class IntegratorState:
     """Updates completed so far."""
 
 
-class Stepper(Protocol):
-    """Per-sample path: one increment in, a quaternion out when an update completes."""
-
-    def push(self, increment: ArrayLike) -> Optional[FloatArray]:
-        """Take one increment θ_n (3,), rad; return Λ (4,) if an update completed."""
-
-    def reset(self, q0: ArrayLike) -> None:
-        """Start again from attitude ``q0`` with no history (θ_0 = 0)."""
-
-
 class AttitudeAlgorithm(Protocol):
     """What every attitude algorithm provides."""
 
@@ -124,16 +117,13 @@ class AttitudeAlgorithm(Protocol):
                 out: Optional[FloatArray] = None) -> FloatArray:
         """Continue ``state`` over ``increments``; attitude after each completed update."""
 
-    def stepper(self, q0: ArrayLike) -> Stepper:
-        """Return a plain-Python per-sample integrator starting at ``q0``."""
 
-
-def _quaternion(q0: ArrayLike) -> FloatArray:
-    q = np.array(q0, dtype=float).reshape(-1)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise ValueError(f'q0 = {q0!r} is not allowed: must be 4 finite numbers '
-                         '(scalar first)')
-    return q
+def check_quaternion(name: str, q: ArrayLike) -> FloatArray:
+    """Return ``q`` as 4 finite floats (scalar first), or raise ValueError naming it."""
+    value = np.array(q, dtype=float).reshape(-1)
+    if value.shape != (4,) or not np.all(np.isfinite(value)):
+        raise refuse(name, np.asarray(q).tolist(), 'must be 4 finite numbers (scalar first)')
+    return value
 
 
 def _increments(increments: ArrayLike) -> FloatArray:
@@ -141,17 +131,6 @@ def _increments(increments: ArrayLike) -> FloatArray:
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f'increments of shape {x.shape} are not allowed: must be (n, 3) rad')
     return x
-
-
-_NO_K = np.zeros(1)
-_NO_TABLE = np.zeros((1, 1, 2))
-_NO_HALF = np.zeros((1, 2))
-_NO_ANCHOR = np.zeros((1, 2))
-_NO_REFS = np.zeros((0, 4))
-_NO_LINE = np.zeros((2, 3))
-_NO_SUMS = np.zeros(10)
-_NO_PHI = np.zeros((0, 3))
-"""Unused engine arguments of the increments-only path."""
 
 
 class CoefficientAlgorithm:
@@ -163,9 +142,13 @@ class CoefficientAlgorithm:
         self.samples_per_update = spec.samples_per_update
         self.normalize = normalize
         size = spec.previous + spec.samples_per_update
-        self._coef = np.zeros((size, size))
+        self.coefficients = np.zeros((size, size))
+        """k_ij over the buffer [previous samples …, window samples …]."""
         for i, j, k in spec.pairs:
-            self._coef[i, j] += k
+            self.coefficients[i, j] += k
+        self.kernel_args = (spec.kind, spec.samples_per_update, spec.previous,
+                            self.coefficients, bool(normalize))
+        """The ``alg`` argument group of the compiled kernels."""
 
     def __repr__(self) -> str:
         return f'make_algorithm({self.name!r}, normalize={self.normalize!r})'
@@ -173,7 +156,7 @@ class CoefficientAlgorithm:
     def start(self, q0: ArrayLike) -> IntegratorState:
         """Return a fresh resumable state at ``q0``: no previous samples (θ_0 = 0)."""
         size = self.spec.previous + self.samples_per_update
-        return IntegratorState(_quaternion(q0), np.zeros((size, 3)))
+        return IntegratorState(check_quaternion('q0', q0), np.zeros((size, 3)))
 
     def integrate(self, increments: ArrayLike, q0: ArrayLike) -> FloatArray:
         """
@@ -195,122 +178,63 @@ class CoefficientAlgorithm:
         from qref_ros.core import _kernels
 
         x = _increments(increments)
-        spec = self.spec
-        shape = ((state.pending + x.shape[0]) // spec.samples_per_update, 4)
+        shape = ((state.pending + x.shape[0]) // self.samples_per_update, 4)
         if out is None:
             out = np.empty(shape)
         elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
             raise ValueError(f'out of shape {out.shape} is not allowed: must be a C-contiguous '
                              f'float64 array of shape {shape}')
-        count, state.pending, _ = _kernels.engine(
-            _kernels.SOURCE_ARRAY, 0, x.shape[0], 0.0, _NO_K, _NO_K, _NO_TABLE, _NO_HALF,
-            _NO_ANCHOR, x, _NO_REFS, spec.kind, spec.samples_per_update, spec.previous,
-            self._coef, self.normalize, state.quaternion, state.history, state.pending,
-            _kernels.MODE_QUATERNIONS, 0, state.updates, 0.0, 0.0, _NO_LINE, _NO_SUMS, out,
-            _NO_REFS, _NO_PHI)
+        count, state.pending = _kernels.advance(self.kernel_args, state.quaternion,
+                                                state.history, state.pending, x, out)
         state.updates += count
         return out
 
-    def stepper(self, q0: ArrayLike) -> PythonStepper:
-        """Return a plain-Python per-sample integrator starting at ``q0``."""
-        return PythonStepper(self, q0)
+
+def tact_quaternions(kind: int, total: ArrayLike, correction: ArrayLike) -> FloatArray:
+    """ΔΛ (m, 4) from Σθ (m, 3) and the pair correction c (m, 3), each form of the registry."""
+    s = np.asarray(total, dtype=float)
+    c = np.asarray(correction, dtype=float)
+    s2 = s[:, 0] * s[:, 0] + s[:, 1] * s[:, 1] + s[:, 2] * s[:, 2]
+    ones = np.ones(s.shape[0])
+    if kind == KIND_FIRST:
+        return np.column_stack([ones, 0.5 * s])
+    if kind == KIND_SECOND:
+        return np.column_stack([1.0 - s2 / 8.0, 0.5 * s])
+    if kind == KIND_THIRD:  # eqs. (9), (10)
+        return np.column_stack([1.0 - s2 / 8.0, 0.5 * (s * (1.0 - s2 / 24.0)[:, None] + c)])
+    return quat.from_rotation_vector(s + c)
 
 
-@dataclass
-class PythonStepper:
-    """Per-sample path in plain Python floats: the same arithmetic as the batch kernel."""
+def reference_integrate(algorithm: CoefficientAlgorithm, increments: ArrayLike,
+                        q0: ArrayLike) -> FloatArray:
+    """
+    Integrate as ``integrate`` does, in numpy: its twin (windows, Σθ, c, then Λ_m ∘ ΔΛ_m).
 
-    algorithm: CoefficientAlgorithm
-    q0: ArrayLike
-    _q: List[float] = field(init=False)
-    _hist: List[List[float]] = field(init=False)
-    _pending: int = field(init=False)
-
-    def __post_init__(self) -> None:
-        spec = self.algorithm.spec
-        size = spec.previous + spec.samples_per_update
-        self._pairs = [(i, j, float(self.algorithm._coef[i, j])) for i in range(size)
-                       for j in range(i + 1, size) if self.algorithm._coef[i, j] != 0.0]
-        self.reset(self.q0)
-
-    def reset(self, q0: ArrayLike) -> None:
-        """Start again from attitude ``q0`` with no history (θ_0 = 0)."""
-        spec = self.algorithm.spec
-        self._q = [float(v) for v in _quaternion(q0)]
-        self._hist = [[0.0, 0.0, 0.0] for _ in range(spec.previous + spec.samples_per_update)]
-        self._pending = 0
-
-    @property
-    def quaternion(self) -> FloatArray:
-        """Λ after the last completed update."""
-        return np.array(self._q)
-
-    def push(self, increment: ArrayLike) -> Optional[FloatArray]:
-        """Take one increment θ_n (3,), rad; return Λ (4,) if an update completed."""
-        spec = self.algorithm.spec
-        ix, iy, iz = (float(v) for v in increment)
-        hist = self._hist
-        hist[spec.previous + self._pending] = [ix, iy, iz]
-        self._pending += 1
-        if self._pending < spec.samples_per_update:
-            return None
-        self._pending = 0
-        sx = sy = sz = 0.0
-        for j in range(spec.previous, len(hist)):
-            sx += hist[j][0]
-            sy += hist[j][1]
-            sz += hist[j][2]
-        cx = cy = cz = 0.0
-        for i, j, k in self._pairs:
-            ax, ay, az = hist[i]
-            bx, by, bz = hist[j]
-            cx += k * (ay * bz - az * by)
-            cy += k * (az * bx - ax * bz)
-            cz += k * (ax * by - ay * bx)
-        if spec.previous:
-            hist[:spec.previous] = [list(v) for v in hist[len(hist) - spec.previous:]]
-        d0, d1, d2, d3 = _TACT[spec.kind](sx, sy, sz, cx, cy, cz)
-        q0, q1, q2, q3 = self._q
-        r0 = q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3
-        r1 = q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2
-        r2 = q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1
-        r3 = q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0
-        if self.algorithm.normalize:
-            nrm = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
-            r0, r1, r2, r3 = r0 / nrm, r1 / nrm, r2 / nrm, r3 / nrm
-        self._q = [r0, r1, r2, r3]
-        return np.array(self._q)
-
-
-Tact = Tuple[float, float, float, float]
-
-
-def _first(sx: float, sy: float, sz: float, cx: float, cy: float, cz: float) -> Tact:
-    return 1.0, 0.5 * sx, 0.5 * sy, 0.5 * sz
-
-
-def _second(sx: float, sy: float, sz: float, cx: float, cy: float, cz: float) -> Tact:
-    s2 = sx * sx + sy * sy + sz * sz
-    return 1.0 - s2 / 8.0, 0.5 * sx, 0.5 * sy, 0.5 * sz
-
-
-def _third(sx: float, sy: float, sz: float, cx: float, cy: float, cz: float) -> Tact:
-    """Eqs. (9), (10)."""
-    s2 = sx * sx + sy * sy + sz * sz
-    f = 1.0 - s2 / 24.0
-    return 1.0 - s2 / 8.0, 0.5 * (sx * f + cx), 0.5 * (sy * f + cy), 0.5 * (sz * f + cz)
-
-
-def _exp(sx: float, sy: float, sz: float, cx: float, cy: float, cz: float) -> Tact:
-    """exp(φ/2), φ = Σθ + c."""
-    px, py, pz = sx + cx, sy + cy, sz + cz
-    angle = math.sqrt(px * px + py * py + pz * pz)
-    r = math.sin(0.5 * angle) / angle if angle > 0.0 else 0.5
-    return math.cos(0.5 * angle), r * px, r * py, r * pz
-
-
-_TACT = {KIND_FIRST: _first, KIND_SECOND: _second, KIND_THIRD: _third, KIND_EXP: _exp}
-"""Tact-quaternion form → plain-Python implementation (same arithmetic as the kernel)."""
+    Slow (one Python step per update); for tests of the compiled recursion.
+    """
+    spec = algorithm.spec
+    x = _increments(increments)
+    n_window, n_prev = spec.samples_per_update, spec.previous
+    updates = x.shape[0] // n_window
+    padded = np.vstack([np.zeros((n_prev, 3)), x[:updates * n_window]])
+    rows = np.arange(updates)[:, None] * n_window + np.arange(n_prev + n_window)[None, :]
+    buffer = padded[rows]
+    total = np.zeros((updates, 3))
+    for b in range(n_prev, n_prev + n_window):
+        total = total + buffer[:, b]
+    correction = np.zeros((updates, 3))
+    for i, j, _ in sorted(spec.pairs):
+        correction = correction + algorithm.coefficients[i, j] * np.cross(buffer[:, i],
+                                                                          buffer[:, j])
+    tact = tact_quaternions(spec.kind, total, correction)
+    out = np.empty((updates, 4))
+    q = check_quaternion('q0', q0)
+    for m in range(updates):
+        q = quat.multiply(q, tact[m])
+        if algorithm.normalize:
+            q = quat.normalize(q)
+        out[m] = q
+    return out
 
 
 def algorithm_names() -> Tuple[str, ...]:
@@ -323,18 +247,12 @@ def make_algorithm(name: str, **options: object) -> CoefficientAlgorithm:
     try:
         spec = ALGORITHMS[name]
     except (KeyError, TypeError):
-        raise ValueError(f'algorithm = {name!r} is not allowed: must be one of '
-                         f'{", ".join(ALGORITHMS)}') from None
+        raise refuse('algorithm', name, f'must be one of {", ".join(ALGORITHMS)}') from None
     unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
         raise ValueError(f'{unknown[0]} = {options[unknown[0]]!r} is not allowed for algorithm '
                          f'{name!r}: its options are {", ".join(OPTIONS)}')
     normalize = options.get('normalize', False)
     if not isinstance(normalize, (bool, np.bool_)):
-        raise ValueError(f'normalize = {normalize!r} is not allowed: must be True or False')
+        raise refuse('normalize', normalize, 'must be true or false')
     return CoefficientAlgorithm(name, spec, bool(normalize))
-
-
-def describe() -> Dict[str, str]:
-    """Name → one-line formula of every registry algorithm."""
-    return {name: spec.description for name, spec in ALGORITHMS.items()}

@@ -1,5 +1,5 @@
 """
-Attitude error vector, least-squares drift rate and the drift summary (ARCHITECTURE.md).
+Attitude error vector, least-squares drift rate and the drift summary (docs/conventions.md).
 
 Error quaternion: inertial δΛ = Λ_est ∘ Λ̃_ref (default) or body δΛ = Λ̃_ref ∘ Λ_est, scalar
 forced ≥ 0, error vector φ = 2·atan2(|v|, w)·v/|v| (quaternion.to_rotation_vector). The drift
@@ -25,6 +25,13 @@ RAD_S_TO_DEG_H = 180.0 / math.pi * 3600.0
 """1 rad/s = 206264.806 deg/h."""
 
 FRAMES: Tuple[str, ...] = ('inertial', 'body')
+FRAME_CODES: Dict[str, int] = {'inertial': 0, 'body': 1}
+"""Error frame → its code in the compiled kernels."""
+
+SUMS_SIZE = 10
+"""Layout of the LS sums: n, Στ, Στ², Σφ (3), Στφ (3), max |φ|²; τ = t − t_center."""
+SMALL_BATCH = 16
+"""Batches up to this size are summed in plain Python (same order, less overhead)."""
 
 
 def check_frame(frame: str) -> str:
@@ -42,7 +49,7 @@ def error_quaternion(q_est: ArrayLike, q_ref: ArrayLike, frame: str = 'inertial'
 
 
 def error_vector(q_est: ArrayLike, q_ref: ArrayLike, frame: str = 'inertial') -> FloatArray:
-    """Error vector φ (..., 3), rad, of ARCHITECTURE.md: log of δΛ with its scalar ≥ 0."""
+    """Error vector φ (..., 3), rad (docs/conventions.md): log of δΛ with its scalar ≥ 0."""
     return quat.to_rotation_vector(error_quaternion(q_est, q_ref, frame))
 
 
@@ -142,8 +149,8 @@ class DriftAccumulator:
 
     def __init__(self, t_center: float = 0.0) -> None:
         self.t_center = float(t_center)
-        self.sums = np.zeros(10)
-        """n, Στ, Στ², Σφ (3), Στφ (3), max |φ|² (layout of qref_ros.core._kernels)."""
+        self.sums = np.zeros(SUMS_SIZE)
+        """n, Στ, Στ², Σφ (3), Στφ (3), max |φ|² (``SUMS_SIZE``; the kernels' layout)."""
         self.final = np.zeros(3)
 
     @property
@@ -152,7 +159,12 @@ class DriftAccumulator:
         return int(self.sums[0])
 
     def add(self, t: ArrayLike, errors: ArrayLike) -> None:
-        """Add samples φ(t) (n, 3) at times t (n,)."""
+        """
+        Add samples φ(t) (n, 3) at times t (n,), one after the other.
+
+        The sums grow left to right (a cumulative sum, not numpy's pairwise sum), so adding a
+        series in one call or cut into any batches gives the same sums bit for bit.
+        """
         t = np.asarray(t, dtype=float).reshape(-1)
         e = np.asarray(errors, dtype=float).reshape(-1, 3)
         if e.shape[0] != t.shape[0]:
@@ -161,12 +173,24 @@ class DriftAccumulator:
         if t.shape[0] == 0:
             return
         tau = t - self.t_center
-        self.sums[0] += t.shape[0]
-        self.sums[1] += tau.sum()
-        self.sums[2] += tau @ tau
-        self.sums[3:6] += e.sum(axis=0)
-        self.sums[6:9] += tau @ e
-        self.sums[9] = max(self.sums[9], float(np.max(np.einsum('ij,ij->i', e, e))))
+        if t.shape[0] <= SMALL_BATCH:  # the same sequential sums, without numpy's overhead
+            s = self.sums.tolist()
+            for x, (a, b, c) in zip(tau.tolist(), e.tolist()):
+                s[0] += 1.0
+                s[1] += x
+                s[2] += x * x
+                s[3] += a
+                s[4] += b
+                s[5] += c
+                s[6] += x * a
+                s[7] += x * b
+                s[8] += x * c
+                s[9] = max(s[9], a * a + b * b + c * c)
+            self.sums[:] = s
+        else:
+            terms = np.column_stack([np.ones_like(tau), tau, tau * tau, e, tau[:, None] * e])
+            self.sums[:9] = np.cumsum(np.vstack([self.sums[:9], terms]), axis=0)[-1]
+            self.sums[9] = max(self.sums[9], float(np.max(np.einsum('ij,ij->i', e, e))))
         self.final = e[-1].copy()
 
     def fit(self) -> Tuple[FloatArray, FloatArray]:

@@ -23,16 +23,16 @@ from dataclasses import dataclass
 import math
 import numbers
 import time
-from typing import Callable, Dict, List, Optional, Tuple, Union
+from typing import Callable, List, Optional, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
 
 from qref_ros.core import _kernels
 from qref_ros.core.algorithms import AttitudeAlgorithm, CoefficientAlgorithm, make_algorithm
-from qref_ros.core.drift import check_frame, DriftAccumulator, DriftSummary
-from qref_ros.core.models import ConingModel, finite_real, PrecessionModel, ReferenceModel
-from qref_ros.core.models import ThreeFrequencyModel
+from qref_ros.core.drift import check_frame, DriftAccumulator, DriftSummary, FRAME_CODES
+from qref_ros.core.models import pack, PackedModel, ReferenceModel
+from qref_ros.core.timegrid import steps_for
 
 FloatArray = NDArray[np.float64]
 
@@ -45,37 +45,11 @@ PHASE_TABLE_SIZE = 1024
 STORED_UPDATES_LIMIT = 1 << 21
 """Runs with more updates than this take a second pass for the harmonic amplitude."""
 
-DURATION_TOLERANCE = 1e-9
-"""Allowed relative mismatch |steps·dt − duration| / duration."""
-
 Progress = Callable[[int, int], None]
 """progress(done, total), in increments processed (a two-pass run counts both passes)."""
 
-
-@dataclass(frozen=True)
-class CompiledSource:
-    """A model formula for the compiled engine: source code and its constants."""
-
-    code: int
-    k: FloatArray
-    """Frequencies whose e^{i k t} the formula builds on, rad/s."""
-
-    params: FloatArray
-    table: FloatArray
-    half: FloatArray
-
-    def sample(self, start: int, n: int, n_window: int, dt: float
-               ) -> Tuple[FloatArray, FloatArray]:
-        """
-        Return increments of steps start+1 … start+n and Λ at their updates.
-
-        ``start`` must be a multiple of ``n_window``; the numbers are the engine's.
-        """
-        incs = np.empty((n, 3))
-        refs = np.empty((n // n_window, 4))
-        _kernels.sample(self.code, start, n, n_window, dt, self.k, self.params, self.table,
-                        self.half, incs, refs)
-        return incs, refs
+KernelModel = Tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+"""The ``model`` argument group of the kernels: code, k, params, table, half, anchor."""
 
 
 @dataclass(frozen=True)
@@ -95,23 +69,6 @@ class ExperimentResult:
     """1, or 2 when the harmonic amplitude took a second pass."""
 
 
-def steps_for(dt: float, duration: float) -> int:
-    """Return the number of increments round(duration/dt), after validating both."""
-    dt = finite_real('dt', dt)
-    if dt <= 0.0:
-        raise ValueError(f'dt = {dt!r} is not allowed: must be > 0 s')
-    duration = finite_real('duration', duration)
-    if duration <= 0.0:
-        raise ValueError(f'duration = {duration!r} is not allowed: must be > 0 s')
-    steps = round(duration / dt)
-    if steps < 1 or abs(steps * dt - duration) > DURATION_TOLERANCE * duration:
-        low = max(1, math.floor(duration / dt))
-        raise ValueError(
-            f'duration = {duration!r} is not allowed: must be a whole number of dt = {dt!r} '
-            f'steps (e.g. {low * dt!r} or {(low + 1) * dt!r} s)')
-    return steps
-
-
 def _check_chunk(chunk_steps: object, n_window: int) -> int:
     if (isinstance(chunk_steps, bool) or not isinstance(chunk_steps, numbers.Integral)
             or chunk_steps < 1):
@@ -120,61 +77,19 @@ def _check_chunk(chunk_steps: object, n_window: int) -> int:
     return max(n_window, int(chunk_steps) // n_window * n_window)
 
 
-def _phase_tables(k: FloatArray, dt: float) -> Tuple[FloatArray, FloatArray]:
-    """e^{i k m dt}, m < PHASE_TABLE_SIZE, as (m, f, cos|sin); and e^{−i k dt/2}, (f, 2)."""
+def kernel_model(packed: PackedModel, dt: float) -> KernelModel:
+    """
+    Return the kernels' argument group of a packed model: its constants and phase tables.
+
+    table[m] = e^{i k m dt}, m < PHASE_TABLE_SIZE, as (m, f, cos|sin); half = e^{−i k dt/2}
+    (f, 2); anchor is the kernels' scratch for e^{i k t} at the table's start.
+    """
+    k = packed.k
     arg = np.outer(np.arange(PHASE_TABLE_SIZE) * dt, k)
     table = np.ascontiguousarray(np.stack([np.cos(arg), np.sin(arg)], axis=-1))
-    half = np.stack([np.cos(0.5 * k * dt), -np.sin(0.5 * k * dt)], axis=-1)
-    return table, np.ascontiguousarray(half)
-
-
-def _precession_source(model: ReferenceModel, dt: float) -> CompiledSource:
-    p = model.params
-    if isinstance(model, ThreeFrequencyModel):
-        # Model (2) = model (3) at ξ = 0, η = 1, frequencies (k2, k1, k3), axes reordered.
-        k1, k2, k3, xi, eta = p['k2'], p['k1'], p['k3'], 0.0, 1.0
-        code = _kernels.SOURCE_THREE_FREQUENCY
-    else:
-        k1, k2, k3, xi, eta = p['k1'], p['k2'], p['k3'], p['xi'], p['eta']
-        code = _kernels.SOURCE_PRECESSION
-    b = 0.5 * eta * (k2 + k3)
-    freqs = np.array([k2 - k3, 2.0 * k1 - k2 + k3, 2.0 * k1 + k2 - k3, 2.0 * k1])
-    params = np.concatenate([
-        [eta * (2.0 * k1 + xi * k2 + xi * k3), b * (1.0 - xi), b * (1.0 + xi),
-         k2 - xi * xi * k2 + eta * eta * k3, xi, eta,
-         2.0 * xi * k1 + k2 + xi * xi * k2 - eta * eta * k3],
-        dt * np.sinc(0.5 * freqs * dt / np.pi)])
-    k = np.array([k1, k2, k3])
-    return CompiledSource(code, k, params, *_phase_tables(k, dt))
-
-
-def _coning_source(model: ReferenceModel, dt: float) -> CompiledSource:
-    alpha = model.params['half_angle']
-    rate = model.params['coning_rate']
-    params = np.array([
-        -2.0 * rate * math.sin(0.5 * alpha) ** 2,
-        rate * math.sin(alpha) * dt * float(np.sinc(0.5 * rate * dt / np.pi)),
-        math.cos(0.5 * alpha), math.sin(0.5 * alpha)])
-    k = np.array([rate])
-    return CompiledSource(_kernels.SOURCE_CONING, k, params, *_phase_tables(k, dt))
-
-
-COMPILED_SOURCES: Dict[type, Callable[[ReferenceModel, float], CompiledSource]] = {
-    PrecessionModel: _precession_source,
-    ThreeFrequencyModel: _precession_source,
-    ConingModel: _coning_source,
-}
-"""Exact model type → compiled formula; any other model is sampled through numpy."""
-
-
-def compiled_source(model: ReferenceModel, dt: float) -> Optional[CompiledSource]:
-    """Return the compiled formula of ``model`` at tact ``dt``, or None if it has none."""
-    factory = COMPILED_SOURCES.get(type(model))
-    return factory(model, dt) if factory else None
-
-
-_ARRAY_SOURCE = CompiledSource(_kernels.SOURCE_ARRAY, np.zeros(1), np.zeros(1),
-                               np.zeros((1, 1, 2)), np.zeros((1, 2)))
+    half = np.ascontiguousarray(np.stack([np.cos(0.5 * k * dt), -np.sin(0.5 * k * dt)],
+                                         axis=-1))
+    return (packed.code, k, packed.params, table, half, np.empty((k.shape[0], 2)))
 
 
 def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorithm], dt: float,
@@ -196,8 +111,7 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
                          'or an object from make_algorithm')
     steps = steps_for(dt, duration)
     dt = float(dt)
-    frame_code = (_kernels.FRAME_INERTIAL if check_frame(frame) == 'inertial'
-                  else _kernels.FRAME_BODY)
+    frame_code = FRAME_CODES[check_frame(frame)]
     n_window = alg.samples_per_update
     chunk = _check_chunk(chunk_steps, n_window)
     updates = steps // n_window
@@ -211,12 +125,12 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     used = updates * n_window
     step_time = n_window * dt
     t_center = 0.5 * (1 + updates) * step_time
-    source = compiled_source(model, dt) if compiled else None
+    packed = pack(model, dt) if compiled else None
+    source = kernel_model(packed, dt) if packed is not None else None
     stride = max(1, -(-updates // series_points)) if series_points else 0
     store = updates <= STORED_UPDATES_LIMIT
     passes = 1 if store else 2
     total = used * passes
-    spec = alg.spec
 
     begin = time.perf_counter()
     acc = DriftAccumulator(t_center)
@@ -225,31 +139,30 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     series_e: List[FloatArray] = []
     line = np.zeros((2, 3))
 
-    def sweep(mode: int) -> float:
+    def sweep(first_pass: bool) -> float:
         state = alg.start(model.quaternion(0.0))
-        src = source or _ARRAY_SOURCE
-        anchor = np.empty((src.k.shape[0], 2))
-        phi_buf = np.empty((chunk // n_window, 3))
         q_buf = np.empty((chunk // n_window, 4))
         ref_buf = np.empty((chunk // n_window, 4))
-        incs = refs = np.zeros((0, 4))
+        phi_buf = np.empty((chunk // n_window, 3))
         peak = 0.0
         for start in range(0, used, chunk):
             n = min(chunk, used - start)
             first = start // n_window
             if source is None:
-                incs = np.ascontiguousarray(model.increments(dt, n, start=start))
+                q_est = alg.advance(state, model.increments(dt, n, start=start),
+                                    out=q_buf[:n // n_window])
                 ends = np.arange(first + 1, first + 1 + n // n_window) * n_window
-                refs = np.ascontiguousarray(model.quaternion(ends * dt))
-            phi = phi_buf[:n // n_window]
-            count, state.pending, residual = _kernels.engine(
-                src.code, start, n, dt, src.k, src.params, src.table, src.half, anchor, incs,
-                refs, spec.kind, n_window, spec.previous, alg._coef, alg.normalize,
-                state.quaternion, state.history, state.pending, mode, frame_code, first,
-                step_time, t_center, line, acc.sums, q_buf, ref_buf, phi)
-            state.updates += count
-            peak = max(peak, residual)
-            if mode == _kernels.MODE_SUMS:
+                q_ref = np.ascontiguousarray(model.quaternion(ends * dt))
+            else:
+                count, state.pending = _kernels.advance_model(
+                    source, start, n, dt, alg.kernel_args, state.quaternion, state.history,
+                    state.pending, q_buf, ref_buf)
+                state.updates += count
+                q_est, q_ref = q_buf[:count], ref_buf[:count]
+            if first_pass:
+                phi = phi_buf[:q_est.shape[0]]
+                _kernels.accumulate(q_est, q_ref, frame_code, first, step_time, t_center,
+                                    acc.sums, phi)
                 acc.final = phi[-1].copy()
                 if store:
                     stored.append(phi.copy())
@@ -258,12 +171,14 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
                     keep = (m % stride == 0) | (m == updates)
                     series_t.append(m[keep] * step_time)
                     series_e.append(phi[keep])
+            else:
+                peak = max(peak, _kernels.residual_peak(q_est, q_ref, frame_code, first,
+                                                        step_time, t_center, line))
             if progress is not None:
-                done = start + n + (used if mode == _kernels.MODE_RESIDUAL else 0)
-                progress(done, total)
+                progress(start + n + (0 if first_pass else used), total)
         return peak
 
-    sweep(_kernels.MODE_SUMS)
+    sweep(True)
     line[0], line[1] = acc.fit()
     if store:
         peak = 0.0
@@ -273,7 +188,7 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
             first += phi.shape[0]
         stored.clear()
     else:
-        peak = sweep(_kernels.MODE_RESIDUAL)
+        peak = sweep(False)
     summary = acc.summary(math.sqrt(peak), steps=steps, duration=steps * dt)
     elapsed = time.perf_counter() - begin
     return ExperimentResult(

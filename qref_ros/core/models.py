@@ -23,27 +23,19 @@ never a difference of two large angles, so each increment keeps its own relative
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 import math
-import numbers
-from typing import Callable, Dict, Mapping, Protocol, Tuple
+from typing import Callable, Dict, Mapping, Optional, Protocol, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from qref_ros.core.checks import count, finite_real, positive, refuse
 
 FloatArray = NDArray[np.float64]
 
 UNIT_NORM_TOLERANCE = 1e-9
 """Allowed |ξ² + η² − 1| of the precession model (3)."""
-
-
-def finite_real(name: str, value: object) -> float:
-    """Return ``value`` as float, or raise ValueError naming the parameter and the rule."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f'{name} = {value!r} is not allowed: must be a finite real number')
-    result = float(value)
-    if not math.isfinite(result):
-        raise ValueError(f'{name} = {value!r} is not allowed: must be a finite real number')
-    return result
 
 
 def _time(t: ArrayLike) -> FloatArray:
@@ -71,6 +63,42 @@ def _sin_increment(f: float, t_mid: FloatArray, h: float) -> FloatArray:
     return h * np.sinc(0.5 * f * h / np.pi) * np.sin(f * t_mid)
 
 
+@dataclass(frozen=True)
+class Harmonic:
+    """One term of a body-rate component: ω_axis += amplitude·function(frequency·t)."""
+
+    axis: int
+    """Body axis 0, 1, 2 (x, y, z)."""
+    function: str
+    """'cos', 'sin', or 'const' (a constant rate; frequency 0)."""
+    frequency: float
+    """rad/s."""
+    amplitude: float
+    """rad/s."""
+
+
+@dataclass(frozen=True)
+class RateHarmonics:
+    """A body rate written as a trigonometric polynomial: the terms of every axis, in order."""
+
+    terms: Tuple[Harmonic, ...]
+
+    def frequencies(self) -> Tuple[float, ...]:
+        """Distinct non-zero |frequencies| of the periodic terms, rad/s, ascending."""
+        return tuple(sorted({abs(h.frequency) for h in self.terms
+                             if h.function != 'const' and h.frequency != 0.0}))
+
+    def periods_s(self) -> Tuple[float, ...]:
+        """Periods of the periodic terms, s, ascending."""
+        return tuple(sorted(2.0 * math.pi / f for f in self.frequencies()))
+
+    def rate_bound(self) -> float:
+        """Upper bound of |ω| over all t: the norm of the per-axis sums of |amplitude|."""
+        per_axis = [sum(abs(h.amplitude) for h in self.terms if h.axis == axis)
+                    for axis in range(3)]
+        return math.sqrt(sum(x * x for x in per_axis))
+
+
 class ReferenceModel(Protocol):
     """What every reference model provides."""
 
@@ -79,6 +107,10 @@ class ReferenceModel(Protocol):
     @property
     def params(self) -> Dict[str, float]:
         """Model parameters by name."""
+
+    @property
+    def harmonics(self) -> RateHarmonics:
+        """Return the body rate ω(t) as its harmonic terms (frequencies and amplitudes)."""
 
     def quaternion(self, t: ArrayLike) -> FloatArray:
         """Attitude quaternion Λ(t), scalar first, shape (..., 4)."""
@@ -97,24 +129,42 @@ Kernel = Callable[[float, FloatArray], FloatArray]
 """∫cos(f s) ds or ∫sin(f s) ds over an interval, as a function of (f, t)."""
 
 
-class _KernelModel(ABC):
-    """Shared ``angle`` and ``increments`` of models written with the kernels S and C."""
+class HarmonicModel(ABC):
+    """
+    A model whose body rate is a trigonometric polynomial (its ``harmonics``).
+
+    Rate, angle and increments are evaluated from the terms in their order, so a model is its
+    quaternion formula and its harmonic terms; the terms are summed left to right per axis.
+    """
+
+    @property
+    @abstractmethod
+    def harmonics(self) -> RateHarmonics:
+        """Return the body rate ω(t) as its harmonic terms."""
+
+    def angular_velocity(self, t: ArrayLike) -> FloatArray:
+        """Body rate ω(t) from the harmonic terms."""
+        t = _time(t)
+        functions = {'cos': np.cos, 'sin': np.sin}
+
+        def term(h: Harmonic) -> FloatArray:
+            if h.function == 'const':
+                return np.full_like(t, h.amplitude)
+            return h.amplitude * functions[h.function](h.frequency * t)
+
+        return self._sum(term)
 
     def angle(self, t: ArrayLike) -> FloatArray:
         """Integrated angle θ(t) = ∫₀ᵗ ω dt."""
         t = _time(t)
-        return self._combine(_cos_integral, _sin_integral, t, t)
+        return self._integrate(_cos_integral, _sin_integral, t, t)
 
     def increments(self, dt: float, n: int, start: int = 0) -> FloatArray:
         """Gyro increments θ*_j = θ(t_j) − θ(t_{j−1}), eq. (8), j = start+1 … start+n."""
-        dt = finite_real('dt', dt)
-        if dt <= 0.0:
-            raise ValueError(f'dt = {dt!r} is not allowed: must be > 0 s')
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
-            raise ValueError(f'n = {n!r} is not allowed: must be an integer >= 0')
-        if isinstance(start, bool) or not isinstance(start, numbers.Integral) or start < 0:
-            raise ValueError(f'start = {start!r} is not allowed: must be an integer >= 0')
-        t_mid = (np.arange(int(n), dtype=float) + (int(start) + 0.5)) * dt
+        dt = positive('dt', dt)
+        n = count('n', n)
+        start = count('start', start)
+        t_mid = (np.arange(n, dtype=float) + (start + 0.5)) * dt
         return self.interval_increments(t_mid, dt)
 
     def interval_increments(self, t_mid: FloatArray, h: float) -> FloatArray:
@@ -125,15 +175,50 @@ class _KernelModel(ABC):
         def sin_int(f: float, tm: FloatArray) -> FloatArray:
             return _sin_increment(f, tm, h)
 
-        return self._combine(cos_int, sin_int, t_mid, np.full_like(t_mid, h))
+        return self._integrate(cos_int, sin_int, t_mid, np.full_like(t_mid, h))
 
-    @abstractmethod
-    def _combine(self, cos_int: Kernel, sin_int: Kernel, t: FloatArray,
-                 duration: FloatArray) -> FloatArray:
+    def _integrate(self, cos_int: Kernel, sin_int: Kernel, t: FloatArray,
+                   duration: FloatArray) -> FloatArray:
         """θ over an interval from the kernels; ``duration`` is the interval length."""
+        kernels = {'cos': cos_int, 'sin': sin_int}
+
+        def term(h: Harmonic) -> FloatArray:
+            if h.function == 'const':
+                return h.amplitude * duration
+            return h.amplitude * kernels[h.function](h.frequency, t)
+
+        return self._sum(term)
+
+    def _sum(self, term: Callable[[Harmonic], FloatArray]) -> FloatArray:
+        axes = []
+        for axis in range(3):
+            total: Optional[FloatArray] = None
+            for h in self.harmonics.terms:
+                if h.axis == axis:
+                    value = term(h)
+                    total = value if total is None else total + value
+            axes.append(total)
+        return np.stack(axes, axis=-1)
 
 
-class PrecessionModel(_KernelModel):
+@dataclass(frozen=True)
+class PackedModel:
+    """A model's formula for the compiled engine: its kernel code and constants."""
+
+    code: int
+    k: FloatArray
+    """Frequencies whose e^{i k t} the kernel builds on, rad/s."""
+    params: FloatArray
+
+
+KERNEL_ARRAY = 0
+KERNEL_PRECESSION = 1
+KERNEL_THREE_FREQUENCY = 2
+KERNEL_CONING = 3
+"""Kernel codes of qref_ros.core._kernels: given arrays, or a model formula."""
+
+
+class PrecessionModel(HarmonicModel):
     """Three-frequency precession-type model, eqs. (3), (6), (7), (8) of Plaksiy (2013)."""
 
     name = 'precession'
@@ -147,23 +232,37 @@ class PrecessionModel(_KernelModel):
         squared_sum = self.xi ** 2 + self.eta ** 2
         if abs(squared_sum - 1.0) > UNIT_NORM_TOLERANCE:
             raise ValueError(
-                f'xi = {xi!r}, eta = {eta!r}: xi² + eta² = {squared_sum!r}, '
+                f'xi = {self.xi!r}, eta = {self.eta!r}: xi² + eta² = {squared_sum!r}, '
                 f'must be 1 within {UNIT_NORM_TOLERANCE:g}')
         k1, k2, k3, xi, eta = self.k1, self.k2, self.k3, self.xi, self.eta
-        # Amplitudes and frequencies of (6).
-        self._a = eta * (2.0 * k1 + xi * k2 + xi * k3)
-        self._b = 0.5 * eta * (k2 + k3)
-        self._f_spin = k2 - k3
-        self._f_minus = 2.0 * k1 - k2 + k3
-        self._f_plus = 2.0 * k1 + k2 - k3
-        self._f_nut = 2.0 * k1
-        self._w3_const = 2.0 * xi * k1 + k2 + xi * xi * k2 - eta * eta * k3
-        self._w3_harm = k2 - xi * xi * k2 + eta * eta * k3
+        # Amplitudes A, B and the frequencies of (6).
+        self.a = eta * (2.0 * k1 + xi * k2 + xi * k3)
+        self.b = 0.5 * eta * (k2 + k3)
+        self.f_spin = k2 - k3
+        self.f_minus = 2.0 * k1 - k2 + k3
+        self.f_plus = 2.0 * k1 + k2 - k3
+        self.f_nut = 2.0 * k1
+        self.w3_const = 2.0 * xi * k1 + k2 + xi * xi * k2 - eta * eta * k3
+        self.w3_harm = k2 - xi * xi * k2 + eta * eta * k3
+        bm = self.b * (1.0 - xi)
+        bp = self.b * (1.0 + xi)
+        self._harmonics = RateHarmonics((
+            Harmonic(0, 'cos', self.f_spin, self.a), Harmonic(0, 'cos', self.f_minus, bm),
+            Harmonic(0, 'cos', self.f_plus, -bp),
+            Harmonic(1, 'sin', self.f_spin, -self.a), Harmonic(1, 'sin', self.f_minus, bm),
+            Harmonic(1, 'sin', self.f_plus, bp),
+            Harmonic(2, 'const', 0.0, self.w3_const),
+            Harmonic(2, 'cos', self.f_nut, self.w3_harm)))
 
     @property
     def params(self) -> Dict[str, float]:
         """Model parameters by name."""
         return {'k1': self.k1, 'k2': self.k2, 'k3': self.k3, 'xi': self.xi, 'eta': self.eta}
+
+    @property
+    def harmonics(self) -> RateHarmonics:
+        """Return the terms of the body rate (6): A, B(1 ∓ ξ) at k2 − k3, 2k1 ∓ (k2 − k3)."""
+        return self._harmonics
 
     def quaternion(self, t: ArrayLike) -> FloatArray:
         """Attitude quaternion Λ(t), eq. (3)."""
@@ -178,42 +277,31 @@ class PrecessionModel(_KernelModel):
             c1 * s2 + self.xi * s1 * c2,
         ], axis=-1)
 
-    def angular_velocity(self, t: ArrayLike) -> FloatArray:
-        """Body rate ω(t), eq. (6)."""
-        t = _time(t)
-        bm = self._b * (1.0 - self.xi)
-        bp = self._b * (1.0 + self.xi)
-        sp, sm, ss = self._f_plus * t, self._f_minus * t, self._f_spin * t
-        return np.stack([
-            self._a * np.cos(ss) + bm * np.cos(sm) - bp * np.cos(sp),
-            -self._a * np.sin(ss) + bm * np.sin(sm) + bp * np.sin(sp),
-            self._w3_const + self._w3_harm * np.cos(self._f_nut * t),
-        ], axis=-1)
+    def pack(self, dt: float, code: int = KERNEL_PRECESSION) -> PackedModel:
+        """
+        Pack the constants of the compiled sampler.
 
-    def _combine(self, cos_int: Kernel, sin_int: Kernel, t: FloatArray,
-                 duration: FloatArray) -> FloatArray:
-        """Integrated angles (7) over an interval, continuous where its denominators vanish."""
-        bm = self._b * (1.0 - self.xi)
-        bp = self._b * (1.0 + self.xi)
-        return np.stack([
-            self._a * cos_int(self._f_spin, t) + bm * cos_int(self._f_minus, t)
-            - bp * cos_int(self._f_plus, t),
-            -self._a * sin_int(self._f_spin, t) + bm * sin_int(self._f_minus, t)
-            + bp * sin_int(self._f_plus, t),
-            self._w3_const * duration + self._w3_harm * cos_int(self._f_nut, t),
-        ], axis=-1)
+        (A, B(1−ξ), B(1+ξ), ω3 harmonic, ξ, η, ω3 constant, then h·sinc(f h/2π) of k2 − k3,
+        2k1 − k2 + k3, 2k1 + k2 − k3, 2k1); base frequencies k1, k2, k3.
+        """
+        freqs = np.array([self.f_spin, self.f_minus, self.f_plus, self.f_nut])
+        params = np.concatenate([
+            [self.a, self.b * (1.0 - self.xi), self.b * (1.0 + self.xi), self.w3_harm,
+             self.xi, self.eta, self.w3_const],
+            dt * np.sinc(0.5 * freqs * dt / np.pi)])
+        return PackedModel(code, np.array([self.k1, self.k2, self.k3]), params)
 
 
 _THREE_FREQUENCY_AXES = (2, 0, 1)
 """Vector part of model (2) = vector part of model (3) reordered as (λ3, λ1, λ2)."""
 
 
-class ThreeFrequencyModel(_KernelModel):
+class ThreeFrequencyModel(HarmonicModel):
     """
     The earlier three-frequency model, eq. (2) (Kuznetsov, Oleynik, Demenkov, Plaksiy).
 
     Its rate and angles come from model (3) with ξ = 0, η = 1 and frequencies (k2, k1, k3),
-    body axes relabelled cyclically (MODEL.md, special cases); the quaternion is (2) itself.
+    body axes relabelled cyclically (docs/model.md, special cases); the quaternion is (2).
     """
 
     name = 'three_frequency'
@@ -223,11 +311,19 @@ class ThreeFrequencyModel(_KernelModel):
         self.k2 = finite_real('k2', k2)
         self.k3 = finite_real('k3', k3)
         self._precession = PrecessionModel(self.k2, self.k1, self.k3, 0.0, 1.0)
+        self._harmonics = RateHarmonics(tuple(
+            Harmonic(_THREE_FREQUENCY_AXES.index(h.axis), h.function, h.frequency, h.amplitude)
+            for h in self._precession.harmonics.terms))
 
     @property
     def params(self) -> Dict[str, float]:
         """Model parameters by name."""
         return {'k1': self.k1, 'k2': self.k2, 'k3': self.k3}
+
+    @property
+    def harmonics(self) -> RateHarmonics:
+        """Return the terms of (6) under the mapping of (2) onto (3)."""
+        return self._harmonics
 
     def quaternion(self, t: ArrayLike) -> FloatArray:
         """Attitude quaternion Λ(t), eq. (2)."""
@@ -237,23 +333,17 @@ class ThreeFrequencyModel(_KernelModel):
         s3, c3 = np.sin(self.k3 * t), np.cos(self.k3 * t)
         return np.stack([c1 * c2, s1 * c2, s2 * c3, s2 * s3], axis=-1)
 
-    def angular_velocity(self, t: ArrayLike) -> FloatArray:
-        """Body rate ω(t): eq. (6) under the mapping of (2) onto (3)."""
-        return self._precession.angular_velocity(t)[..., _THREE_FREQUENCY_AXES]
-
-    def _combine(self, cos_int: Kernel, sin_int: Kernel, t: FloatArray,
-                 duration: FloatArray) -> FloatArray:
-        """Angles and increments, eqs. (7), (8), under the mapping of (2) onto (3)."""
-        return self._precession._combine(cos_int, sin_int, t, duration)[
-            ..., _THREE_FREQUENCY_AXES]
+    def pack(self, dt: float) -> PackedModel:
+        """Model (3)'s sampler at ξ = 0, η = 1, frequencies (k2, k1, k3), axes reordered."""
+        return self._precession.pack(dt, KERNEL_THREE_FREQUENCY)
 
 
-class ConingModel(_KernelModel):
+class ConingModel(HarmonicModel):
     """
-    Classical coning about body x (strapdown-algorithms.md 1.1, the PSINS form).
+    Classical coning about body x (docs/model.md, coning; the PSINS form).
 
     Λ = [cos(α/2), 0, sin(α/2)·cos Ωt, sin(α/2)·sin Ωt], α the half-angle (rad), Ω the coning
-    rate (rad/s).
+    rate (rad/s); ω = [−2Ω sin²(α/2), −Ω sin α sin Ωt, Ω sin α cos Ωt].
     """
 
     name = 'coning'
@@ -261,16 +351,25 @@ class ConingModel(_KernelModel):
     def __init__(self, half_angle: float, coning_rate: float) -> None:
         self.half_angle = finite_real('half_angle', half_angle)
         if not 0.0 < self.half_angle < math.pi:
-            raise ValueError(
-                f'half_angle = {half_angle!r} is not allowed: must be in (0, pi) rad')
+            raise refuse('half_angle', half_angle, 'must be in (0, pi) rad')
         self.coning_rate = finite_real('coning_rate', coning_rate)
-        self._axial_rate = -2.0 * self.coning_rate * math.sin(0.5 * self.half_angle) ** 2
-        self._sin_alpha = math.sin(self.half_angle)
+        self.axial_rate = -2.0 * self.coning_rate * math.sin(0.5 * self.half_angle) ** 2
+        self.sin_alpha = math.sin(self.half_angle)
+        amplitude = self.coning_rate * self.sin_alpha
+        self._harmonics = RateHarmonics((
+            Harmonic(0, 'const', 0.0, self.axial_rate),
+            Harmonic(1, 'sin', self.coning_rate, -amplitude),
+            Harmonic(2, 'cos', self.coning_rate, amplitude)))
 
     @property
     def params(self) -> Dict[str, float]:
         """Model parameters by name."""
         return {'half_angle': self.half_angle, 'coning_rate': self.coning_rate}
+
+    @property
+    def harmonics(self) -> RateHarmonics:
+        """Return the terms: axial rate −2Ω sin²(α/2), transverse Ω sin α at Ω."""
+        return self._harmonics
 
     def quaternion(self, t: ArrayLike) -> FloatArray:
         """Attitude quaternion Λ(t) of coning."""
@@ -280,47 +379,112 @@ class ConingModel(_KernelModel):
         return np.stack([np.full_like(t, math.cos(0.5 * self.half_angle)), np.zeros_like(t),
                          s * np.cos(phase), s * np.sin(phase)], axis=-1)
 
-    def angular_velocity(self, t: ArrayLike) -> FloatArray:
-        """Body rate ω = [−2Ω sin²(α/2), −Ω sin α sin Ωt, Ω sin α cos Ωt]."""
-        t = _time(t)
-        amplitude = self.coning_rate * self._sin_alpha
-        phase = self.coning_rate * t
-        return np.stack([np.full_like(t, self._axial_rate), -amplitude * np.sin(phase),
-                         amplitude * np.cos(phase)], axis=-1)
-
-    def _combine(self, cos_int: Kernel, sin_int: Kernel, t: FloatArray,
-                 duration: FloatArray) -> FloatArray:
-        """Integrated coning angles over an interval."""
-        amplitude = self.coning_rate * self._sin_alpha
-        return np.stack([self._axial_rate * duration,
-                         -amplitude * sin_int(self.coning_rate, t),
-                         amplitude * cos_int(self.coning_rate, t)], axis=-1)
+    def pack(self, dt: float) -> PackedModel:
+        """(axial rate, Ω sin α·h·sinc(Ωh/2π), cos(α/2), sin(α/2)); base frequency Ω."""
+        rate = self.coning_rate
+        params = np.array([
+            self.axial_rate, rate * self.sin_alpha * dt * float(np.sinc(0.5 * rate * dt / np.pi)),
+            math.cos(0.5 * self.half_angle), math.sin(0.5 * self.half_angle)])
+        return PackedModel(KERNEL_CONING, np.array([rate]), params)
 
 
-MODELS: Mapping[str, Tuple[Callable[..., ReferenceModel], Tuple[str, ...]]] = {
-    'precession': (PrecessionModel, ('k1', 'k2', 'k3', 'xi', 'eta')),
-    'three_frequency': (ThreeFrequencyModel, ('k1', 'k2', 'k3')),
-    'coning': (ConingModel, ('half_angle', 'coning_rate')),
-}
-"""Model registry: name → (class, parameter names)."""
+@dataclass(frozen=True)
+class Parameter:
+    """One model parameter: default, unit, meaning and the allowed interval."""
+
+    name: str
+    default: float
+    unit: str
+    description: str
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+
+    def rule(self) -> str:
+        """Return the allowed interval as text, e.g. ``must be in (0, 3.14159] rad``."""
+        left = '(' if self.low_open else '['
+        right = ')' if self.high_open else ']'
+        unit = f' {self.unit}' if self.unit else ''
+        return f'must be in {left}{self.low:g}, {self.high:g}{right}{unit}'
+
+    def check(self, value: object) -> float:
+        """Return ``value`` as float, or raise ValueError naming the parameter and its rule."""
+        number = finite_real(self.name, value)
+        too_low = number < self.low or (self.low_open and number == self.low)
+        too_high = number > self.high or (self.high_open and number == self.high)
+        if too_low or too_high:
+            raise refuse(self.name, value, self.rule())
+        return number
+
+
+FREQUENCY_LIMIT = 1e4
+"""|k|, |Ω| above this (rad/s) are refused: far beyond any gyro's range."""
+
+
+def _frequency(name: str, default: float, meaning: str) -> Parameter:
+    return Parameter(name, default, 'rad/s', meaning, -FREQUENCY_LIMIT, FREQUENCY_LIMIT)
+
+
+@dataclass(frozen=True)
+class ModelEntry:
+    """One registry entry: the class, its parameters (defaults, ranges) and what it is."""
+
+    name: str
+    factory: Callable[..., ReferenceModel]
+    parameters: Tuple[Parameter, ...]
+    description: str
+
+    @property
+    def parameter_names(self) -> Tuple[str, ...]:
+        """Names of the parameters, in constructor order."""
+        return tuple(p.name for p in self.parameters)
+
+    def defaults(self) -> Dict[str, float]:
+        """Return the default value of every parameter."""
+        return {p.name: p.default for p in self.parameters}
+
+
+_K = (_frequency('k1', -0.015, 'frequency k1'), _frequency('k2', 0.025, 'frequency k2'),
+      _frequency('k3', 0.005, 'frequency k3'))
+
+MODELS: Mapping[str, ModelEntry] = {e.name: e for e in (
+    ModelEntry('precession', PrecessionModel, (
+        *_K,
+        Parameter('xi', 0.6, '', 'ξ of model (3), ξ² + η² = 1', -1.0, 1.0),
+        Parameter('eta', 0.8, '', 'η of model (3), ξ² + η² = 1', -1.0, 1.0)),
+        'Plaksiy (2013) model (3): precession type, eqs. (3), (6)-(8)'),
+    ModelEntry('three_frequency', ThreeFrequencyModel, _K,
+               'the earlier three-frequency model (2)'),
+    ModelEntry('coning', ConingModel, (
+        Parameter('half_angle', 0.01, 'rad', 'coning half-angle α', 0.0, math.pi, low_open=True,
+                  high_open=True),
+        _frequency('coning_rate', 2.0 * math.pi, 'coning rate Ω')),
+        'classical coning about body x'),
+)}
+"""Model registry: name → entry. Adding a model is one class and one entry here."""
+
+PARAMETERS: Mapping[str, Parameter] = {p.name: p for e in MODELS.values() for p in e.parameters}
+"""Every model parameter by name (a name means the same in every model that has it)."""
+
+
+def model_entry(name: object) -> ModelEntry:
+    """Return the registry entry of ``name``, or raise ValueError listing the models."""
+    try:
+        return MODELS[name]  # type: ignore[index]
+    except (KeyError, TypeError):
+        raise refuse('model', name, f'must be one of {", ".join(MODELS)}') from None
 
 
 def model_parameter_names(name: str) -> Tuple[str, ...]:
     """Parameter names of the model called ``name``."""
-    return _lookup(name)[1]
-
-
-def _lookup(name: str) -> Tuple[Callable[..., ReferenceModel], Tuple[str, ...]]:
-    try:
-        return MODELS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f'model = {name!r} is not allowed: must be one of '
-                         f'{", ".join(MODELS)}') from None
+    return model_entry(name).parameter_names
 
 
 def make_model(name: str, **params: float) -> ReferenceModel:
     """Build the model called ``name`` from its parameters (all required, no others)."""
-    factory, names = _lookup(name)
+    entry = model_entry(name)
+    names = entry.parameter_names
     unknown = sorted(set(params) - set(names))
     if unknown:
         raise ValueError(f'{unknown[0]} = {params[unknown[0]]!r} is not allowed for model '
@@ -328,4 +492,11 @@ def make_model(name: str, **params: float) -> ReferenceModel:
     missing = [key for key in names if key not in params]
     if missing:
         raise ValueError(f'{missing[0]} is missing: model {name!r} needs {", ".join(names)}')
-    return factory(**params)
+    checked = {p.name: p.check(params[p.name]) for p in entry.parameters}
+    return entry.factory(**checked)
+
+
+def pack(model: ReferenceModel, dt: float) -> Optional[PackedModel]:
+    """Return the compiled formula of ``model`` at tact ``dt``, or None when it has none."""
+    packer = getattr(model, 'pack', None)
+    return packer(dt) if packer is not None else None

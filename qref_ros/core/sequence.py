@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Dict, Optional
+from typing import Dict, List, Optional, Sequence
 
 NEXT = 'next'
 FIRST = 'first'
@@ -65,6 +65,24 @@ class StampTracker:
                 self.forward_steps += 1
             self.last_ns = stamp_ns
         return kind
+
+    def classify_all(self, stamps_ns: Sequence[int]) -> Optional[List[str]]:
+        """
+        Classify a batch; None when every stamp is ``next`` (the common case, counted at once).
+
+        Same result as ``classify`` on each stamp in turn.
+        """
+        tact = self.tact_ns
+        if tact and self.last_ns is not None and len(stamps_ns):
+            last, n = self.last_ns, len(stamps_ns)
+            if stamps_ns[0] == last + tact and stamps_ns[-1] == last + n * tact and all(
+                    b - a == tact for a, b in zip(stamps_ns, stamps_ns[1:])):
+                self.counts[NEXT] += n
+                self.forward_ns += n * tact
+                self.forward_steps += n
+                self.last_ns = stamps_ns[-1]
+                return None
+        return [self.classify(stamp) for stamp in stamps_ns]
 
     def restart_threshold_ns(self) -> int:
         """Smallest stamp jump taken as a restart."""

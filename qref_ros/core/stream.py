@@ -12,25 +12,10 @@ from typing import Optional
 import numpy as np
 from numpy.typing import NDArray
 
-from qref_ros.core.experiment import steps_for
+from qref_ros.core.checks import finite_real, refuse
 from qref_ros.core.imu import mean_rate, specific_force, STANDARD_GRAVITY
-from qref_ros.core.models import finite_real, ReferenceModel
-
-NS_PER_S = 1_000_000_000
-WHOLE_NS_TOLERANCE = 1e-6
-"""How far from a whole number of nanoseconds dt·1e9 may be (ns)."""
-
-
-def tact_ns(dt: float) -> int:
-    """Δt in integer nanoseconds; dt must be a positive whole number of nanoseconds."""
-    dt = finite_real('dt', dt)
-    if dt <= 0.0:
-        raise ValueError(f'dt = {dt!r} is not allowed: must be > 0 s')
-    dt_ns = round(dt * NS_PER_S)
-    if dt_ns < 1 or abs(dt_ns - dt * NS_PER_S) > WHOLE_NS_TOLERANCE:
-        raise ValueError(f'dt = {dt!r} is not allowed: must be a whole number of nanoseconds '
-                         '(stamps are start + n·dt in integer ns)')
-    return dt_ns
+from qref_ros.core.models import ReferenceModel
+from qref_ros.core.timegrid import steps_for, tact_ns
 
 
 @dataclass(frozen=True)
@@ -60,11 +45,10 @@ class GyroStream:
         self.start_ns = int(start_ns)
         self.gravity = finite_real('gravity', gravity)
         if self.gravity < 0.0:
-            raise ValueError(f'gravity = {gravity!r} is not allowed: must be >= 0 m/s²')
+            raise refuse('gravity', gravity, 'must be >= 0 m/s²')
         duration = finite_real('duration', duration)
         if duration < 0.0:
-            raise ValueError(f'duration = {duration!r} is not allowed: must be >= 0 s '
-                             '(0 = unbounded)')
+            raise refuse('duration', duration, 'must be >= 0 s (0 = unbounded)')
         self.steps: Optional[int] = steps_for(self.dt, duration) if duration > 0.0 else None
         """Number of increments, or None when unbounded."""
 
