@@ -1,5 +1,9 @@
 """
-Vectorised CDR for the pipeline's fixed-layout stamped messages, many messages per call.
+Vectorised CDR of the pipeline's stamped messages, many per call, and their field table.
+
+``MESSAGES`` is the one table of ROS field order: for each stamped type, the float64 fields
+that follow its header, by name, as slices of one row. The encoder, the decoder, the
+processors and qref_ros.conversions all read it.
 
 The encoding is what rmw_fastrtps writes (little-endian plain CDR, XCDR1): a 4-byte
 encapsulation header ``00 01 00 00``, then the message with every primitive aligned to its size
@@ -12,19 +16,93 @@ Quaternions are taken and returned scalar first, as in the core, and stored (x, 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+import functools
+import struct
+from typing import Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from qref_ros.core.timegrid import NS_PER_S, ROS_TIME_MAX_S
+
 ENCAPSULATION = b'\x00\x01\x00\x00'
 """CDR_LE, options 0."""
 
-NS_PER_S = 1_000_000_000
-INT32_MAX = 2 ** 31 - 1
+INT32_MAX = ROS_TIME_MAX_S
 
-IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
-"""sensor_msgs/Imu after its header: orientation, covariance, rate, covariance, force, cov."""
+
+@dataclass(frozen=True)
+class MessageLayout:
+    """The float64 fields after a stamped message's header (and any strings), in ROS order."""
+
+    type_name: str
+    fields: Tuple[Tuple[str, int], ...]
+    """(field path, number of doubles); quaternion fields are (x, y, z, w) on the wire."""
+    quaternions: Tuple[str, ...] = ()
+    """Fields that hold a quaternion: decoded scalar first, encoded (x, y, z, w)."""
+
+    @property
+    def doubles(self) -> int:
+        """Return the number of float64 values of one message."""
+        return sum(width for _, width in self.fields)
+
+    def slices(self) -> Dict[str, slice]:
+        """Field path → its columns in a decoded row."""
+        result: Dict[str, slice] = {}
+        column = 0
+        for name, width in self.fields:
+            result[name] = slice(column, column + width)
+            column += width
+        return result
+
+    def __getitem__(self, field: str) -> slice:
+        """Columns of ``field`` in a decoded row."""
+        return self.slices()[field]
+
+
+COVARIANCE = 9
+POSE = (('pose.position', 3), ('pose.orientation', 4))
+MESSAGES: Mapping[str, MessageLayout] = {m.type_name: m for m in (
+    MessageLayout('geometry_msgs/msg/Vector3Stamped', (('vector', 3),)),
+    MessageLayout('geometry_msgs/msg/QuaternionStamped', (('quaternion', 4),), ('quaternion',)),
+    MessageLayout('sensor_msgs/msg/Imu', (
+        ('orientation', 4), ('orientation_covariance', COVARIANCE), ('angular_velocity', 3),
+        ('angular_velocity_covariance', COVARIANCE), ('linear_acceleration', 3),
+        ('linear_acceleration_covariance', COVARIANCE)), ('orientation',)),
+    MessageLayout('sensor_msgs/msg/MagneticField', (
+        ('magnetic_field', 3), ('magnetic_field_covariance', COVARIANCE))),
+    MessageLayout('geometry_msgs/msg/PoseStamped', POSE, ('pose.orientation',)),
+    MessageLayout('geometry_msgs/msg/PoseWithCovarianceStamped', (
+        ('pose.pose.position', 3), ('pose.pose.orientation', 4), ('pose.covariance', 36)),
+        ('pose.pose.orientation',)),
+    MessageLayout('nav_msgs/msg/Odometry', (
+        ('pose.pose.position', 3), ('pose.pose.orientation', 4), ('pose.covariance', 36),
+        ('twist.twist.linear', 3), ('twist.twist.angular', 3), ('twist.covariance', 36)),
+        ('pose.pose.orientation',)),
+)}
+"""Stamped type → layout. Odometry's child_frame_id string precedes its doubles, which are
+therefore read as the message's trailing doubles (``decode``)."""
+
+IMU = MESSAGES['sensor_msgs/msg/Imu']
+IMU_DOUBLES = IMU.doubles
+NOT_REPORTED = np.r_[-1.0, np.zeros(COVARIANCE - 1)]
+"""A covariance whose element 0 is −1: the field is not reported (REP-145)."""
+UNKNOWN = np.zeros(COVARIANCE)
+"""A covariance of zeros: reported, its covariance unknown (REP-145)."""
+
+
+_TO_ROS = np.array([1, 2, 3, 0])
+_FROM_ROS = np.array([3, 0, 1, 2])
+
+
+def to_ros_order(q: ArrayLike) -> NDArray[np.float64]:
+    """Scalar-first quaternions (..., 4) in ROS field order (x, y, z, w)."""
+    return np.asarray(q, dtype=np.float64)[..., _TO_ROS]
+
+
+def from_ros_order(xyzw: ArrayLike) -> NDArray[np.float64]:
+    """ROS-ordered quaternions (x, y, z, w) (..., 4) scalar first."""
+    return np.asarray(xyzw, dtype=np.float64)[..., _FROM_ROS]
 
 
 @dataclass(frozen=True)
@@ -53,12 +131,19 @@ class StampedLayout:
 
     def template(self) -> NDArray[np.uint8]:
         """Bytes every row shares: encapsulation, frame_id length and text, zero padding."""
-        name = self.frame_id.encode()
-        row = bytearray(self.size)
-        row[0:4] = ENCAPSULATION
-        row[12:16] = (len(name) + 1).to_bytes(4, 'little')
-        row[16:16 + len(name)] = name
-        return np.frombuffer(bytes(row), dtype=np.uint8)
+        return _template(self.frame_id, self.doubles)[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _template(frame_id: str, doubles: int) -> Tuple[NDArray[np.uint8], np.dtype]:
+    """Build the row template and record dtype of a StampedLayout, once per its fields."""
+    layout = StampedLayout(frame_id, doubles)
+    name = frame_id.encode()
+    row = bytearray(layout.size)
+    row[0:4] = ENCAPSULATION
+    row[12:16] = (len(name) + 1).to_bytes(4, 'little')
+    row[16:16 + len(name)] = name
+    return np.frombuffer(bytes(row), dtype=np.uint8), layout.dtype()
 
 
 def split_stamps(stamp_ns: ArrayLike) -> Tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -81,13 +166,14 @@ def encode_stamped(layout: StampedLayout, stamp_ns: ArrayLike,
     """
     sec, nanosec = split_stamps(stamp_ns)
     n = sec.shape[0]
-    size = layout.size
-    rows = np.tile(layout.template(), (n, 1))
-    head = np.empty((n, 2), dtype='<u4')
-    head[:, 0] = sec
-    head[:, 1] = nanosec
-    rows[:, 4:12] = head.view(np.uint8)
-    data = np.empty((n, layout.doubles))
+    template, record = _template(layout.frame_id, layout.doubles)
+    size = template.shape[0]
+    raw = np.empty((n, size), dtype=np.uint8)
+    raw[:] = template
+    rows = raw.reshape(-1).view(record)
+    rows['sec'] = sec
+    rows['nanosec'] = nanosec
+    data = rows['data']
     column = 0
     for part in parts:
         values = np.asarray(part, dtype=np.float64)
@@ -96,14 +182,13 @@ def encode_stamped(layout: StampedLayout, stamp_ns: ArrayLike,
         column += width
     if column != layout.doubles:
         raise ValueError(f'{column} doubles are not allowed: the layout holds {layout.doubles}')
-    rows[:, layout.data_offset:] = data.view(np.uint8)
-    raw = rows.tobytes()
-    return [raw[i:i + size] for i in range(0, len(raw), size)]
+    flat = raw.tobytes()
+    return [flat[i:i + size] for i in range(0, len(flat), size)]
 
 
 def _xyzw(q: ArrayLike) -> NDArray[np.float64]:
     """Scalar-first quaternions (n, 4) in ROS field order (x, y, z, w)."""
-    return np.roll(np.asarray(q, dtype=np.float64).reshape(-1, 4), -1, axis=1)
+    return to_ros_order(np.asarray(q, dtype=np.float64).reshape(-1, 4))
 
 
 def encode_vector3_stamped(stamp_ns: ArrayLike, frame_id: str,
@@ -179,7 +264,33 @@ def decode_quaternion_stamped(messages: Sequence[bytes]
                               ) -> Tuple[NDArray[np.int64], NDArray[np.float64]]:
     """Stamps (n,) ns and scalar-first quaternions (n, 4) of QuaternionStamped CDR."""
     stamps, xyzw = decode_trailing(messages, 4)
-    return stamps, np.roll(xyzw, 1, axis=1)
+    return stamps, from_ros_order(xyzw)
+
+
+def decode(messages: Sequence[bytes], type_name: str
+           ) -> Tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """
+    Stamps (n,) ns and rows (n, doubles) of little-endian stamped CDR of a ``MESSAGES`` type.
+
+    Rows follow the layout's field order with quaternion fields scalar first. Raises
+    ValueError for anything but little-endian CDR (the caller decodes those through rclpy).
+    """
+    layout = MESSAGES[type_name]
+    stamps, rows = decode_trailing(messages, layout.doubles)
+    for field in layout.quaternions:
+        rows[:, layout[field]] = from_ros_order(rows[:, layout[field]])
+    return stamps, rows
+
+
+_STAMP_LE = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+
+
+def header_stamp_ns(message: bytes) -> int:
+    """Header stamp (ns) of a serialized message whose first field is a std_msgs/Header."""
+    fmt = _STAMP_LE if message[1] == 1 else _STAMP_BE  # CDR_LE or CDR_BE
+    sec, nanosec = fmt.unpack_from(message, 4)
+    return sec * NS_PER_S + nanosec
 
 
 def _string(out: bytearray, text: str) -> None:
@@ -215,8 +326,10 @@ def encode_diagnostic_array(stamp_ns: int, frame_id: str,
     return bytes(out)
 
 
-RAW_ORIENTATION_COVARIANCE = np.r_[-1.0, np.zeros(8)]
-"""orientation_covariance of imu/data_raw: element 0 = −1, orientation not reported."""
+def encode_clock(stamp_ns: int) -> bytes:
+    """rosgraph_msgs/Clock CDR (a builtin_interfaces/Time) of one stamp."""
+    sec, nanosec = split_stamps([stamp_ns])
+    return ENCAPSULATION + _STAMP_LE.pack(int(sec[0]), int(nanosec[0]))
 
 
 def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike,
@@ -226,11 +339,11 @@ def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike
     Encode the gyro emulator's messages of a batch of tacts as CDR.
 
     Returns (imu/data_raw Imu, imu/delta_angle Vector3Stamped, truth/orientation
-    QuaternionStamped) lists, REP-145 fields as in conversions.imu_raw.
+    QuaternionStamped) lists; the Imu reports no orientation (REP-145: covariance[0] = −1).
     """
     stamps = np.asarray(stamp_ns)
     identity = np.tile([1.0, 0.0, 0.0, 0.0], (stamps.size, 1))
     return (encode_imu(stamps, sensor_frame, identity, rate, specific_force,
-                       orientation_covariance=RAW_ORIENTATION_COVARIANCE),
+                       orientation_covariance=NOT_REPORTED),
             encode_vector3_stamped(stamps, sensor_frame, increment),
             encode_quaternion_stamped(stamps, reference_frame, truth))
