@@ -1,29 +1,71 @@
-"""The pipeline's topics and their types (ARCHITECTURE.md), in one table."""
+"""The pipeline's topics, their types and QoS defaults (docs/conventions.md), in one table."""
 from __future__ import annotations
 
-from typing import Dict
+from typing import Dict, List, Sequence
+
+IMU_RAW = 'imu/data_raw'
+DELTA_ANGLE = 'imu/delta_angle'
+TRUTH = 'truth/orientation'
+ATTITUDE = 'attitude/orientation'
+IMU_DATA = 'imu/data'
+DRIFT_ERROR = 'drift/error'
+DRIFT_STATUS = 'drift/status'
+ATTITUDE_STATUS = 'attitude/status'
+EMULATOR_STATUS = 'emulator/status'
+MAGNETIC_FIELD = 'imu/mag'
+CLOCK = '/clock'
 
 PIPELINE_TOPICS: Dict[str, str] = {
-    'imu/data_raw': 'sensor_msgs/msg/Imu',
-    'imu/delta_angle': 'geometry_msgs/msg/Vector3Stamped',
-    'truth/orientation': 'geometry_msgs/msg/QuaternionStamped',
-    'attitude/orientation': 'geometry_msgs/msg/QuaternionStamped',
-    'imu/data': 'sensor_msgs/msg/Imu',
-    'drift/error': 'geometry_msgs/msg/Vector3Stamped',
-    'drift/status': 'diagnostic_msgs/msg/DiagnosticArray',
-    'attitude/status': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
+    IMU_RAW: 'sensor_msgs/msg/Imu',
+    DELTA_ANGLE: 'geometry_msgs/msg/Vector3Stamped',
+    TRUTH: 'geometry_msgs/msg/QuaternionStamped',
+    ATTITUDE: 'geometry_msgs/msg/QuaternionStamped',
+    IMU_DATA: 'sensor_msgs/msg/Imu',
+    DRIFT_ERROR: 'geometry_msgs/msg/Vector3Stamped',
+    DRIFT_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
+    ATTITUDE_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
+    EMULATOR_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
+    CLOCK: 'rosgraph_msgs/msg/Clock',
 }
 """Relative topic name → message type."""
 
-EVALUATOR_OUTPUTS = ('drift/error', 'drift/status')
+EVALUATOR_OUTPUTS = (DRIFT_ERROR, DRIFT_STATUS)
 """Topics the drift evaluator writes to its bag itself instead of subscribing."""
 
-DEFAULT_BAG_TOPICS = ('imu/data_raw', 'imu/delta_angle', 'truth/orientation',
-                      'attitude/orientation', 'imu/data', 'drift/error', 'drift/status')
+DEFAULT_BAG_TOPICS = (IMU_RAW, DELTA_ANGLE, TRUTH, ATTITUDE, IMU_DATA, DRIFT_ERROR,
+                      DRIFT_STATUS)
 """What a bag records unless told otherwise."""
+
+QOS_DEPTH = 1000
+"""KEEP_LAST depth of the pipeline's publishers and subscriptions."""
+QOS_RELIABILITY = 'reliable'
+"""Reliable also serves best-effort subscribers (imu_tools, robot_localization)."""
+STATUS_DEPTH = 10
 
 
 def absolute(topic: str) -> str:
     """Topic name as a bag stores it: absolute, in the root namespace."""
     return topic if topic.startswith('/') else '/' + topic
+
+
+def recorded_topics(truth_topic: str, estimate_topic: str, estimate_type: str,
+                    bag_topics: Sequence[str]) -> Dict[str, str]:
+    """
+    Return topic → type of what drift_evaluator records, in its channel order.
+
+    The truth, the estimate, then the other bag topics (pipeline topics only) in the order
+    given.
+    """
+    topics = {truth_topic: PIPELINE_TOPICS[TRUTH], estimate_topic: estimate_type}
+    for topic in bag_topics:
+        if topic not in topics:
+            if topic not in PIPELINE_TOPICS:
+                raise ValueError(f'bag_topics = {topic!r} is not allowed: must be pipeline '
+                                 f'topics ({", ".join(PIPELINE_TOPICS)}) or the estimate topic')
+            topics[topic] = PIPELINE_TOPICS[topic]
+    return topics
+
+
+def subscribed(topics: Dict[str, str]) -> List[str]:
+    """Return the recorded topics the evaluator subscribes to (it writes its own outputs)."""
+    return [t for t in topics if t not in EVALUATOR_OUTPUTS]

@@ -1,0 +1,105 @@
+"""Recorder: the evaluator's bag of pipeline topics, shared by the node and ``qref record``."""
+from __future__ import annotations
+
+from contextlib import contextmanager
+import os
+from typing import Callable, Dict, Iterator, Optional, Sequence
+
+from .errors import BagError
+from .qos import QosProfile
+from .writer import BagWriter
+
+
+class Recorder:
+    """
+    A BagWriter with one channel per recorded topic (relative name → channel).
+
+    A write that fails (disk full, …) closes the bag with what is complete and keeps the
+    reason in ``error``; later writes are dropped and counted in ``dropped``, so the caller
+    reports and stops.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], topics: Dict[str, str],
+                 qos: QosProfile, *, resolve: Callable[[str], str],
+                 overwrite: bool = False, compression: str = 'none',
+                 flush_period_s: float = 1.0,
+                 custom_data: Optional[Dict[str, str]] = None) -> None:
+        self.writer: Optional[BagWriter] = BagWriter(
+            path, overwrite=overwrite, compression=compression, flush_period_s=flush_period_s,
+            custom_data=custom_data)
+        self.channels = {topic: self.writer.add_topic(resolve(topic), type_name, qos)
+                         for topic, type_name in topics.items()}
+        self.error: Optional[str] = None
+        self.dropped = 0
+        self._counts: Dict[str, int] = dict(self.writer.counts)
+
+    @property
+    def counts(self) -> Dict[str, int]:
+        """Messages recorded so far by bag topic name (absolute)."""
+        if self.writer is not None:
+            self._counts = self.writer.counts
+        return dict(self._counts)
+
+    def records(self, topic: str) -> bool:
+        """Whether ``topic`` (relative name) goes to the bag."""
+        return topic in self.channels
+
+    def write(self, topic: str, stamp_ns: int, data: bytes,
+              publish_ns: Optional[int] = None) -> None:
+        """Record one message of ``topic`` at its stamp; ``publish_ns`` defaults to it."""
+        self.write_many(topic, [stamp_ns], [data], publish_ns)
+
+    def write_many(self, topic: str, stamps_ns: Sequence[int], messages: Sequence[bytes],
+                   publish_ns: Optional[int] = None) -> None:
+        """Record messages of ``topic`` at their stamps (one publish time for all, if given)."""
+        channel = self.channels.get(topic)
+        if channel is None:
+            return
+        if self.writer is None:
+            self.dropped += len(messages)
+            return
+        write = self.writer.write
+        try:
+            for stamp, data in zip(stamps_ns, messages):
+                write(channel, stamp, data, stamp if publish_ns is None else publish_ns)
+        except BagError as error:
+            self._fail(error)
+
+    @contextmanager
+    def guard(self) -> Iterator[Callable[[int, int, bytes, int], None]]:
+        """
+        Yield the writer's own ``write(channel, stamp_ns, data, publish_ns)`` for a hot loop.
+
+        A failure inside the block closes the bag and sets ``error`` as ``write_many`` does.
+        """
+        if self.writer is None:
+            def dropped(channel: int, stamp_ns: int, data: bytes, publish_ns: int) -> None:
+                self.dropped += 1
+            yield dropped
+            return
+        try:
+            yield self.writer.write
+        except BagError as error:
+            self._fail(error)
+
+    def flush(self) -> None:
+        """Complete the current chunk (at most ``flush_period_s`` of data is at risk)."""
+        if self.writer is not None:
+            try:
+                self.writer.flush()
+            except BagError as error:
+                self._fail(error)
+
+    def close(self) -> None:
+        """Finalise the bag; idempotent."""
+        writer, self.writer = self.writer, None
+        if writer is not None:
+            self._counts = writer.counts
+            try:
+                writer.close()
+            except BagError as error:
+                self.error = self.error or str(error)
+
+    def _fail(self, error: BagError) -> None:
+        self.error = str(error)
+        self.close()
