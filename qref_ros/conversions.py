@@ -1,21 +1,23 @@
 """
-numpy ↔ ROS messages: the only module that knows ROS field order.
+rclpy message objects ↔ numpy, by the field table of qref_ros.core.cdr.
 
-Core quaternions are scalar first [λ0, λ1, λ2, λ3]; ROS orders them (x, y, z, w).
-Stamps are integer nanoseconds.
+The nodes publish and take CDR bytes (qref_ros.core.cdr); message objects are needed only to
+read CDR that is not little-endian, and by tests as the independent (rclpy) encoder. Core
+quaternions are scalar first [λ0, λ1, λ2, λ3]; ROS orders them (x, y, z, w). Stamps are
+integer nanoseconds.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from functools import reduce
+from typing import Any, List, Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion, QuaternionStamped, Vector3, Vector3Stamped
 import numpy as np
 from numpy.typing import NDArray
-from rosgraph_msgs.msg import Clock
+from qref_ros.core import cdr
+from qref_ros.core.timegrid import NS_PER_S
 from sensor_msgs.msg import Imu
-
-NS_PER_S = 1_000_000_000
 
 
 def time_from_ns(stamp_ns: int) -> Time:
@@ -31,12 +33,8 @@ def ns_from_time(stamp: Time) -> int:
 
 def quaternion_to_msg(q: Sequence[float]) -> Quaternion:
     """geometry_msgs/Quaternion (x, y, z, w) from a scalar-first quaternion."""
-    return Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0]))
-
-
-def quaternion_from_msg(msg: Quaternion) -> NDArray[np.float64]:
-    """Scalar-first quaternion from a geometry_msgs/Quaternion (x, y, z, w)."""
-    return np.array([msg.w, msg.x, msg.y, msg.z])
+    x, y, z, w = (float(v) for v in cdr.to_ros_order(q))
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def vector_to_msg(v: Sequence[float]) -> Vector3:
@@ -44,9 +42,21 @@ def vector_to_msg(v: Sequence[float]) -> Vector3:
     return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def vector_from_msg(msg: Vector3) -> NDArray[np.float64]:
-    """3-vector from a geometry_msgs/Vector3."""
-    return np.array([msg.x, msg.y, msg.z])
+def _values(value: Any) -> List[float]:
+    """Return the doubles of a field: x, y, z (, w) of a vector or quaternion, or an array."""
+    if hasattr(value, 'x'):
+        return [value.x, value.y, value.z] + ([value.w] if hasattr(value, 'w') else [])
+    return [float(v) for v in value]
+
+
+def payload(msg: Any, type_name: str) -> NDArray[np.float64]:
+    """Return a message's doubles in the cdr.MESSAGES layout, quaternions scalar first."""
+    layout = cdr.MESSAGES[type_name]
+    row = np.array([v for field, _ in layout.fields
+                    for v in _values(reduce(getattr, field.split('.'), msg))])
+    for field in layout.quaternions:
+        row[layout[field]] = cdr.from_ros_order(row[layout[field]])
+    return row
 
 
 def quaternion_stamped(stamp_ns: int, frame_id: str, q: Sequence[float]) -> QuaternionStamped:
@@ -65,32 +75,16 @@ def vector3_stamped(stamp_ns: int, frame_id: str, v: Sequence[float]) -> Vector3
     return msg
 
 
-def imu_raw(stamp_ns: int, frame_id: str, rate: Sequence[float],
-            force: Sequence[float]) -> Imu:
-    """
-    sensor_msgs/Imu for ``imu/data_raw`` (REP-145).
-
-    Angular velocity is the mean rate over the tact (rad/s), linear acceleration the specific
-    force (m/s²), orientation unknown (``orientation_covariance[0] = -1``); the rate and force
-    covariances are zero, i.e. unknown, as the data carry no noise model.
-    """
-    msg = Imu(angular_velocity=vector_to_msg(rate), linear_acceleration=vector_to_msg(force))
+def imu(stamp_ns: int, frame_id: str, q: Sequence[float], rate: Sequence[float],
+        force: Sequence[float], orientation_covariance: Sequence[float] = cdr.UNKNOWN,
+        rate_covariance: Sequence[float] = cdr.UNKNOWN,
+        force_covariance: Sequence[float] = cdr.UNKNOWN) -> Imu:
+    """sensor_msgs/Imu of a scalar-first orientation, a rate (rad/s) and a force (m/s²)."""
+    msg = Imu(orientation=quaternion_to_msg(q), angular_velocity=vector_to_msg(rate),
+              linear_acceleration=vector_to_msg(force),
+              orientation_covariance=[float(v) for v in orientation_covariance],
+              angular_velocity_covariance=[float(v) for v in rate_covariance],
+              linear_acceleration_covariance=[float(v) for v in force_covariance])
     msg.header.stamp = time_from_ns(stamp_ns)
     msg.header.frame_id = frame_id
-    msg.orientation_covariance[0] = -1.0
     return msg
-
-
-def imu_with_orientation(raw: Imu, q: Sequence[float]) -> Imu:
-    """Copy of an Imu with the orientation filled in and its covariance marked as given."""
-    msg = Imu(header=raw.header, angular_velocity=raw.angular_velocity,
-              angular_velocity_covariance=raw.angular_velocity_covariance,
-              linear_acceleration=raw.linear_acceleration,
-              linear_acceleration_covariance=raw.linear_acceleration_covariance,
-              orientation=quaternion_to_msg(q))
-    return msg
-
-
-def clock(stamp_ns: int) -> Clock:
-    """rosgraph_msgs/Clock at the given time."""
-    return Clock(clock=time_from_ns(stamp_ns))

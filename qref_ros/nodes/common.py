@@ -1,18 +1,18 @@
-"""What the three nodes share: QoS from parameters, stamps from raw CDR, the main() idiom."""
+"""What the three nodes share: QoS from parameters, batched raw takes, decoding, main()."""
 from __future__ import annotations
 
+import json
 import os
+from pathlib import Path
 import re
 import signal
-import struct
 import sys
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 from numpy.typing import NDArray
-from qref_ros.bag import cdr
-from qref_ros.conversions import ns_from_time, NS_PER_S
+from qref_ros.conversions import ns_from_time, payload
+from qref_ros.core import cdr
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
@@ -22,7 +22,6 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
-from sensor_msgs.msg import Imu
 
 FLOW_CONTROL_TYPES = ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
                       'sensor_msgs/msg/Imu')
@@ -35,23 +34,6 @@ def qos_profile(values: Dict[str, Any], depth: Optional[int] = None) -> QoSProfi
                    else ReliabilityPolicy.BEST_EFFORT)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, reliability=reliability,
                       depth=int(depth if depth is not None else values['qos_depth']))
-
-
-_HEADER_STAMP = struct.Struct('<iI')
-
-
-def stamp_ns_of_cdr(cdr: bytes) -> int:
-    """
-    Return the stamp (ns) of a serialized message whose first field is a std_msgs/Header.
-
-    CDR starts with a 4-byte encapsulation header; the stamp follows as int32 sec, uint32
-    nanosec (little endian, as rmw_fastrtps writes it).
-    """
-    if cdr[1] != 1:  # CDR_LE
-        sec, nanosec = struct.unpack_from('>iI', cdr, 4)
-    else:
-        sec, nanosec = _HEADER_STAMP.unpack_from(cdr, 4)
-    return sec * NS_PER_S + nanosec
 
 
 def message_class(type_name: str) -> type:
@@ -86,47 +68,32 @@ def subscribe_batches(node: Node, msg_type: type, topic: str,
     return subscription
 
 
-def decode(messages: List[bytes],
-           msg_type: type) -> Tuple[NDArray[np.int64], NDArray[np.float64], List[str]]:
+def decode(messages: List[bytes], type_name: str
+           ) -> Tuple[NDArray[np.int64], NDArray[np.float64], List[str]]:
     """
-    Stamps (n,) ns, payload doubles and frame ids of stamped CDR messages.
+    Decode stamped CDR: stamps (n,) ns, rows of doubles and frame ids.
 
-    Payload: QuaternionStamped → (n, 4) scalar first; Vector3Stamped → (n, 3); Imu → (n, 37)
-    in field order with the orientation scalar first. Little-endian CDR is decoded with numpy;
-    anything else through rclpy.
+    Rows follow the cdr.MESSAGES layout, quaternions scalar first. Little-endian CDR is
+    decoded with numpy, anything else through rclpy.
     """
-    doubles = {Vector3Stamped: 3, QuaternionStamped: 4, Imu: cdr.IMU_DOUBLES}[msg_type]
     try:
-        stamps, values = cdr.decode_trailing(messages, doubles)
-        frames = [cdr.frame_id(m) for m in messages]
+        stamps, rows = cdr.decode(messages, type_name)
+        return stamps, rows, [cdr.frame_id(m) for m in messages]
     except ValueError:
-        typed = [deserialize_message(m, msg_type) for m in messages]
+        typed = [deserialize_message(m, message_class(type_name)) for m in messages]
         stamps = np.array([ns_from_time(m.header.stamp) for m in typed], dtype=np.int64)
-        values = np.array([_payload(m) for m in typed]).reshape(len(typed), doubles)
-        frames = [m.header.frame_id for m in typed]
-    if msg_type is not Vector3Stamped:  # (x, y, z, w) → scalar first
-        values[:, :4] = np.roll(values[:, :4], 1, axis=1)
-    return stamps, values, frames
+        rows = np.array([payload(m, type_name) for m in typed])
+        return stamps, rows.reshape(len(typed), -1), [m.header.frame_id for m in typed]
 
 
-def _payload(msg: Any) -> List[float]:
-    if isinstance(msg, Vector3Stamped):
-        return [msg.vector.x, msg.vector.y, msg.vector.z]
-    if isinstance(msg, QuaternionStamped):
-        q = msg.quaternion
-        return [q.x, q.y, q.z, q.w]
-    q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
-    return [q.x, q.y, q.z, q.w, *msg.orientation_covariance, w.x, w.y, w.z,
-            *msg.angular_velocity_covariance, a.x, a.y, a.z, *msg.linear_acceleration_covariance]
-
-
-def make_executor():
-    """Return the executor the nodes spin in (QREF_EXECUTOR=events|single, default single)."""
-    import os
-    if os.environ.get('QREF_EXECUTOR', 'single') == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    return SingleThreadedExecutor()
+def write_report(path: str, report: Dict[str, Any]) -> None:
+    """Write a node's closing report as JSON, atomically (temporary file, then rename)."""
+    if not path:
+        return
+    target = Path(path)
+    tmp = target.with_name(f'.{target.name}.tmp')
+    tmp.write_text(json.dumps(report, indent=1) + '\n', encoding='utf-8')
+    os.replace(tmp, target)
 
 
 def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] = None,
@@ -157,7 +124,7 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
     node: Optional[Node] = None
     try:
         node = factory()
-        executor = make_executor()
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok() and not finished(node):
             executor.spin_once(timeout_sec=0.1)

@@ -10,6 +10,9 @@ from dataclasses import dataclass
 import math
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
+from qref_ros import topics
+from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, OPTIONS
+from qref_ros.core.models import MODELS, PARAMETERS
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.node import Node
@@ -33,6 +36,8 @@ class Spec:
     low_open: bool = False
     """True when ``low`` itself is not allowed (e.g. dt > 0)."""
     choices: Tuple[str, ...] = ()
+    high_open: bool = False
+    """True when ``high`` itself is not allowed (e.g. half_angle < π)."""
 
     def allowed(self) -> str:
         """Human-readable rule, as used in the error messages."""
@@ -43,7 +48,8 @@ class Spec:
             low = '-inf' if self.low is None else f'{self.low:g}'
             high = 'inf' if self.high is None else f'{self.high:g}'
             bracket = '(' if self.low_open else '['
-            return f'must be {_article(kind)} {kind} in {bracket}{low}, {high}]'
+            closing = ')' if self.high_open else ']'
+            return f'must be {_article(kind)} {kind} in {bracket}{low}, {high}{closing}'
         return f'must be {_article(kind)} {kind}'
 
     def check(self, value: Any) -> Optional[str]:
@@ -64,7 +70,8 @@ class Spec:
             return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
         if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
             return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
-        if self.high is not None and value > self.high:
+        if self.high is not None and (value > self.high
+                                      or (self.high_open and value == self.high)):
             return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
         return None
 
@@ -141,12 +148,35 @@ def declare(node: Node, specs: Sequence[Spec],
     return values
 
 
-def qos_specs(depth: int = 1000) -> List[Spec]:
+def qos_specs(depth: int = topics.QOS_DEPTH) -> List[Spec]:
     """Return the QoS parameters every pipeline node has."""
     return [
-        Spec('qos_reliability', 'reliable',
+        Spec('qos_reliability', topics.QOS_RELIABILITY,
              'reliable (default; matches every consumer) or best_effort (sensor-data style)',
              choices=('reliable', 'best_effort')),
         Spec('qos_depth', depth, 'KEEP_LAST history depth of publishers and subscriptions',
              low=1, high=100000),
     ]
+
+
+def model_specs() -> List[Spec]:
+    """Return the reference-model parameters, generated from the model registry."""
+    specs = [Spec('model', 'precession', 'reference model: ' + '; '.join(
+        f'{e.name} ({e.description})' for e in MODELS.values()), choices=tuple(MODELS))]
+    for p in PARAMETERS.values():
+        users = '/'.join(e.name for e in MODELS.values() if p.name in e.parameter_names)
+        unit = f', {p.unit}' if p.unit else ''
+        specs.append(Spec(p.name, p.default, f'{users}: {p.description}{unit}',
+                          low=None if p.low == -math.inf else p.low,
+                          high=None if p.high == math.inf else p.high,
+                          low_open=p.low_open, high_open=p.high_open))
+    return specs
+
+
+def algorithm_specs() -> List[Spec]:
+    """Return the attitude-algorithm parameters, generated from the algorithm registry."""
+    return [Spec('algorithm', DEFAULT_ALGORITHM, 'attitude algorithm: ' + '; '.join(
+        f'{name} ({spec.description})' for name, spec in ALGORITHMS.items()),
+        choices=tuple(ALGORITHMS)),
+        Spec('normalize', bool(OPTIONS['normalize']),
+             'renormalise the attitude after each update (the paper does not)')]

@@ -1,0 +1,120 @@
+"""The emulator's real-time publishing thread: an absolute schedule, encoded ahead."""
+from __future__ import annotations
+
+import gc
+import os
+import threading
+import time
+from typing import Callable, List, Optional, Sequence, Tuple
+
+from qref_ros.core.lateness import LatenessStats
+from qref_ros.core.pacing import RealtimeSchedule
+from qref_ros.core.processors import EmulatorCore
+
+START_LEAD_NS = 3_000_000
+"""Tact 0 goes out this long after the subscribers are ready: time to encode ahead."""
+Publish = Callable[[Sequence[bytes]], None]
+"""Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation)."""
+
+
+class RealtimeLoop:
+    """
+    Publish tact n at its due time from a thread of its own.
+
+    The messages of ``batch`` tacts are computed and encoded ahead, right after a tact went
+    out; the thread sleeps until ``spin_before_s`` before a tact is due and spins on the
+    monotonic clock for the rest, optionally at SCHED_FIFO ``priority``. Tact 0 goes out as
+    soon as ``ready()``; unless the core was started with a fixed stamp, it is stamped with
+    the wall clock at that moment, so a message's age at a subscriber is its transport delay.
+    """
+
+    def __init__(self, core: EmulatorCore, ready: Callable[[], bool], publish: Publish,
+                 publish_initial: Callable[[bytes], None], *, rate_factor: float, batch: int,
+                 spin_before_s: float, priority: int, lateness: LatenessStats,
+                 warn: Callable[[str], None]) -> None:
+        self.core = core
+        self._ready, self._publish, self._publish_initial = ready, publish, publish_initial
+        self.rate_factor = rate_factor
+        self.rate_changed = False
+        self.batch = batch
+        self.spin_ns = round(spin_before_s * 1e9)
+        self.priority = priority
+        self.lateness = lateness
+        self.warn = warn
+        self.scheduling = 'normal'
+        self.next_index = 0
+        self.started_ns = 0
+        self.error: Optional[str] = None
+        self.finished = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop publishing and wait for the thread."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        try:
+            while not self._ready():
+                if self._stop.wait(0.01):
+                    return
+            self._raise_priority()
+            self._schedule()
+        except Exception as error:  # noqa: B902 - one line in the log, the node exits 1
+            if not self._stop.is_set():
+                self.error = f'realtime publishing failed: {error!r}'
+        finally:
+            self.finished = True
+
+    def _raise_priority(self) -> None:
+        """SCHED_FIFO for this thread; and the start-up objects out of the collector's way."""
+        if self.priority <= 0:
+            return
+        # A full collection of everything imported and built so far took 1-20 ms here, in
+        # whichever thread triggered it; frozen objects are not scanned again.
+        gc.collect()
+        gc.freeze()
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+            self.scheduling = f'SCHED_FIFO {self.priority}'
+        except (OSError, AttributeError) as error:
+            self.warn(f'realtime_priority = {self.priority} refused by the system ({error}); '
+                      'publishing at normal priority')
+
+    def _encoded(self, first: int) -> List[Tuple[bytes, bytes, bytes]]:
+        """Messages of the ``batch`` tacts from ``first`` on, ready to publish (last first)."""
+        batch = self.core.batch(first, self.batch)
+        return list(zip(batch.imu, batch.delta, batch.truth))[::-1]
+
+    def _schedule(self) -> None:
+        """Sleep until ``spin_before`` ahead of each due time, spin, publish, compute ahead."""
+        core, stop, clock = self.core, self._stop, time.monotonic_ns
+        anchor_ns = clock() + START_LEAD_NS
+        if not core.started:  # tact 0 is stamped when it goes out: START_LEAD_NS from now
+            core.start(time.time_ns() + START_LEAD_NS)
+        schedule = RealtimeSchedule(core.dt_ns, self.rate_factor, anchor_ns)
+        ahead = [] if core.done(1) else self._encoded(1)
+        initial = core.initial_truth()
+        while clock() < anchor_ns:
+            pass
+        self._publish_initial(initial)
+        self.started_ns, self.next_index = anchor_ns, 1
+        while not stop.is_set() and not core.done(self.next_index):
+            if self.rate_changed:
+                self.rate_changed = False
+                schedule.change_rate(self.rate_factor, self.next_index)
+            due_ns = schedule.due_ns(self.next_index)
+            wait_ns = due_ns - clock()
+            if wait_ns > self.spin_ns:
+                stop.wait((wait_ns - self.spin_ns) * 1e-9)
+                continue
+            now = clock()
+            while now < due_ns:
+                now = clock()
+            self._publish(ahead.pop())
+            self.lateness.add(now - due_ns)
+            self.next_index += 1
+            if not ahead and not core.done(self.next_index):
+                ahead = self._encoded(self.next_index)
