@@ -228,11 +228,8 @@ def _exponent(low: Optional[DriftSummary], high: Optional[DriftSummary], ratio: 
 
 
 def rate_periods_s(case: PaperCase) -> List[float]:
-    """Periods of the harmonics of ω in eq. (6), s (precession model only)."""
-    p = case.params
-    freqs = [p['k2'] - p['k3'], 2 * p['k1'] - p['k2'] + p['k3'], 2 * p['k1'] + p['k2'] - p['k3'],
-             2 * p['k1']]
-    return sorted(2 * math.pi / abs(f) for f in freqs if f != 0.0)
+    """Periods of the harmonics of ω in eq. (6), s (the model's harmonic terms)."""
+    return list(case.model().harmonics.periods_s())
 
 
 def _write_markdown(path: Path, cases: Sequence[PaperCase],

@@ -9,11 +9,14 @@ Order: start drift_evaluator and attitude_integrator; wait until the evaluator r
 is matched with the integrator's publishers; start gyro_emulator, which itself waits until its
 three topics have their subscribers (and, in fast mode, paces itself by ``drift/error``); wait
 for it to finish; wait until the evaluator has recorded every published message; SIGINT both;
-print the drift summary of the bag and plot it next to the bag.
+print the drift summary of the bag and plot it next to the bag. The nodes tell ``qref run``
+what they did through typed status (core.status) on drift/status and the emulator's report
+file, never through their printed lines.
 """
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass, field
+import json
 import os
 from pathlib import Path
 import re
@@ -21,9 +24,11 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional
 
-from qref_ros.core.experiment import steps_for
+from qref_ros import topics
+from qref_ros.core.status import EmulatorStatus, EvaluatorStatus
+from qref_ros.settings import RunSettings
 
 NODE_START_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 60.0
@@ -71,31 +76,20 @@ def _node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
                             process_group=0, preexec_fn=_die_with_parent)
 
 
-def published_counts(log: Path) -> Optional[Tuple[int, int]]:
-    """(increments, truths) the emulator says it published (its last log line), if it did."""
+def emulator_report(path: Path) -> Optional[EmulatorStatus]:
+    """Return what the emulator wrote in its report file at exit, None if it wrote none."""
     try:
-        text = log.read_text()
-    except OSError:
+        return EmulatorStatus.from_dict(json.loads(path.read_text(encoding='utf-8')))
+    except (OSError, ValueError):
         return None
-    found = re.findall(r'gyro_emulator: published (\d+) tacts \((\d+) truths\)', text)
-    return (int(found[-1][0]), int(found[-1][1])) if found else None
-
-
-def publishing_span_s(log: Path) -> Optional[float]:
-    """Seconds from tact 0 to the end of publishing, as the emulator reports at exit."""
-    try:
-        found = re.findall(r'tacts \(\d+ truths\) in ([0-9.]+) s from tact 0', log.read_text())
-    except OSError:
-        return None
-    return float(found[-1]) if found else None
 
 
 def expected_records(increments: int, truths: int) -> Dict[str, int]:
-    """drift/status counts that mean every published message of the run is in the bag."""
-    return {'recorded /imu/delta_angle': increments, 'recorded /imu/data_raw': increments,
-            'recorded /truth/orientation': truths,
-            'recorded /attitude/orientation': increments, 'recorded /imu/data': increments,
-            'recorded /drift/error': increments}
+    """Return the recorded counts (bag topic → messages) of a complete bag."""
+    per_tact = (topics.DELTA_ANGLE, topics.IMU_RAW, topics.ATTITUDE, topics.IMU_DATA,
+                topics.DRIFT_ERROR)
+    return {**{topics.absolute(t): increments for t in per_tact},
+            topics.absolute(topics.TRUTH): truths}
 
 
 class StatusProbe:
@@ -110,15 +104,22 @@ class StatusProbe:
         rclpy.init(context=self.context,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = rclpy.create_node('qref_run_probe', context=self.context)
-        self.values: Dict[str, str] = {}
-        self.node.create_subscription(DiagnosticArray, 'drift/status', self._on_status, 10)
+        self.status = EvaluatorStatus()
+        self.node.create_subscription(DiagnosticArray, topics.DRIFT_STATUS, self._on_status,
+                                      topics.STATUS_DEPTH)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def _on_status(self, msg) -> None:
+    def _on_status(self, msg: Any) -> None:
         for status in msg.status:
-            if status.name == 'drift_evaluator':
-                self.values = {kv.key: kv.value for kv in status.values}
+            if status.name == EvaluatorStatus.NAME:
+                self.status = EvaluatorStatus.from_pairs([(kv.key, kv.value)
+                                                          for kv in status.values])
+
+    def has_recorded(self, expected: Dict[str, int]) -> bool:
+        """Whether the evaluator reported at least ``expected`` messages per bag topic."""
+        recorded = self.status.recorded
+        return all(recorded.get(topic, -1) >= n for topic, n in expected.items())
 
     def spin(self, seconds: float) -> None:
         """Process incoming status for about ``seconds``."""
@@ -127,13 +128,6 @@ class StatusProbe:
             self.executor.spin_once(timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
             if SIGNALS:
                 raise _Interrupted()
-
-    def number(self, key: str) -> float:
-        """Return a numeric status value, or -1 when not reported yet."""
-        try:
-            return float(self.values[key])
-        except (KeyError, ValueError):
-            return -1.0
 
     def close(self) -> None:
         """Shut the probe's node and context down."""
@@ -175,20 +169,32 @@ SIGNALS: List[int] = []
 """SIGINT/SIGTERM received by ``qref run``; checked between spins of the probe."""
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the pipeline as ``qref run`` describes; return the exit code."""
-    from qref_ros.cli import run_inputs
+@dataclass(frozen=True)
+class PipelineOptions:
+    """How ``qref run`` runs the pipeline (besides the run settings)."""
 
-    inputs = run_inputs(args)
-    steps = steps_for(inputs.dt, inputs.duration)
-    bag = Path(args.bag or 'out/qref_run')
-    if bag.exists() and not args.overwrite:
+    clock: str = 'fast'
+    rate_factor: float = 1.0
+    bag: Path = Path('out/qref_run')
+    overwrite: bool = False
+    quiet: bool = False
+    emulator_extra: Dict[str, object] = field(default_factory=dict)
+    """More gyro_emulator parameters (benchmarks: lateness_file, realtime_priority, …)."""
+
+
+def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
+    """Run the pipeline as ``qref run`` describes; return the exit code."""
+    steps = run.steps
+    bag = options.bag
+    if bag.exists() and not options.overwrite:
         raise ValueError(f'bag = {str(bag)!r} is not allowed: it exists (use --overwrite)')
     bag.parent.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     logs = bag.parent / f'{bag.name}_logs'
     logs.mkdir(exist_ok=True)
-    fast = args.clock == 'fast'
+    report = logs / 'gyro_emulator.json'
+    report.unlink(missing_ok=True)
+    fast = options.clock == 'fast'
 
     def interrupt(signum, frame) -> None:
         # Only note it: raising here could land inside an rclpy (pybind11) call, which turns
@@ -202,24 +208,24 @@ def run(args: argparse.Namespace) -> int:
     interrupted = False
     try:
         procs.append(_node('drift_evaluator', {
-            'bag': str(bag), 'overwrite': bool(args.overwrite), 'frame': inputs.frame},
+            'bag': str(bag), 'overwrite': bool(options.overwrite), 'frame': run.frame},
             logs / 'drift_evaluator.log'))
         procs.append(_node('attitude_integrator', {
-            'algorithm': inputs.algorithm.name, 'normalize': inputs.algorithm.normalize},
+            'algorithm': run.algorithm.name, 'normalize': run.algorithm.normalize},
             logs / 'attitude_integrator.log'))
-        linked = _wait(probe, lambda: probe.number('publishers attitude/orientation') >= 1
-                       and probe.number('publishers imu/data') >= 1, NODE_START_TIMEOUT_S, procs)
+        linked = _wait(probe, lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
+            topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs)
         if not linked:
             print(f'qref run: error: the evaluator and integrator did not connect within '
                   f'{NODE_START_TIMEOUT_S:g} s (logs in {logs})', file=sys.stderr)
             _stop(procs)
             return 1
         emulator = _node('gyro_emulator', {
-            'model': inputs.model_name, **inputs.params, 'dt': inputs.dt,
-            'duration': inputs.duration, 'clock': args.clock, 'rate_factor': args.rate_factor,
-            **({'flow_control_topic': 'drift/error'} if fast
+            'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,
+            'clock': options.clock, 'rate_factor': options.rate_factor,
+            **({'flow_control_topic': topics.DRIFT_ERROR} if fast
                else {'realtime_priority': REALTIME_PRIORITY}),
-            'min_subscribers': [1, 2, 2], **getattr(args, 'emulator_params', {})},
+            'min_subscribers': [1, 2, 2], 'report_file': str(report), **options.emulator_extra},
             logs / 'gyro_emulator.log')
         started = time.monotonic()
         consumer_died = False
@@ -228,14 +234,13 @@ def run(args: argparse.Namespace) -> int:
             if consumer_died:
                 break  # e.g. the recorder's disk is full: no point publishing on
             probe.spin(0.5)
-            if not getattr(args, 'quiet', False):
-                done = max(0.0, probe.number('matched'))
-                print(f'\rqref run: {done:.0f} / {steps} tacts matched', end='', file=sys.stderr)
-        if not getattr(args, 'quiet', False):
+            if not options.quiet:
+                print(f'\rqref run: {probe.status.matched} / {steps} tacts matched', end='',
+                      file=sys.stderr)
+        if not options.quiet:
             print(file=sys.stderr)
         wall_s = 0.0 if consumer_died else time.monotonic() - started
-        expected = expected_records(steps, steps + 1)
-        complete = _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
+        complete = _wait(probe, lambda: probe.has_recorded(expected_records(steps, steps + 1)),
                          DRAIN_TIMEOUT_S, procs)
     except _Interrupted:
         interrupted, complete, wall_s = True, False, 0.0
@@ -246,31 +251,31 @@ def run(args: argparse.Namespace) -> int:
         if emulator is not None:
             codes = _stop([emulator])
         if interrupted:
-            complete = _drain_after_interrupt(probe, procs, logs)
+            complete = _drain_after_interrupt(probe, procs, report)
         codes = _stop(procs) + codes
         probe.close()
     return _report(bag, steps, codes, complete, interrupted, wall_s, logs)
 
 
 def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
-                           logs: Path) -> bool:
+                           report: Path) -> bool:
     """
     After SIGINT/SIGTERM: let the recorder take what the stopped emulator had published.
 
-    The emulator is stopped first and says how many tacts it published; the evaluator is
+    The emulator is stopped first and reports how many tacts it published; the evaluator is
     stopped once it has recorded all of them (or after ``INTERRUPT_DRAIN_TIMEOUT_S``, or at
     a second signal), so an interrupted run's bag holds exactly what was published.
     """
-    counts = published_counts(logs / 'gyro_emulator.log')
-    if counts is None:
+    published = emulator_report(report)
+    if published is None:
         return True
-    expected = expected_records(*counts)
+    expected = expected_records(published.published_tacts, published.truths)
     SIGNALS.clear()  # the first signal is handled; a second one ends the drain
     previous = {s: signal.signal(s, lambda signum, frame: SIGNALS.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        return _wait(probe, lambda: all(probe.number(k) >= n for k, n in expected.items()),
-                     INTERRUPT_DRAIN_TIMEOUT_S, procs)
+        return _wait(probe, lambda: probe.has_recorded(expected), INTERRUPT_DRAIN_TIMEOUT_S,
+                     procs)
     except _Interrupted:
         return False
     finally:
@@ -286,7 +291,8 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
     print(f'bag               {bag} ({info.message_count} messages)')
     for name, topic in info.topics.items():
         print(f'  {name:<24} {topic.message_count}')
-    span_s = publishing_span_s(logs / 'gyro_emulator.log')
+    published = emulator_report(logs / 'gyro_emulator.json')
+    span_s = published.span_s if published is not None else 0.0
     if wall_s > 0 and span_s:
         print(f'throughput        {steps / span_s:.0f} tacts/s ({steps} tacts in {span_s:.3f} s '
               f'from tact 0 to the last one recorded; {wall_s:.2f} s with start-up)')
@@ -329,9 +335,9 @@ def _error_line(log: Path) -> str:
 
 def _plot(bag: Path) -> Optional[Path]:
     """Plot the recorded drift error next to the bag and print its summary."""
-    from qref_ros.figures import plot_error_series
-    from qref_ros.record import bag_error_series
+    from qref_ros.bag.series import bag_error_series
     from qref_ros.core.drift import summarize
+    from qref_ros.figures import plot_error_series
 
     series = bag_error_series(bag)
     if series is None:

@@ -1,0 +1,141 @@
+"""Bag commands: ``qref record``, ``bag-info`` and ``bag-repair``."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any, Dict
+
+from qref_ros.commands.ui import progress, summary_lines
+from qref_ros.settings import add_run_options, resolve_run, start_stamp_ns
+
+
+def add_bag_output(parser: argparse.ArgumentParser, required: bool) -> None:
+    """--bag and --overwrite."""
+    parser.add_argument('--bag', required=required, help='bag directory to write')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='replace an existing bag directory')
+
+
+def register(commands: Any) -> None:
+    """Add the bag subcommands to the ``qref`` parser."""
+    rec = commands.add_parser('record', help='write the pipeline bag without DDS')
+    add_run_options(rec, dt=0.01, duration=60.0)
+    add_bag_output(rec, required=True)
+    rec.add_argument('--compression', default='none', choices=('none', 'zstd', 'lz4'))
+    rec.add_argument('--start-time', default='0',
+                     help='stamp of tact 0, s since the epoch (default 0 = now)')
+    rec.add_argument('--json', action='store_true', help='one JSON object on stdout')
+    rec.set_defaults(handler=record_command)
+
+    for name, handler, text in (('bag-info', bag_info_command, 'topics, counts, drift of a bag'),
+                                ('bag-repair', bag_repair_command, 'repair a cut bag')):
+        sub = commands.add_parser(name, help=text)
+        sub.add_argument('bag', help='bag directory')
+        sub.add_argument('--json', action='store_true', help='one JSON object on stdout')
+        sub.set_defaults(handler=handler)
+
+
+def record_command(args: argparse.Namespace) -> int:
+    """Write the pipeline's bag directly, without DDS."""
+    from qref_ros.record import record_bag
+
+    run = resolve_run(args, stamped=True)
+    start_ns = start_stamp_ns(args.start_time)
+    if os.path.lexists(args.bag) and not args.overwrite:
+        raise ValueError(f'bag = {args.bag!r} is not allowed: it exists; choose another '
+                         'directory or pass --overwrite to replace a bag there')
+    bar = progress(args, 'record')
+    try:
+        result = record_bag(args.bag, run.model, run.algorithm, run.dt, run.duration,
+                            frame=run.frame, start_ns=start_ns, overwrite=args.overwrite,
+                            compression=args.compression, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.json:
+        print(json.dumps({'bag': str(result.path), 'counts': result.counts,
+                          'messages': result.messages, 'elapsed_s': result.elapsed_s,
+                          'messages_per_s': result.messages_per_s, 'status': result.status}))
+        return 0
+    print(f'bag               {result.path}')
+    for topic, count in result.counts.items():
+        print(f'  {topic:<24} {count}')
+    print(f'messages          {result.messages} in {result.elapsed_s:.2f} s '
+          f'({result.messages_per_s:,.0f} msg/s)')
+    status = result.status
+    if 'drift_rate_deg_h' in status:
+        print(f'drift (live fit)  {status["drift_rate_deg_h"]:.6e} deg/h, max error '
+              f'{status["max_error_rad"]:.6e} rad; `qref bag-info {result.path}` for the '
+              'full summary')
+    return 0
+
+
+def bag_report(info: Any, drift: Any) -> Dict[str, Any]:
+    """Return what bag-info reports, as a JSON-able dict."""
+    return {'path': str(info.path), 'complete': info.complete, 'files': info.files,
+            'start_ns': info.start_ns, 'duration_ns': info.duration_ns,
+            'message_count': info.message_count,
+            'topics': {name: {'type': t.msgtype, 'count': t.message_count}
+                       for name, t in info.topics.items()},
+            'problems': list(info.problems),
+            'drift': None if drift is None else {'frame': drift.frame_id,
+                                                 **drift.summary.as_dict()}}
+
+
+def print_bag(report: Dict[str, Any]) -> None:
+    """Print a bag report for people."""
+    from qref_ros.core.drift import DriftSummary
+
+    start = report['start_ns']
+    stamp = time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(start // 10**9))
+    print(f'bag               {report["path"]} ({"complete" if report["complete"] else "cut"})')
+    print(f'files             {", ".join(report["files"])}')
+    print(f'start             {stamp}.{start % 10**9:09d} UTC ({start} ns)')
+    print(f'duration          {report["duration_ns"] / 1e9:.9f} s')
+    print(f'messages          {report["message_count"]}')
+    for name, topic in report['topics'].items():
+        print(f'  {name:<24} {topic["type"]:<38} {topic["count"]}')
+    for problem in report['problems']:
+        print(f'problem           {problem}')
+    drift = report['drift']
+    if drift is None:
+        print('drift             no /drift/error series (fewer than 2 messages)')
+        return
+    fields = {k: v for k, v in drift.items() if k != 'frame'}
+    fields['drift_rate_rad_s'] = tuple(fields['drift_rate_rad_s'])
+    fields['final_error_rad'] = tuple(fields['final_error_rad'])
+    summary = DriftSummary(**fields)
+    print(f'drift             /drift/error, {summary.samples} samples, {drift["frame"]} frame, '
+          f'{summary.steps} steps')
+    print('\n'.join(summary_lines(summary)))
+
+
+def bag_info_command(args: argparse.Namespace) -> int:
+    """Print topics, counts, span and the drift summary of a bag."""
+    from qref_ros.bag import read_bag_info
+    from qref_ros.bag.series import bag_drift
+
+    report = bag_report(read_bag_info(args.bag), bag_drift(args.bag))
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print_bag(report)
+    return 0
+
+
+def bag_repair_command(args: argparse.Namespace) -> int:
+    """Repair a bag whose writer died, then print what bag-info prints."""
+    from qref_ros.bag import repair_bag
+    from qref_ros.bag.series import bag_drift
+
+    info = repair_bag(args.bag)
+    report = bag_report(info, bag_drift(args.bag))
+    report['recovered_messages'] = info.message_count
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f'recovered         {info.message_count} messages')
+        print_bag(report)
+    return 0
