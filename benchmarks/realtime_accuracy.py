@@ -35,7 +35,8 @@ import numpy as np
 import psutil
 from qref_ros import cli, pipeline
 from qref_ros.bag.reader import mcap_files, McapScan
-from qref_ros.core.experiment import steps_for
+from qref_ros.commands import live
+from qref_ros.core.timegrid import steps_for
 
 NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
 WINDOW = 1000
@@ -144,15 +145,15 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
                                    / 'paper_fig3.yaml'),
             '--dt', repr(dt), '--duration', repr(float(seconds)), '--clock', 'realtime',
             '--bag', str(bag), '--overwrite', '--quiet']
-    args = cli.build_parser().parse_args(argv)
-    args.emulator_params = {'lateness_file': str(lateness_file), 'realtime_priority': priority,
-                            'spin_before': spin_before}
+    settings, options = live.resolve(cli.build_parser().parse_args(argv), {
+        'lateness_file': str(lateness_file), 'realtime_priority': priority,
+        'spin_before': spin_before})
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     sampler = CpuSampler()
     sampler.start()
     output = io.StringIO()
     with contextlib.redirect_stdout(output):
-        code = pipeline.run(args)
+        code = pipeline.run_pipeline(settings, options)
     sampler.stop.set()
     sampler.join()
     result = analyse(bag, lateness_file, dt, seconds)

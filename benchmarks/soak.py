@@ -26,7 +26,8 @@ from typing import Dict, List, Optional, Tuple
 import psutil
 from qref_ros import cli, pipeline
 from qref_ros.bag import read_bag_info
-from qref_ros.core.experiment import steps_for
+from qref_ros.commands import live
+from qref_ros.core.timegrid import steps_for
 
 NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
 MB = 1024.0 * 1024.0
@@ -111,13 +112,13 @@ def soak(minutes: float, dt: float, bag: Path, warmup_s: float,
                                    / 'paper_fig3.yaml'),
             '--dt', repr(dt), '--duration', repr(duration), '--clock', 'realtime',
             '--bag', str(bag), '--overwrite', '--quiet']
-    args = cli.build_parser().parse_args(argv)
+    settings, options = live.resolve(cli.build_parser().parse_args(argv))
     sampler = NodeSampler(warmup_s)
     sampler.start()
     output = io.StringIO()
     began = time.monotonic()
     with contextlib.redirect_stdout(output):
-        code = pipeline.run(args)
+        code = pipeline.run_pipeline(settings, options)
     wall_s = time.monotonic() - began
     sampler.stop.set()
     sampler.join()

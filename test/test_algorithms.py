@@ -1,11 +1,13 @@
-"""Attitude algorithms: registry, formulas, per-sample path == batch path, chunking."""
+"""Attitude algorithms: registry, formulas, compiled recursion == numpy twin, chunking."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from qref_ros.core import quaternion as quat
-from qref_ros.core.algorithms import algorithm_names, make_algorithm
+from qref_ros.core.algorithms import (algorithm_names, KIND_EXP, KIND_FIRST, KIND_SECOND,
+                                      KIND_THIRD, make_algorithm, reference_integrate,
+                                      tact_quaternions)
 from qref_ros.core.models import make_model
 
 EPS = np.finfo(float).eps
@@ -38,7 +40,7 @@ def test_bad_names_and_options() -> None:
     with pytest.raises(ValueError, match=r'^renorm = True is not allowed for algorithm '
                        r"'two_sample': its options are normalize$"):
         make_algorithm('two_sample', renorm=True)
-    with pytest.raises(ValueError, match=r'^normalize = 1 is not allowed: must be True or'):
+    with pytest.raises(ValueError, match=r'^normalize = 1 is not allowed: must be true or false'):
         make_algorithm('two_sample', normalize=1)
     alg = make_algorithm('third_order')
     with pytest.raises(ValueError, match=r'^q0 = .* must be 4 finite numbers'):
@@ -96,24 +98,35 @@ def test_formulas_against_independent_transcription(name: str) -> None:
 
 @pytest.mark.parametrize('name', NAMES)
 @pytest.mark.parametrize('normalize', [False, True])
-def test_stepper_equals_batch(name: str, normalize: bool) -> None:
+def test_compiled_recursion_equals_its_numpy_twin(name: str, normalize: bool) -> None:
+    """The compiled advance against reference_integrate (numpy: windows, Σθ, c, then ∘)."""
     inc = _increments()
     q0 = _q0()
     alg = make_algorithm(name, normalize=normalize)
     batch = alg.integrate(inc, q0)
-    stepper = alg.stepper(q0)
-    pushed = [stepper.push(x) for x in inc]
-    got = np.array([q for q in pushed if q is not None])
-    n_window = alg.samples_per_update
-    assert all((q is None) == ((i + 1) % n_window != 0) for i, q in enumerate(pushed))
-    # Both paths run the same operations in the same order on IEEE doubles, so they agree
-    # bit for bit here; the bound allowed is rounding, 4 ε per update, accumulated.
-    steps = np.arange(1, got.shape[0] + 1)[:, None]
-    assert got.shape == batch.shape
-    assert np.all(np.abs(got - batch) <= 4 * EPS * steps * np.abs(batch).max())
-    stepper.reset(q0)
-    assert np.array_equal(stepper.push(inc[0]) if n_window == 1 else q0,
-                          batch[0] if n_window == 1 else q0)
+    twin = reference_integrate(alg, inc, q0)
+    # The same operations in the same order, except sin/cos/sqrt of the exp form, which numpy
+    # and libm may round differently by an ulp: 4 ε per update, accumulated.
+    steps = np.arange(1, batch.shape[0] + 1)[:, None]
+    assert twin.shape == batch.shape == (inc.shape[0] // alg.samples_per_update, 4)
+    assert np.all(np.abs(twin - batch) <= 4 * EPS * steps * np.abs(batch).max())
+    if alg.spec.kind != KIND_EXP:  # no transcendental function: bit for bit
+        assert np.array_equal(twin, batch)
+
+
+def test_tact_quaternion_forms() -> None:
+    """tact_quaternions: each form's closed expression on one sample (eqs. (9), (10) too)."""
+    s, c = np.array([[0.3, -0.2, 0.1]]), np.array([[1e-3, 2e-3, -3e-3]])
+    s2 = float(s[0] @ s[0])
+    assert np.array_equal(tact_quaternions(KIND_FIRST, s, c)[0], [1.0, 0.15, -0.1, 0.05])
+    assert np.allclose(tact_quaternions(KIND_SECOND, s, c)[0], [1 - s2 / 8, 0.15, -0.1, 0.05],
+                       rtol=0, atol=EPS)
+    third = np.r_[1 - s2 / 8, 0.5 * (s[0] * (1 - s2 / 24) + c[0])]
+    assert np.allclose(tact_quaternions(KIND_THIRD, s, c)[0], third, rtol=0, atol=EPS)
+    phi = s[0] + c[0]
+    angle = np.linalg.norm(phi)
+    exp = np.r_[np.cos(angle / 2), np.sin(angle / 2) * phi / angle]
+    assert np.allclose(tact_quaternions(KIND_EXP, s, c)[0], exp, rtol=0, atol=2 * EPS)
 
 
 @pytest.mark.parametrize('name', NAMES)

@@ -4,13 +4,13 @@ import json
 from pathlib import Path
 import subprocess
 import sys
-import types
 
 import numpy as np
 import pytest
 
 from qref_ros import cli
-from qref_ros.core.algorithms import algorithm_names
+from qref_ros.commands.ui import Progress
+from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model, MODELS
 from qref_ros.params import PAPER_CONFIG_DIR
@@ -59,7 +59,7 @@ def test_eval_other_models_frame_and_normalize(capsys):
                        '--algorithm', 'two_sample', '--dt', 0.01, '--duration', 20,
                        '--frame', 'body', '--normalize')
     ref = run_experiment(make_model('coning', half_angle=0.001, coning_rate=2.0),
-                         cli.make_algorithm('two_sample', normalize=True), 0.01, 20.0,
+                         make_algorithm('two_sample', normalize=True), 0.01, 20.0,
                          frame='body').summary
     assert coning['params'] == {'half_angle': 0.001, 'coning_rate': 2.0}
     assert coning['drift_rate_rad_s'] == list(ref.drift_rate_rad_s)
@@ -170,14 +170,14 @@ def test_wrap_warning(capsys):
 
 def test_progress_bar_draws_after_threshold():
     stream = io.StringIO()
-    bar = cli.Progress('eval', stream=stream, after_s=0.0)
+    bar = Progress('eval', stream=stream, after_s=0.0)
     bar(50, 100)
     bar(100, 100)
     bar.close()
     text = stream.getvalue()
     assert '\r' in text and '100.0%' in text and text.endswith('\n')
     quiet = io.StringIO()
-    late = cli.Progress('eval', stream=quiet, after_s=60.0)
+    late = Progress('eval', stream=quiet, after_s=60.0)
     late(100, 100)
     late.close()
     assert quiet.getvalue() == ''
@@ -197,24 +197,23 @@ def test_drift_table_command(capsys):
 
 
 def test_run_hook_calls_pipeline(monkeypatch, capsys):
+    from qref_ros import pipeline
+
     seen = {}
 
-    def fake_run(args):
-        seen['args'] = args
+    def fake_run(settings, options):
+        seen.update(settings=settings, options=options)
         return 7
 
-    monkeypatch.setitem(sys.modules, 'qref_ros.pipeline',
-                        types.SimpleNamespace(run=fake_run))
-    import qref_ros
-    monkeypatch.setattr(qref_ros, 'pipeline', sys.modules['qref_ros.pipeline'], raising=False)
+    monkeypatch.setattr(pipeline, 'run_pipeline', fake_run)
     code, _, _ = run(capsys, 'run', '--clock', 'realtime', '--rate-factor', 2, '--bag', 'b',
                      '--overwrite', '--dt', 0.001, '--k3', 0.01)
     assert code == 7
-    args = seen['args']
-    assert (args.clock, args.rate_factor, args.bag, args.overwrite) == ('realtime', 2.0, 'b',
-                                                                        True)
-    inputs = cli.run_inputs(args)
-    assert inputs.dt == 0.001 and inputs.params['k3'] == 0.01
+    options, settings = seen['options'], seen['settings']
+    assert (options.clock, options.rate_factor, options.bag, options.overwrite) == (
+        'realtime', 2.0, Path('b'), True)
+    assert settings.dt == 0.001 and settings.params['k3'] == 0.01
+    assert settings.steps == 60000 and settings.algorithm.name == 'third_order'
 
 
 def test_subprocess_exit_codes():

@@ -6,7 +6,8 @@ import pytest
 
 from qref_ros.core import _kernels
 from qref_ros.core import quaternion as quat
-from qref_ros.core.drift import (drift_rate, DriftAccumulator, error_vector, RAD_S_TO_DEG_H,
+from qref_ros.core.drift import (drift_rate, DriftAccumulator, error_vector, FRAME_CODES,
+                                 RAD_S_TO_DEG_H,
                                  summarize)
 
 EPS = np.finfo(float).eps
@@ -73,8 +74,7 @@ def test_compiled_error_equals_error_vector() -> None:
         ref, err = _random_pairs(rng, 2000, max_angle)
         scale = rng.uniform(0.5, 2, 2000)[:, None]
         est = quat.multiply(quat.from_rotation_vector(err), ref) * scale
-        for frame, code in (('inertial', _kernels.FRAME_INERTIAL),
-                            ('body', _kernels.FRAME_BODY)):
+        for frame, code in FRAME_CODES.items():
             want = error_vector(est, ref, frame)
             got = np.empty_like(want)
             _kernels.error_vectors(np.ascontiguousarray(est), ref, code, got)

@@ -14,6 +14,7 @@ from qref_ros.core import quaternion as quat
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import error_vector
 from qref_ros.core.models import ConingModel, make_model
+from qref_ros.core.timegrid import MAX_STEPS, steps_for
 
 CONING_RATE = 2 * math.pi  # rad/s, 1 Hz
 CONING_DT = 1 / 12  # s: 12 samples per period, divisible by every window 1…4
@@ -192,8 +193,14 @@ def test_validation_messages(kwargs: Dict[str, object], message: str) -> None:
 
 
 def test_steps_round_duration_over_dt() -> None:
-    assert ex.steps_for(0.01, 100.0) == 10000  # 100/0.01 = 10000.000000000002
-    assert ex.steps_for(0.1, 0.3) == 3
+    assert steps_for(0.01, 100.0) == 10000  # 100/0.01 = 10000.000000000002
+    assert steps_for(0.1, 0.3) == 3
+    assert steps_for(1e-3, 1e7) == MAX_STEPS
+    with pytest.raises(ValueError, match=r'^duration = 10000000.001 is not allowed: gives '
+                       r'10000000001 steps of dt = 0.001 s; at most 1e\+10 are allowed$'):
+        steps_for(1e-3, 1e7 + 1e-3)
+    with pytest.raises(ValueError, match='^duration = 1e\\+300 is not allowed: gives 1e\\+303 '):
+        steps_for(1e-3, 1e300)
 
 
 MEMORY_SCRIPT = """

@@ -15,10 +15,10 @@ import subprocess
 import numpy as np
 import pytest
 from qref_ros.bag import iter_messages, read_bag_info
-from qref_ros.bag.cdr import decode_trailing
+from qref_ros.bag.series import bag_error_series
+from qref_ros.core.cdr import decode_trailing
 from qref_ros.core.models import make_model
 from qref_ros.core.stream import GyroStream
-from qref_ros.record import bag_error_series
 from test_faults_support import bag_counts, bag_stamps, FIG3, published, recorded, run_qref
 
 pytestmark = pytest.mark.ros
@@ -139,6 +139,19 @@ def test_fast_mode_drops_nothing_the_bag_equals_the_core(graph, tmp_path, dt, du
     for topic in ('/attitude/orientation', '/drift/error'):
         stamps, _ = decode_trailing(messages[topic], 4 if 'attitude' in topic else 3)
         np.testing.assert_array_equal(np.sort(stamps), core.stamp_ns)
+    # The same processors without DDS: `qref record` from the same start stamp writes the
+    # same messages, byte for byte, on every per-tact topic (only the order and the status
+    # ticks differ: receive order and wall-clock seconds live, model order offline).
+    sec, nanosec = divmod(truth_stamps[0], 10 ** 9)
+    offline = tmp_path / 'offline'
+    rec = run_qref(['record', '--dt', repr(dt), '--duration', repr(duration), '--bag',
+                    str(offline), '--start-time', f'{sec}.{nanosec:09d}', '--quiet'], domain)
+    assert rec.returncode == 0, rec.stderr
+    for topic in TOPICS:
+        live = sorted(zip(bag_stamps(bag, topic), messages[topic]))
+        recorded_offline = list(zip(bag_stamps(offline, topic),
+                                    [d for _, _, _, d in iter_messages(offline, [topic])]))
+        assert live == recorded_offline, topic
 
 
 def _missing(stamps: np.ndarray, dt_ns: int = 1_000_000, restart_ns: int = 10 ** 9) -> int:

@@ -6,7 +6,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 import pytest
 from qref_ros import cli, conversions
-from qref_ros.bag import cdr
+from qref_ros.core import cdr
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import error_vector, summarize
 from qref_ros.core.models import make_model
@@ -41,11 +41,8 @@ def test_cdr_equals_rclpy_serialization(frame_id):
     layouts = [cdr.StampedLayout(frame_id, k) for k in (3, 4, cdr.IMU_DOUBLES)]
     for i in range(n):
         s = int(stamps[i])
-        msg_imu = conversions.imu_with_orientation(
-            conversions.imu_raw(s, frame_id, vec[i], force[i]), q[i])
-        msg_imu.orientation_covariance = cov[i, 0].tolist()
-        msg_imu.angular_velocity_covariance = cov[i, 1].tolist()
-        msg_imu.linear_acceleration_covariance = cov[i, 2].tolist()
+        msg_imu = conversions.imu(s, frame_id, q[i], vec[i], force[i], cov[i, 0], cov[i, 1],
+                                  cov[i, 2])
         refs = [conversions.vector3_stamped(s, frame_id, vec[i]),
                 conversions.quaternion_stamped(s, frame_id, q[i]), msg_imu]
         for layout, ours, ref in zip(layouts, (v3[i], qs[i], imu[i]), refs):
@@ -162,23 +159,31 @@ def test_rosbags_reads_record(recorded):
     assert values['recorded /drift/error'] == '3000'
 
 
-def test_status_equals_live_matcher(recorded):
-    """drift/status values equal what drift_evaluator's StampMatcher reports."""
-    from qref_ros.core.evaluation import StampMatcher
+def test_status_values_equal_an_independent_fit(recorded):
+    """Each drift/status: counts of the tacts so far, drift = np.polyfit of the errors so far."""
     from qref_ros.bag import iter_messages
 
     bag, stream, batch, q0, estimate = recorded
-    matcher = StampMatcher()
-    matcher.add_truth(stream.stamp_ns(0), q0)
-    for n in range(100):
-        stamp = int(batch.stamp_ns[n])
-        matcher.add_truth(stamp, batch.truth[n])
-        matcher.add_estimate(stamp, estimate[n])
-    first = next(data for topic, _, _, data in iter_messages(bag, ['/drift/status']))
-    msg = deserialize_message(first, DiagnosticArray)
-    got = {v.key: v.value for v in msg.status[0].values}
-    for key, value in matcher.status().items():
-        assert float(got[key]) == pytest.approx(value, rel=1e-9, abs=1e-300), key
+    errors = error_vector(estimate, batch.truth)
+    statuses = [deserialize_message(data, DiagnosticArray)
+                for _, _, _, data in iter_messages(bag, ['/drift/status'])]
+    assert len(statuses) == 30
+    for k, msg in enumerate(statuses, start=1):
+        got = {v.key: v.value for v in msg.status[0].values}
+        n = 100 * k  # tacts (= updates of third_order) up to model second k
+        assert (int(got['matched']), int(got['pending_truth']), int(got['segment_samples'])) \
+            == (n, 1, n)
+        assert got['unmatched_truth'] == got['unmatched_estimate'] == got['restarts'] == '0'
+        assert int(got['recorded /imu/delta_angle']) == n
+        assert int(got['recorded /drift/status']) == k - 1
+        t = (batch.stamp_ns[:n] - batch.stamp_ns[0]) * 1e-9
+        slope = np.polyfit(t, errors[:n], 1)[0]
+        rates = np.array([float(got[f'drift_rate_{a}_rad_s']) for a in 'xyz'])
+        # The fit's sums carry ~n ε relative rounding: compare to the largest slope component.
+        np.testing.assert_allclose(rates, slope, rtol=0, atol=1e-9 * np.abs(slope).max())
+        assert float(got['max_error_rad']) == pytest.approx(
+            np.linalg.norm(errors[:n], axis=1).max(), rel=1e-12)
+        assert msg.status[0].message == '%.6g deg/h' % float(got['drift_rate_deg_h'])
 
 
 def test_bag_info_drift_equals_core(recorded, capsys):

@@ -52,7 +52,7 @@ def _stream(values: Dict[str, Any]) -> Tuple[List[Imu], List[QuaternionStamped]]
         Parameter(k, value=v) for k, v in overrides.items()])
     try:
         executor.add_node(emulator)
-        steps = emulator.stream.steps
+        steps = emulator.core.steps
         deadline = time.monotonic() + TIMEOUT_S
         while not (emulator.finished and len(imu) == steps and len(truth) == steps + 1):
             assert time.monotonic() < deadline, 'timed out'
