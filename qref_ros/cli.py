@@ -315,12 +315,16 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _bag_report(info: Any, drift: Any) -> Dict[str, Any]:
-    return {'path': str(info.path), 'complete': info.complete, 'files': info.files,
+    return {'path': str(info.path), 'complete': info.complete, 'state': info.state,
+            'files': info.files,
             'start_ns': info.start_ns, 'duration_ns': info.duration_ns,
             'message_count': info.message_count,
             'topics': {name: {'type': t.msgtype, 'count': t.message_count}
                        for name, t in info.topics.items()},
             'problems': list(info.problems),
+            'messages_lost': info.messages_lost, 'chunks_lost': info.chunks_lost,
+            'lost_ranges': {f: [[r.start, r.end] for r in ranges]
+                            for f, ranges in info.lost_ranges.items()},
             'drift': None if drift is None else {'frame': drift.frame_id,
                                                  **drift.summary.as_dict()}}
 
@@ -330,7 +334,7 @@ def _print_bag(report: Dict[str, Any]) -> None:
 
     start = report['start_ns']
     stamp = time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(start // 10**9))
-    print(f'bag               {report["path"]} ({"complete" if report["complete"] else "cut"})')
+    print(f'bag               {report["path"]} ({report["state"]})')
     print(f'files             {", ".join(report["files"])}')
     print(f'start             {stamp}.{start % 10**9:09d} UTC ({start} ns)')
     print(f'duration          {report["duration_ns"] / 1e9:.9f} s')
@@ -370,14 +374,21 @@ def _bag_repair(args: argparse.Namespace) -> int:
     from qref_ros.bag import repair_bag
     from qref_ros.record import bag_drift
 
-    info = repair_bag(args.bag)
+    info = repair_bag(args.bag, keep_original=not args.discard_original)
     report = _bag_report(info, bag_drift(args.bag))
     report['recovered_messages'] = info.message_count
+    report['original'] = None if info.original is None else str(info.original)
     if args.json:
         print(json.dumps(report))
+    elif not info.changed:
+        print(f'nothing to repair: {info.path} is complete; nothing changed')
+        _print_bag(report)
     else:
         print(f'recovered         {info.message_count} messages')
         _print_bag(report)
+    if info.data_lost:
+        print(f'qref bag-repair: {info.loss_line()}', file=sys.stderr)
+        return 1
     return 0
 
 
@@ -441,6 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument('bag', help='bag directory')
         sub.add_argument('--json', action='store_true', help='one JSON object on stdout')
         sub.set_defaults(handler=handler)
+    commands.choices['bag-repair'].add_argument(
+        '--discard-original', action='store_true',
+        help='replace the damaged MCAP instead of keeping it as <file>.damaged')
 
     run = commands.add_parser('run', help='the live ROS 2 pipeline over DDS')
     add_run_options(run, dt=0.01, duration=60.0)

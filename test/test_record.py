@@ -220,10 +220,12 @@ def test_overwrite_and_repair(tmp_path, capsys):
     again = _record(capsys, bag, '--dt', 0.01, '--duration', 20, '--overwrite')
     mcap = bag / 'cut_0.mcap'
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size * 2 // 3])
-    assert cli.main(['bag-repair', str(bag), '--json']) == 0
+    # A finished bag cut afterwards has lost data (metadata.yaml lists it all): exit 1.
+    assert cli.main(['bag-repair', str(bag), '--json']) == 1
     report = json.loads(capsys.readouterr().out)
     assert 0 < report['recovered_messages'] < again['messages']
+    assert report['messages_lost'] == again['messages'] - report['recovered_messages']
     assert report['complete'] and report['problems']
     assert report['drift']['samples'] == report['topics']['/drift/error']['count']
     assert cli.main(['bag-repair', str(bag)]) == 0
-    assert 'recovered' in capsys.readouterr().out
+    assert 'nothing to repair' in capsys.readouterr().out

@@ -90,12 +90,58 @@ def write_metadata(bag_dir: Path, metadata: dict[str, Any], fsync: bool = True) 
 
 
 def read_metadata(bag_dir: Path) -> dict[str, Any] | None:
-    """Return the BagMetadata mapping of ``bag_dir/metadata.yaml``, or None if there is none."""
+    """
+    Return the BagMetadata mapping of ``bag_dir/metadata.yaml``, or None if there is none.
+
+    Raises BagError in one line naming the file when it is unreadable or not a rosbag2
+    metadata.yaml.
+    """
     path = bag_dir / FILE_NAME
     if not path.is_file():
         return None
     try:
-        data = yaml.safe_load(path.read_text(encoding='utf-8'))
-        return data[ROOT_KEY]
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-        raise BagError(f'cannot read {path}: {err}') from None
+        text = path.read_text(encoding='utf-8')
+    except UnicodeDecodeError:
+        raise BagError(f'{path} is not UTF-8 text, so not a rosbag2 metadata.yaml') from None
+    except OSError as err:
+        raise BagError(f'cannot read {path}: {err.strerror}') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise BagError(f'{path} is not valid YAML: {_yaml_problem(err)}') from None
+    except RecursionError:
+        raise BagError(f'{path} is not a rosbag2 metadata.yaml: it is nested too deeply') \
+            from None
+    if not isinstance(data, dict) or not isinstance(data.get(ROOT_KEY), dict):
+        raise BagError(f'{path} is not a rosbag2 metadata.yaml: it has no {ROOT_KEY} '
+                       'mapping')
+    return data[ROOT_KEY]
+
+
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """Say what the YAML error is and where, in one line."""
+    problem = getattr(err, 'problem', None) or 'unreadable'
+    mark = getattr(err, 'problem_mark', None)
+    return f'{problem} at line {mark.line + 1}' if mark is not None else str(problem)
+
+
+def listed_files(metadata: dict[str, Any], path: Path) -> list[str]:
+    """Return the file names ``relative_file_paths`` lists; raise BagError if it is not a list."""
+    names = metadata.get('relative_file_paths')
+    if not isinstance(names, list) or not all(isinstance(n, str) and n for n in names):
+        raise BagError(f'{path / FILE_NAME} is not a valid rosbag2 metadata.yaml: '
+                       'relative_file_paths must be a list of file names')
+    return names
+
+
+def file_message_count(metadata: dict[str, Any], file_name: str) -> int | None:
+    """Messages metadata.yaml says ``file_name`` holds, None when it does not say."""
+    for entry in metadata.get('files') or []:
+        if isinstance(entry, dict) and entry.get('path') == file_name:
+            count = entry.get('message_count')
+            return count if isinstance(count, int) else None
+    names = metadata.get('relative_file_paths')
+    count = metadata.get('message_count')
+    if names == [file_name] and isinstance(count, int):
+        return count
+    return None

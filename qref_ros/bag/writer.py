@@ -114,7 +114,7 @@ class BagWriter:
                            'must be > 0')
         self.path = Path(path)
         prepare_directory(self.path, overwrite)
-        self.file_name = file_name or f'{self.path.name}_0.mcap'
+        self.file_name = file_name or f'{Path(os.path.abspath(self.path)).name}_0.mcap'
         self.mcap_path = self.path / self.file_name
         self._custom_data = custom_data
         self._chunk_size = chunk_size
@@ -240,6 +240,18 @@ class BagWriter:
         self._ids = {}
         self._sink.close(fsync=True)
         self._write_metadata(final=True)
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Write a Metadata record (a name and string pairs) into the file."""
+        self._check_open()
+        self._guard(lambda: self._mcap.add_metadata(name, data))
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time_ns: int,
+                       create_time_ns: int = 0) -> None:
+        """Write an Attachment record (a named file of ``media_type``) into the file."""
+        self._check_open()
+        self._guard(lambda: self._mcap.add_attachment(create_time_ns, log_time_ns, name,
+                                                      media_type, data))
 
     def _check_open(self) -> None:
         if self._closed:

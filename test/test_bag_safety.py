@@ -1,0 +1,208 @@
+"""
+Reading anything that is not an MCAP bag says so in one line; damage is read past.
+
+read_bag_info, iter_messages and ``qref bag-info`` refuse empty, foreign and other-format
+files with one line naming the file, and read a damaged bag past its damage, saying what
+was unreadable.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import random
+
+from bag_support import assert_one_line, damaged_copy, layout, run_cli, tree_hashes
+import pytest
+from qref_ros.bag import BagError, BagWriter, iter_messages, read_bag_info
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Imu
+
+MAGIC = b'\x89MCAP0\r\n'
+
+
+def _our_bag(path: Path, n: int = 3) -> Path:
+    with BagWriter(path) as writer:
+        writer.add_topic('imu', 'sensor_msgs/msg/Imu')
+        for i in range(n):
+            writer.write('imu', i, serialize_message(Imu()))
+    return path
+
+
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
+NOT_MCAP = [
+    ('empty.mcap', b'', 'not an MCAP file: {p} is empty (0 bytes)'),
+    ('three.mcap', b'hi\n', 'not an MCAP file: {p} does not start with the MCAP magic (3 bytes)'),
+    ('cut.mcap', MAGIC[:5], '{p} holds only 5 bytes, less than an MCAP header: there is '
+     'nothing to read'),
+    ('noise.mcap', bytes(random.Random(3).randrange(256) for _ in range(9000)),
+     'not an MCAP file: {p} does not start with the MCAP magic (4096+ bytes)'),
+    ('old.db3', b'SQLite format 3\x00' + bytes(4080),
+     '{p}: sqlite3 bags are not supported: convert it to MCAP with `ros2 bag convert` '
+     '(rosbag2_storage_mcap)'),
+    ('old.bag', b'#ROSBAG V2.0\nE\x00\x00\x00' + bytes(100),
+     '{p}: ROS 1 bags are not supported: convert with `rosbags-convert`'),
+]
+
+
+@pytest.mark.parametrize('name, data, message', NOT_MCAP, ids=[c[0] for c in NOT_MCAP])
+def test_reading_refuses_a_file_that_is_not_mcap(tmp_path, capsys, name, data, message):
+    path = _write(tmp_path / name, data)
+    expected = message.format(p=path)
+    for read in (read_bag_info, lambda p: list(iter_messages(p))):
+        with pytest.raises(BagError) as refused:
+            read(path)
+        assert str(refused.value) == expected
+    code, out, err = run_cli(capsys, ['bag-info', path])
+    assert code == 2 and out == ''
+    assert assert_one_line(err, code) == f'qref bag-info: error: {expected}'
+
+
+def _garbage_dir(d: Path) -> str:
+    (d / 'notes.txt').write_text('x')
+    return f'no bag at {d}: it holds neither a metadata.yaml nor an .mcap file'
+
+
+def _bad_yaml(d: Path) -> str:
+    (d / 'metadata.yaml').write_text('rosbag2_bagfile_information:\n  version: [9\n')
+    return f"{d}/metadata.yaml is not valid YAML: expected ',' or ']', but got"
+
+
+def _nested_yaml(d: Path) -> str:
+    (d / 'metadata.yaml').write_text('[' * 3000 + ']' * 3000 + '\n')
+    return f'{d}/metadata.yaml is not a rosbag2 metadata.yaml: it is nested too deeply'
+
+
+def _not_utf8(d: Path) -> str:
+    (d / 'metadata.yaml').write_bytes(b'version: \xff\xfe\n')
+    return f'{d}/metadata.yaml is not UTF-8 text, so not a rosbag2 metadata.yaml'
+
+
+def _missing_file(d: Path) -> str:
+    _our_bag(d / 'b')
+    for p in (d / 'b').iterdir():
+        p.rename(d / p.name)
+    (d / 'b').rmdir()
+    (d / 'b_0.mcap').unlink()
+    return f'bag {d}: metadata.yaml lists b_0.mcap, but b_0.mcap is missing'
+
+
+def _sqlite_bag_dir(d: Path) -> str:
+    (d / 'metadata.yaml').write_text(
+        'rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n'
+        '  relative_file_paths: [x_0.db3]\n')
+    (d / 'x_0.db3').write_bytes(b'SQLite format 3\x00' + bytes(100))
+    return (f'bag {d}: sqlite3 bags are not supported: convert it to MCAP with `ros2 bag '
+            'convert` (rosbag2_storage_mcap)')
+
+
+def _listed_empty(d: Path) -> str:
+    _missing_file(d)
+    (d / 'b_0.mcap').write_bytes(b'')
+    return f'not an MCAP file: {d}/b_0.mcap is empty (0 bytes)'
+
+
+def _garbage_mcap(d: Path) -> str:
+    (d / 'data.mcap').write_text('definitely not\n')
+    return f'not an MCAP file: {d}/data.mcap does not start with the MCAP magic'
+
+
+BAD_DIRS = {'garbage files': _garbage_dir, 'invalid metadata.yaml': _bad_yaml,
+            'a deeply nested metadata.yaml': _nested_yaml, 'non-UTF-8 metadata.yaml': _not_utf8,
+            'a listed file missing': _missing_file, 'an sqlite3 bag': _sqlite_bag_dir,
+            'a listed 0-byte file': _listed_empty, 'a garbage .mcap': _garbage_mcap}
+
+
+@pytest.mark.parametrize('case', BAD_DIRS)
+def test_reading_refuses_a_directory_that_is_not_a_bag(tmp_path, capsys, case):
+    d = tmp_path / 'd'
+    d.mkdir()
+    start = BAD_DIRS[case](d)
+    with pytest.raises(BagError) as refused:
+        read_bag_info(d)
+    assert str(refused.value).startswith(start) and '\n' not in str(refused.value)
+    code, out, err = run_cli(capsys, ['bag-info', d])
+    assert code == 2 and out == '' and '1970' not in err
+    assert assert_one_line(err, code).startswith(f'qref bag-info: error: {start}')
+
+
+def test_bag_info_on_dot_names_the_directory(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli(capsys, ['bag-info', '.'])
+    assert code == 2 and assert_one_line(err, code) == (
+        f'qref bag-info: error: no bag at . ({tmp_path}): it holds neither a metadata.yaml '
+        'nor an .mcap file')
+
+
+@pytest.fixture(scope='module')
+def pipeline_bag(tmp_path_factory):
+    from qref_ros import cli
+
+    bag = tmp_path_factory.mktemp('pipe') / 'p'
+    assert cli.main(['record', '--bag', str(bag), '--dt', '0.001', '--duration', '3',
+                     '--start-time', '1700000000', '--quiet']) == 0
+    return bag, layout(bag / 'p_0.mcap')
+
+
+def test_bag_info_reads_past_damage_and_says_where(pipeline_bag, tmp_path, capsys):
+    bag, lay = pipeline_bag
+    data = (bag / 'p_0.mcap').read_bytes()
+    span = lay.chunks[1]
+    damaged = bytearray(data)
+    damaged[span.start + 12345] ^= 0x20
+    work = tmp_path / 'p'
+    damaged_copy(bag, work, bytes(damaged))
+    before = tree_hashes(tmp_path)
+    code, out, err = run_cli(capsys, ['bag-info', work])
+    assert code == 0 and err == ''
+    lost = len(span.messages)
+    assert f'bag               {work} (damaged)' in out
+    assert f'messages          {lay.total - lost}\n' in out
+    assert f'problem           p_0.mcap: bytes {span.start}-' in out
+    assert 'unreadable (chunk fails its CRC)' in out
+    assert f'problem           p_0.mcap: 1 chunk and {lost} messages lost (counted by the ' \
+        'summary)' in out
+    assert tree_hashes(tmp_path) == before
+    assert sum(1 for _ in iter_messages(work)) == lay.total - lost
+    info = read_bag_info(work)
+    assert info.state == 'damaged' and info.messages_lost == lost and info.chunks_lost == 1
+
+
+def test_bag_info_on_a_cut_bag(pipeline_bag, tmp_path, capsys):
+    bag, lay = pipeline_bag
+    data = (bag / 'p_0.mcap').read_bytes()
+    cut = lay.chunks[2].start + 100
+    work = tmp_path / 'p'
+    damaged_copy(bag, work, data[:cut])
+    code, out, err = run_cli(capsys, ['bag-info', work])
+    assert code == 0 and err == ''
+    assert f'bag               {work} (cut)' in out
+    assert f'p_0.mcap is cut: bytes {lay.chunks[2].start}-{cut} are an incomplete record' in out
+    assert f'messages          {lay.count({0, 1})}\n' in out
+    info = read_bag_info(work)
+    assert info.incomplete_tail == {'p_0.mcap': info.incomplete_tail['p_0.mcap']}
+    assert info.messages_lost == lay.total - lay.count({0, 1})  # metadata.yaml listed them
+
+
+def test_single_file_with_a_damaged_magic_is_still_read(pipeline_bag, tmp_path):
+    bag, lay = pipeline_bag
+    data = bytearray((bag / 'p_0.mcap').read_bytes())
+    data[2] ^= 0xFF
+    path = _write(tmp_path / 'x.mcap', bytes(data))
+    info = read_bag_info(path)
+    assert info.message_count == lay.total and info.state == 'damaged'
+    assert info.problems == ['x.mcap: bytes 0-8 unreadable (the MCAP magic at the start is '
+                             'damaged)']
+
+
+@pytest.mark.skipif(not hasattr(os, 'mkfifo'), reason='needs FIFOs')
+def test_something_neither_file_nor_directory(tmp_path):
+    fifo = tmp_path / 'pipe'
+    os.mkfifo(fifo)
+    with pytest.raises(BagError, match=f'^no bag at {fifo}: it is neither a file nor a '
+                                       'directory$'):
+        read_bag_info(fifo)
