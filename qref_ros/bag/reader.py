@@ -12,7 +12,8 @@ import yaml
 
 from . import metadata as meta
 from .errors import BagError, shown
-from .scan import ByteRange, Damage, FileScan, HEAD_BYTES, MAGIC, parse_body
+from .scan import (ByteRange, Damage, FileScan, HEAD_BYTES, InvalidRecord, MAGIC,
+                   parse_body)
 
 SQLITE_MAGIC = b'SQLite format 3\x00'
 ROS1_MAGIC = b'#ROSBAG V2.0'
@@ -57,7 +58,7 @@ def _header_follows(head: bytes) -> bool:
     end = at + HEAD_BYTES + int.from_bytes(head[at + 1:at + HEAD_BYTES], 'little')
     try:
         parse_body(head, 1, at + HEAD_BYTES, end)
-    except Exception:  # any failure: not a header
+    except InvalidRecord:
         return False
     return end <= len(head)
 

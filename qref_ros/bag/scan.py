@@ -64,7 +64,7 @@ _MESSAGE_HEAD = struct.Struct('<HIQQ')
 _RECORD_HEAD = struct.Struct('<BQ')
 
 
-class _Invalid(Exception):
+class InvalidRecord(ValueError):
     """A record does not parse, or its content fails a check."""
 
 
@@ -130,7 +130,7 @@ TopRecord = Union[Schema, Channel, Message, Metadata, Attachment, ChunkRef]
 
 
 class _Body:
-    """Exact reads from bytes [start, end) of a buffer: a short read raises _Invalid."""
+    """Exact reads from bytes [start, end) of a buffer: a short read is an InvalidRecord."""
 
     def __init__(self, buffer: Any, start: int, end: int) -> None:
         self._buffer = buffer
@@ -140,7 +140,7 @@ class _Body:
     def read(self, size: int) -> bytes:
         stop = self._pos + size
         if size < 0 or stop > self._end:
-            raise _Invalid('a field runs past the end of its record')
+            raise InvalidRecord('a field runs past the end of its record')
         data = self._buffer[self._pos:stop]
         self._pos = stop
         return data
@@ -151,46 +151,46 @@ class _Body:
 
 
 def parse_body(buffer: Any, opcode: int, start: int, end: int) -> McapRecord:
-    """Parse the body [start, end) of a record; raise _Invalid unless it is consumed exactly."""
+    """Parse the body [start, end) of a record; raise InvalidRecord unless consumed exactly."""
     if opcode == Opcode.MESSAGE:
         if end - start < MESSAGE_HEAD_BYTES:
-            raise _Invalid('message record too short')
+            raise InvalidRecord('message record too short')
         channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(buffer, start)
         return Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
                        publish_time=publish_time, data=buffer[start + MESSAGE_HEAD_BYTES:end])
     reader = READERS.get(opcode)
     if reader is None:
-        raise _Invalid(f'unknown record type 0x{opcode:02x}')
+        raise InvalidRecord(f'unknown record type 0x{opcode:02x}')
     if opcode == Opcode.CHUNK:
         _check_chunk_fields(buffer, start, end)
     body = _Body(buffer, start, end)
     try:
         record = reader(ReadDataStream(body))  # type: ignore[arg-type]
     except (McapError, ValueError, struct.error) as err:  # UnicodeDecodeError included
-        raise _Invalid(f'unreadable {Opcode(opcode).name.lower()} record') from err
+        raise InvalidRecord(f'unreadable {Opcode(opcode).name.lower()} record') from err
     if body.left:
-        raise _Invalid(f'{Opcode(opcode).name.lower()} record longer than its fields')
+        raise InvalidRecord(f'{Opcode(opcode).name.lower()} record longer than its fields')
     return record
 
 
 def _check_chunk_fields(buffer: Any, start: int, end: int) -> None:
     """Check a chunk's fixed fields add up to its length before its data is copied."""
     if end - start < CHUNK_FIXED_BYTES:
-        raise _Invalid('chunk record too short')
+        raise InvalidRecord('chunk record too short')
     (name_bytes,) = struct.unpack_from('<I', buffer, start + CHUNK_NAME_AT)
     data_at = start + CHUNK_NAME_AT + 4 + name_bytes
     if name_bytes > 8 or data_at + 8 > end:
-        raise _Invalid('chunk compression field is damaged')
+        raise InvalidRecord('chunk compression field is damaged')
     (data_bytes,) = struct.unpack_from('<Q', buffer, data_at)
     if data_at + 8 + data_bytes != end:
-        raise _Invalid('chunk length does not match its data length')
+        raise InvalidRecord('chunk length does not match its data length')
 
 
 def _decompress(chunk: Chunk) -> bytes:
-    """Return the chunk's records, decompressed and checked; raise _Invalid if they fail."""
+    """Return the chunk's records, decompressed and checked; raise InvalidRecord if they fail."""
     size = chunk.uncompressed_size
     if size > MAX_CHUNK_BYTES:
-        raise _Invalid('chunk claims an absurd uncompressed size')
+        raise InvalidRecord('chunk claims an absurd uncompressed size')
     try:
         if chunk.compression == '':
             data = chunk.data
@@ -199,33 +199,33 @@ def _decompress(chunk: Chunk) -> bytes:
         elif chunk.compression == 'lz4':
             data = lz4.frame.decompress(chunk.data)
         else:
-            raise _Invalid(f'chunk compression {chunk.compression!r} is unknown')
-    except _Invalid:
+            raise InvalidRecord(f'chunk compression {chunk.compression!r} is unknown')
+    except InvalidRecord:
         raise
     except Exception as err:  # the codecs raise their own types on garbage
-        raise _Invalid('chunk does not decompress') from err
+        raise InvalidRecord('chunk does not decompress') from err
     if len(data) != size:
-        raise _Invalid('chunk decompresses to the wrong size')
+        raise InvalidRecord('chunk decompresses to the wrong size')
     if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise _Invalid('chunk fails its CRC')
+        raise InvalidRecord('chunk fails its CRC')
     _check_tiling(data)
     return data
 
 
 def _check_tiling(data: bytes) -> None:
-    """Raise _Invalid unless ``data`` is whole Schema/Channel/Message records, end to end."""
+    """Raise InvalidRecord unless ``data`` is whole Schema/Channel/Message records, end to end."""
     pos, size = 0, len(data)
     while pos < size:
         if size - pos < HEAD_BYTES:
-            raise _Invalid('chunk ends inside a record')
+            raise InvalidRecord('chunk ends inside a record')
         opcode, length = _RECORD_HEAD.unpack_from(data, pos)
         end = pos + HEAD_BYTES + length
         if opcode not in CHUNK_INNER or end > size:
-            raise _Invalid('chunk holds a record it cannot hold')
+            raise InvalidRecord('chunk holds a record it cannot hold')
         if opcode != Opcode.MESSAGE:
             parse_body(data, opcode, pos + HEAD_BYTES, end)
         elif length < MESSAGE_HEAD_BYTES:
-            raise _Invalid('message record too short')
+            raise InvalidRecord('message record too short')
         pos = end
 
 
@@ -248,7 +248,7 @@ def read_summary(buffer: Any, footer_at: int) -> tuple[Optional[Summary], str]:
     try:
         footer = parse_body(buffer, Opcode.FOOTER, footer_at + HEAD_BYTES,
                             footer_at + FOOTER_RECORD_BYTES)
-    except _Invalid:
+    except InvalidRecord:
         return None, 'its footer is unreadable'
     assert isinstance(footer, Footer)
     start = footer.summary_start
@@ -264,14 +264,14 @@ def read_summary(buffer: Any, footer_at: int) -> tuple[Optional[Summary], str]:
     try:
         while pos < footer_at:
             if footer_at - pos < HEAD_BYTES:
-                raise _Invalid('summary ends inside a record')
+                raise InvalidRecord('summary ends inside a record')
             opcode, length = _RECORD_HEAD.unpack_from(buffer, pos)
             end = pos + HEAD_BYTES + length
             if end > footer_at:
-                raise _Invalid('summary record runs past the footer')
+                raise InvalidRecord('summary record runs past the footer')
             _add_to_summary(summary, parse_body(buffer, opcode, pos + HEAD_BYTES, end))
             pos = end
-    except _Invalid:
+    except InvalidRecord:
         return None, 'its summary section is unreadable'
     return summary, ''
 
@@ -450,7 +450,7 @@ class FileScan:
             data = _decompress(record) if isinstance(record, Chunk) else b''
             if isinstance(record, Attachment):
                 _check_attachment(mm, pos, end)
-        except _Invalid:
+        except InvalidRecord:
             return None
         return _Found(pos, opcode, end, record, data)
 
@@ -590,7 +590,7 @@ class FileScan:
             record = parse_body(mm, opcode, pos + HEAD_BYTES, pos + HEAD_BYTES + length)
             if isinstance(record, Chunk):
                 _decompress(record)
-        except _Invalid as err:
+        except InvalidRecord as err:
             return str(err)
         return f'misplaced {name} record'
 
@@ -651,4 +651,4 @@ def _check_attachment(buffer: Any, pos: int, end: int) -> None:
     """Check an attachment's CRC (its last 4 bytes, when set) over its record body."""
     (crc,) = struct.unpack_from('<I', buffer, end - 4)
     if crc and zlib.crc32(buffer[pos + HEAD_BYTES:end - 4]) != crc:
-        raise _Invalid('attachment fails its CRC')
+        raise InvalidRecord('attachment fails its CRC')
