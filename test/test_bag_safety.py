@@ -1,9 +1,11 @@
 """
-Reading anything that is not an MCAP bag says so in one line; damage is read past.
+Overwriting deletes only bags; reading anything that is not an MCAP bag says so in one line.
 
-read_bag_info, iter_messages and ``qref bag-info`` refuse empty, foreign and other-format
-files with one line naming the file, and read a damaged bag past its damage, saying what
-was unreadable.
+Overwrite: BagWriter (and through it ``qref record --overwrite``, ``qref run --overwrite``
+and drift_evaluator's ``-p overwrite:=true``) clears a directory only when it is a rosbag2
+bag, and names what is in the way otherwise, touching nothing. Reading: read_bag_info,
+iter_messages and ``qref bag-info`` refuse empty, foreign and other-format files with one
+line naming the file, and read a damaged bag past its damage, saying what was unreadable.
 """
 
 from __future__ import annotations
@@ -11,11 +13,15 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import random
+import shutil
 
-from bag_support import assert_one_line, damaged_copy, layout, run_cli, tree_hashes
+from bag_support import (assert_one_line, damaged_copy, layout, rosbags_messages, run_cli,
+                         tree_hashes)
 import pytest
 from qref_ros.bag import BagError, BagWriter, iter_messages, read_bag_info
 from rclpy.serialization import serialize_message
+from rosbags.rosbag2 import StoragePlugin, Writer as RosbagsWriter
+from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Imu
 
 MAGIC = b'\x89MCAP0\r\n'
@@ -27,6 +33,165 @@ def _our_bag(path: Path, n: int = 3) -> Path:
         for i in range(n):
             writer.write('imu', i, serialize_message(Imu()))
     return path
+
+
+def _rosbags_bag(path: Path) -> Path:
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with RosbagsWriter(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection('/imu', 'sensor_msgs/msg/Imu', typestore=store)
+        writer.write(conn, 1, serialize_message(Imu()))
+    return path
+
+
+def _mcap_of(path: Path) -> Path:
+    (mcap,) = path.glob('*.mcap')
+    return mcap
+
+
+def test_record_overwrite_refuses_a_folder_of_yaml_files(tmp_path, capsys):
+    """The issue's case: `qref record --bag myparams --overwrite` deleted the user's files."""
+    folder = tmp_path / 'myparams'
+    folder.mkdir()
+    (folder / 'a.yaml').write_text('a: 1\n')
+    (folder / 'b.yaml').write_text('b: 2\n')
+    before = tree_hashes(tmp_path)
+    code, out, err = run_cli(capsys, ['record', '--bag', folder, '--overwrite', '--dt', '0.1',
+                                      '--duration', '1', '--quiet'])
+    assert code == 2 and out == ''
+    assert assert_one_line(err, code) == (
+        f'qref record: error: {folder} exists and is not a bag directory (it holds a.yaml, '
+        'b.yaml, which are not part of a bag); not deleting it')
+    assert tree_hashes(tmp_path) == before
+
+
+def _plus(name: str):
+    def make(bag: Path) -> str:
+        target = bag / name.rstrip('/')
+        if name.endswith('/'):
+            target.mkdir()
+        else:
+            target.write_text('keep me')
+        return name
+    return make
+
+
+def _plus_link(bag: Path) -> str:
+    outside = bag.parent / 'outside.txt'
+    outside.write_text('outside the bag')
+    (bag / 'link').symlink_to(outside)
+    return 'link'
+
+
+def _user_metadata(bag: Path) -> str:
+    shutil.rmtree(bag)
+    bag.mkdir()
+    (bag / 'metadata.yaml').write_text('robot: {name: r2}\n')
+    return 'metadata.yaml'
+
+
+def _metadata_listing_user_files(bag: Path) -> str:
+    text = (bag / 'metadata.yaml').read_text().replace('bag_0.mcap', 'a.yaml')
+    _mcap_of(bag).unlink()
+    (bag / 'metadata.yaml').write_text(text)
+    (bag / 'a.yaml').write_text('a: 1\n')
+    return 'a.yaml'
+
+
+def _foreign_mcap_only(bag: Path) -> str:
+    shutil.rmtree(bag)
+    _rosbags_bag(bag)
+    (bag / 'metadata.yaml').unlink()
+    return _mcap_of(bag).name
+
+
+REFUSED = {'a user file beside the bag': _plus('notes.txt'),
+           'a folder beside the bag': _plus('src/'),
+           'a symbolic link out of the bag': _plus_link,
+           "the user's own metadata.yaml": _user_metadata,
+           'a metadata.yaml listing non-bag files': _metadata_listing_user_files,
+           "an MCAP that is not this package's, without metadata.yaml": _foreign_mcap_only}
+
+
+@pytest.mark.parametrize('case', REFUSED)
+def test_overwrite_refuses_what_is_not_a_bag(tmp_path, case):
+    bag = _our_bag(tmp_path / 'bag')
+    name = REFUSED[case](bag)
+    before = tree_hashes(tmp_path)
+    with pytest.raises(BagError) as refused:
+        BagWriter(bag, overwrite=True)
+    text = str(refused.value)
+    assert text.startswith(f'{bag} exists and is not a bag directory (it holds ')
+    assert name in text and text.endswith('not deleting it') and '\n' not in text
+    assert tree_hashes(tmp_path) == before
+
+
+def test_overwrite_refuses_a_file_and_a_symlink(tmp_path):
+    file = tmp_path / 'file'
+    file.write_text('x')
+    with pytest.raises(BagError, match=f'^{file} exists and is a file, not a bag directory'):
+        BagWriter(file, overwrite=True)
+    bag = _our_bag(tmp_path / 'bag')
+    link = tmp_path / 'link'
+    link.symlink_to(bag)
+    before = tree_hashes(tmp_path)
+    with pytest.raises(BagError, match=f'^{link} is a symbolic link; not replacing it'):
+        BagWriter(link, overwrite=True)
+    assert tree_hashes(tmp_path) == before
+
+
+def _with_leftovers(bag: Path) -> None:
+    (bag / '.metadata.yaml.tmp').write_text('partial')
+    (bag / 'bag_0.mcap.damaged').write_bytes(_mcap_of(bag).read_bytes())
+    (bag / 'bag_0.mcap.damaged.1').write_bytes(b'')
+    tmp = bag / '.repair-x1y2'
+    tmp.mkdir()
+    (tmp / 'metadata.yaml').write_text('partial')
+    (tmp / 'bag_0.mcap').write_bytes(MAGIC)
+
+
+def _rosbags(bag: Path) -> None:
+    shutil.rmtree(bag)
+    _rosbags_bag(bag)
+
+
+REPLACED = {'a bag of this package': lambda bag: None,
+            'a bag with repair and writer leftovers': _with_leftovers,
+            'a bag rosbags wrote': _rosbags,
+            'a bag of this package without metadata.yaml':
+                lambda bag: (bag / 'metadata.yaml').unlink(),
+            'an empty directory': lambda bag: shutil.rmtree(bag) or bag.mkdir()}
+
+
+@pytest.mark.parametrize('case', REPLACED)
+def test_overwrite_replaces_a_bag(tmp_path, case):
+    bag = _our_bag(tmp_path / 'bag')
+    REPLACED[case](bag)
+    (tmp_path / 'beside.txt').write_text('beside the bag')
+    with BagWriter(bag, overwrite=True) as writer:
+        writer.add_topic('imu', 'sensor_msgs/msg/Imu')
+        writer.write('imu', 7, serialize_message(Imu()))
+    assert sorted(p.name for p in bag.iterdir()) == ['bag_0.mcap', 'metadata.yaml']
+    assert (tmp_path / 'beside.txt').read_text() == 'beside the bag'
+    assert [t for _, t, _ in rosbags_messages(bag)] == [7]
+
+
+def test_overwrite_of_the_current_directory(tmp_path, monkeypatch, capsys):
+    """`--bag .` names the directory in words and keeps a working directory valid."""
+    bag = _our_bag(tmp_path / 'here')
+    monkeypatch.chdir(bag)
+    with BagWriter('.', overwrite=True) as writer:
+        writer.add_topic('imu', 'sensor_msgs/msg/Imu')
+    assert sorted(p.name for p in bag.iterdir()) == ['here_0.mcap', 'metadata.yaml']
+    other = tmp_path / 'notes'
+    other.mkdir()
+    (other / 'todo.txt').write_text('x')
+    monkeypatch.chdir(other)
+    code, out, err = run_cli(capsys, ['record', '--bag', '.', '--overwrite', '--dt', '0.1',
+                                      '--duration', '1', '--quiet'])
+    line = assert_one_line(err, code)
+    assert code == 2 and f'. ({other}) exists and is not a bag directory (it holds todo.txt' \
+        in line and 'PosixPath' not in line
+    assert (other / 'todo.txt').read_text() == 'x'
 
 
 def _write(path: Path, data: bytes) -> Path:

@@ -6,17 +6,20 @@ import errno
 import operator
 import os
 from pathlib import Path
-import shutil
+import re
 import time
 from types import TracebackType
 from typing import Any, cast, IO, Sequence
 
+from mcap.opcode import Opcode
+from mcap.records import Header
 from mcap.writer import CompressionType, Writer
 
 from . import metadata as meta
-from .errors import BagError
+from .errors import BagError, shown
 from .msgdef import message_definition, normalize_type, type_hash
 from .qos import qos_yaml, QosProfile
+from .scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
 from .. import __version__
 
 COMPRESSION = {
@@ -24,11 +27,19 @@ COMPRESSION = {
     'zstd': CompressionType.ZSTD,
     'lz4': CompressionType.LZ4,
 }
-LIBRARY = f'qref_ros/{__version__}'
+LIBRARY_NAME = 'qref_ros'
+LIBRARY = f'{LIBRARY_NAME}/{__version__}'
 # Bytes of an MCAP message record besides its data: opcode, length, channel, sequence, 2 times.
 MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
-# Files that may be in a directory that overwrite=True is allowed to delete.
-BAG_FILE_SUFFIXES = ('.mcap', '.db3', '.yaml', '.tmp', '.zstd')
+BAG_STORAGE_SUFFIXES = ('.mcap', '.db3', '.mcap.zstd', '.db3.zstd')
+"""Endings of the storage files a metadata.yaml may list."""
+OWN_LEFTOVERS = ('.metadata.yaml.tmp', '.write_probe')
+"""Files BagWriter itself may leave in a bag directory."""
+REPAIR_LEFTOVER_PREFIX = '.repair-'
+DAMAGED_NAME = re.compile(r'(.+)\.damaged(?:\.[0-9]+)?')
+"""How bag-repair names the originals it keeps: <file>.damaged, <file>.damaged.1, ..."""
+NAMES_SHOWN = 5
+HEADER_PROBE_BYTES = 4096
 FULL_ERRNOS = {errno.ENOSPC: 'the disk is full', errno.EDQUOT: 'the disk quota is exceeded',
                errno.EFBIG: 'the file size limit is reached'}
 
@@ -66,31 +77,129 @@ class _FileSink:
             os.close(self.fd)
 
 
-def _is_bag_dir(path: Path) -> bool:
-    return all(p.is_file() and p.name.endswith(BAG_FILE_SUFFIXES) for p in path.iterdir())
+def _listed_names(path: Path) -> set[str] | None:
+    """Storage files a valid metadata.yaml in ``path`` lists, None when there is none."""
+    try:
+        data = meta.read_metadata(path)
+        names = meta.listed_files(data, path) if data is not None else None
+    except BagError:
+        return None
+    if names is None or not all(n.endswith(BAG_STORAGE_SUFFIXES) and '/' not in n
+                                for n in names):
+        return None
+    return set(names)
+
+
+def _written_here(path: Path) -> bool:
+    """Tell whether an MCAP file's header record names this package as its writer."""
+    try:
+        with open(path, 'rb') as stream:
+            head = stream.read(HEADER_PROBE_BYTES)
+    except OSError:
+        return False
+    start = len(MAGIC) + HEAD_BYTES
+    if not head.startswith(MAGIC) or len(head) < start or head[len(MAGIC)] != Opcode.HEADER:
+        return False
+    try:
+        header = parse_body(head, Opcode.HEADER, start,
+                            start + int.from_bytes(head[len(MAGIC) + 1:start], 'little'))
+    except InvalidRecord:
+        return False
+    return isinstance(header, Header) and header.library.startswith(LIBRARY_NAME + '/')
+
+
+def _is_bag_file(entry: os.DirEntry, listed: set[str]) -> bool:
+    """Tell whether a regular file is part of a bag (listed storage, ours, our leftovers)."""
+    name = entry.name
+    if not entry.is_file(follow_symlinks=False):
+        return False
+    if name == meta.FILE_NAME or name in OWN_LEFTOVERS or name in listed:
+        return True
+    kept = DAMAGED_NAME.fullmatch(name)
+    if kept is not None and (kept.group(1) in listed or kept.group(1).endswith('.mcap')):
+        return True
+    return name.endswith('.mcap') and _written_here(Path(entry.path))
+
+
+def _is_repair_leftover(entry: os.DirEntry) -> bool:
+    """Tell whether a directory is an interrupted bag-repair's (holding bag files only)."""
+    if not entry.name.startswith(REPAIR_LEFTOVER_PREFIX) or \
+            not entry.is_dir(follow_symlinks=False):
+        return False
+    with os.scandir(entry.path) as inner:
+        return all(e.is_file(follow_symlinks=False) and (
+            _is_bag_file(e, set()) or e.name.endswith('.mcap')) for e in inner)
+
+
+def _bag_contents(path: Path) -> list[os.DirEntry]:
+    """
+    Return the entries of ``path`` when it is a rosbag2 bag that may go; else raise BagError.
+
+    A bag is a directory with a valid metadata.yaml whose listed files, plus metadata.yaml,
+    are all that is there, or one holding only MCAP files this package wrote; our own
+    leftovers (``.metadata.yaml.tmp``, ``<file>.damaged``, an interrupted repair's
+    temporary directory) are tolerated. Symbolic links are never followed.
+    """
+    listed = _listed_names(path)
+    with os.scandir(path) as it:
+        entries = sorted(it, key=lambda e: e.name)
+    foreign = [e for e in entries if not (_is_bag_file(e, listed or set())
+                                          or _is_repair_leftover(e))]
+    ours = listed is not None or any(
+        e.name.endswith('.mcap') and _written_here(Path(e.path)) for e in entries
+        if e.is_file(follow_symlinks=False))
+    if foreign or (entries and not ours):
+        names = [e.name + ('/' if e.is_dir(follow_symlinks=False) else '')
+                 for e in (foreign or entries)]
+        more = f' and {len(names) - NAMES_SHOWN} more' if len(names) > NAMES_SHOWN else ''
+        raise BagError(f'{shown(path)} exists and is not a bag directory (it holds '
+                       f'{", ".join(names[:NAMES_SHOWN])}{more}, which '
+                       f'{"are" if len(names) > 1 else "is"} not part of a bag); not '
+                       'deleting it')
+    return entries
+
+
+def _clear(path: Path, entries: list[os.DirEntry]) -> None:
+    """Delete the checked entries of a bag directory, keeping the directory itself."""
+    try:
+        for entry in entries:
+            if entry.is_dir(follow_symlinks=False):
+                with os.scandir(entry.path) as inner:
+                    for item in inner:
+                        os.unlink(item.path)
+                os.rmdir(entry.path)
+            else:
+                os.unlink(entry.path)
+    except OSError as err:
+        raise BagError(f'cannot replace bag directory {shown(path)}: {err.strerror} '
+                       f'({err.filename})') from None
 
 
 def prepare_directory(path: Path, overwrite: bool) -> None:
-    """Create an empty bag directory; replace an existing bag only when ``overwrite``."""
+    """
+    Create an empty bag directory; with ``overwrite``, reuse an empty one or clear a bag.
+
+    Only a rosbag2 bag is ever cleared (see _bag_contents); anything else is refused with a
+    BagError that names what is in the way.
+    """
     if path.exists() or path.is_symlink():
         if not overwrite:
-            raise BagError(f'bag directory {path} already exists; choose another path or '
-                           'pass overwrite=True')
-        if not path.is_dir() or path.is_symlink() or not _is_bag_dir(path):
-            raise BagError(f'{path} exists and is not a bag directory; not deleting it')
-        aside = path.with_name(f'.{path.name}.old-{os.getpid()}')
-        try:
-            os.replace(path, aside)
-        except OSError as err:
-            raise BagError(f'cannot replace bag directory {path}: {err.strerror}') from None
-        shutil.rmtree(aside, ignore_errors=True)
+            raise BagError(f'bag directory {shown(path)} already exists; choose another path '
+                           'or allow overwriting it')
+        if path.is_symlink():
+            raise BagError(f'{shown(path)} is a symbolic link; not replacing it (give the '
+                           'directory itself)')
+        if not path.is_dir():
+            raise BagError(f'{shown(path)} exists and is a file, not a bag directory; not '
+                           'deleting it')
+        _clear(path, _bag_contents(path))
     try:
-        path.mkdir(parents=True)
+        path.mkdir(parents=True, exist_ok=True)
         probe = path / '.write_probe'
         probe.touch()
         probe.unlink()
     except OSError as err:
-        raise BagError(f'cannot create bag directory {path}: {err.strerror}') from None
+        raise BagError(f'cannot create bag directory {shown(path)}: {err.strerror}') from None
 
 
 class BagWriter:
