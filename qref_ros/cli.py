@@ -447,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.set_defaults(handler=_record)
 
     for name, handler, text in (('bag-info', _bag_info, 'topics, counts, drift of a bag'),
-                                ('bag-repair', _bag_repair, 'repair a cut bag')):
+                                ('bag-repair', _bag_repair, 'repair a cut or damaged bag')):
         sub = commands.add_parser(name, help=text)
         sub.add_argument('bag', help='bag directory')
         sub.add_argument('--json', action='store_true', help='one JSON object on stdout')
