@@ -372,6 +372,37 @@ def test_complete_bag_is_left_alone(source, tmp_path, capsys):
     assert tree_hashes(tmp_path) == before and os.stat(work).st_mtime_ns == mtime
 
 
+@pytest.mark.parametrize('metadata', ['missing', 'stale'])
+def test_intact_mcap_with_a_bad_metadata_yaml(source, tmp_path, capsys, metadata):
+    """Only metadata.yaml is rewritten; the intact MCAP is not touched, nothing is kept."""
+    bag, data, lay = source
+    work = tmp_path / bag.name
+    damaged_copy(bag, work, data)
+    if metadata == 'missing':
+        (work / 'metadata.yaml').unlink()
+    else:
+        _as_killed(work)
+    code, out, line = _repair_cli(capsys, work)
+    assert code == 0
+    assert 'metadata.yaml was missing or did not match rec_0.mcap: rewritten from it' in out
+    assert sorted(p.name for p in work.iterdir()) == ['metadata.yaml', 'rec_0.mcap']
+    assert (work / 'rec_0.mcap').read_bytes() == data
+    assert read_bag_info(work).message_count == lay.total == len(rosbags_messages(work))
+
+
+def test_symlinked_mcap_is_refused(source, tmp_path, capsys):
+    bag, data, lay = source
+    work = tmp_path / bag.name
+    damaged_copy(bag, work, data[:lay.chunks[2].start + 10])
+    outside = tmp_path / 'elsewhere.mcap'
+    (work / 'rec_0.mcap').rename(outside)
+    (work / 'rec_0.mcap').symlink_to(outside)
+    before = tree_hashes(tmp_path)
+    code, out, err = run_cli(capsys, ['bag-repair', work])
+    assert code == 2 and 'rec_0.mcap is a symbolic link' in assert_one_line(err, code)
+    assert tree_hashes(tmp_path) == before
+
+
 def test_discard_original(source, tmp_path, capsys):
     bag, data, lay = source
     work = tmp_path / bag.name

@@ -291,7 +291,8 @@ def damage_problems(name: str, scan: FileScan) -> list[str]:
     if tail is not None:
         lines.append(f'{name} is cut: bytes {tail.where} are an incomplete record (its writer '
                      'stopped before finishing it)')
-    if scan.state.summary_problem and not scan.state.damage:
+    if scan.state.summary_problem and \
+            not any(d.section == 'summary' for d in scan.state.damage):
         lines.append(f'{name}: {scan.state.summary_problem} (bag-repair rebuilds it)')
     return lines
 

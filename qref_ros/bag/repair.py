@@ -104,11 +104,28 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
         raise BagError(f'bag {shown(bag_dir)} has {len(found.files)} MCAP files; repair '
                        'handles a bag of one file')
     src = found.files[0]
+    _check_in_place(bag_dir, src)
     _check_writable(bag_dir, src)
     old = found.metadata
     scan = FileScan(src, _known_topics(old)).check()
     if scan.intact and _metadata_agrees(old, scan, src.name):
         return _report(read_bag_info(bag_dir), src.name, changed=False)
+    try:
+        loss, kept = _rebuild(bag_dir, src, scan, old, keep_original)
+    except OSError as err:
+        raise BagError(f'cannot repair bag {shown(bag_dir)}: {err.strerror}; the original is '
+                       'unchanged') from None
+    report = _report(read_bag_info(bag_dir), src.name, changed=True, original=kept)
+    _add_loss(report, scan, loss, found.metadata_problem)
+    if scan.intact:  # only metadata.yaml was rewritten
+        report.problems.append(f'{meta.FILE_NAME} was missing or did not match {src.name}: '
+                               'rewritten from it')
+    return report
+
+
+def _rebuild(bag_dir: Path, src: Path, scan: FileScan, old: Optional[dict[str, Any]],
+             keep_original: bool) -> tuple[FileLoss, Optional[Path]]:
+    """Write the repaired bag into a temporary directory, then move it into place."""
     tmp = Path(tempfile.mkdtemp(prefix=TMP_PREFIX, dir=bag_dir))
     try:
         with BagWriter(tmp, overwrite=True, file_name=src.name, flush_period_s=HOUR_S,
@@ -117,12 +134,16 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
             _add_listed_topics(out, old)
         listed = meta.file_message_count(old, src.name) if old else None
         loss = assess_loss(scan, recovered, orphans, listed)
-        kept = _swap(bag_dir, src, tmp, not scan.intact, keep_original)
+        return loss, _swap(bag_dir, src, tmp, not scan.intact, keep_original)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    report = _report(read_bag_info(bag_dir), src.name, changed=True, original=kept)
-    _add_loss(report, scan, loss, found.metadata_problem)
-    return report
+
+
+def _check_in_place(bag_dir: Path, src: Path) -> None:
+    """Refuse an MCAP that is a symbolic link or lies outside the bag directory."""
+    if src.is_symlink() or src.resolve().parent != bag_dir.resolve():
+        raise BagError(f'bag {shown(bag_dir)}: {src.name} is a symbolic link or lies outside '
+                       'the bag directory; repair the bag that holds the file itself')
 
 
 def _report(info: BagInfo, file: str, changed: bool,
