@@ -278,7 +278,8 @@ class BagWriter:
         """
         self._check_open()
         if not topic or topic in self._ids:
-            raise BagError(f'topic {topic!r} is empty or already added to bag {self.path}')
+            raise BagError(f'topic {topic!r} is empty or already added to bag '
+                           f'{shown(self.path)}')
         msgtype = normalize_type(msgtype)
         text = message_definition(msgtype) if definition is None else definition
         thash = type_hash(msgtype) if topic_type_hash is None else topic_type_hash
@@ -305,7 +306,7 @@ class BagWriter:
             channel_id = self._ids[topic]
         except KeyError:
             self._check_open()
-            raise BagError(f'topic {topic!r} was not added to bag {self.path}') from None
+            raise BagError(f'topic {topic!r} was not added to bag {shown(self.path)}') from None
         stamp_ns = operator.index(stamp_ns)
         publish = stamp_ns if publish_time_ns is None else operator.index(publish_time_ns)
         if stamp_ns < 0 or publish < 0:
@@ -364,7 +365,7 @@ class BagWriter:
 
     def _check_open(self) -> None:
         if self._closed:
-            raise BagError(f'bag {self.path} is closed')
+            raise BagError(f'bag {shown(self.path)} is closed')
 
     def _metadata(self, final: bool) -> dict[str, Any]:
         counts, t_min, t_max = (self._counts, self._t_min, self._t_max) if final \
@@ -387,7 +388,7 @@ class BagWriter:
     def _fail(self, err: OSError) -> None:
         """Keep what is complete, leave a repairable bag, raise a BagError saying so."""
         if self._closed:
-            raise BagError(f'bag {self.path}: {err}') from err
+            raise BagError(f'bag {shown(self.path)}: {err.strerror}') from err
         self._closed = True
         self._ids = {}
         stored = sum(self._durable[0])
@@ -404,5 +405,5 @@ class BagWriter:
         raise BagError(
             f'{reason} while writing {self.mcap_path}: {stored} of {self.message_count} '
             f'messages are stored in complete chunks, the rest is lost; the bag is closed '
-            f'and readable; run repair_bag({str(self.path)!r}) with free space to complete '
-            'its index') from err
+            f'and readable; with free space, run `qref bag-repair {shown(self.path)}` '
+            '(qref_ros.bag.repair_bag) to complete its index') from err
