@@ -34,7 +34,8 @@ from typing import Dict, List, Optional
 import numpy as np
 import psutil
 from qref_ros import cli, pipeline
-from qref_ros.bag.reader import mcap_files, McapScan
+from qref_ros.bag.reader import mcap_files
+from qref_ros.bag.scan import FileScan
 from qref_ros.core.experiment import steps_for
 
 NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
@@ -68,8 +69,7 @@ def bag_times(bag: Path) -> Dict[str, Dict[str, np.ndarray]]:
     stamps: Dict[str, List[int]] = {}
     received: Dict[str, List[int]] = {}
     for file in mcap_files(bag)[1]:
-        scan = McapScan(file)
-        for channel, message in scan.messages():
+        for channel, message in FileScan(file).messages():
             stamps.setdefault(channel.topic, []).append(message.log_time)
             received.setdefault(channel.topic, []).append(message.publish_time)
     return {topic: {'stamp': np.array(stamps[topic], dtype=np.int64),

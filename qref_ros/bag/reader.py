@@ -158,12 +158,9 @@ def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = N
     found = bag_files(path)
     for file in found.files:
         scan = FileScan(file, _known_topics(found.metadata))
-        for record in scan.records():
-            if not isinstance(record, Message):
-                continue
-            channel = scan.state.channels.get(record.channel_id)
-            if channel is not None and (wanted is None or channel.topic in wanted):
-                yield channel.topic, _msgtype(scan, channel), record.log_time, record.data
+        for channel, message in scan.messages():
+            if wanted is None or channel.topic in wanted:
+                yield channel.topic, _msgtype(scan, channel), message.log_time, message.data
 
 
 @dataclass

@@ -380,6 +380,14 @@ class FileScan:
                 finally:
                     self._mm = b''
 
+    def messages(self) -> Iterator[tuple[Channel, Message]]:
+        """Yield (channel, message) for every readable message whose channel is known."""
+        for record in self.records():
+            if isinstance(record, Message):
+                channel = self.state.channels.get(record.channel_id)
+                if channel is not None:
+                    yield channel, record
+
     def _pass(self, inner: bool) -> Iterator[TopRecord]:
         self._start()
         pos = self._header()
