@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from typing import Any, Dict
 
@@ -30,11 +31,15 @@ def register(commands: Any) -> None:
     rec.set_defaults(handler=record_command)
 
     for name, handler, text in (('bag-info', bag_info_command, 'topics, counts, drift of a bag'),
-                                ('bag-repair', bag_repair_command, 'repair a cut bag')):
+                                ('bag-repair', bag_repair_command,
+                                 'repair a cut or damaged bag')):
         sub = commands.add_parser(name, help=text)
         sub.add_argument('bag', help='bag directory')
         sub.add_argument('--json', action='store_true', help='one JSON object on stdout')
         sub.set_defaults(handler=handler)
+    commands.choices['bag-repair'].add_argument(
+        '--discard-original', action='store_true',
+        help='replace the damaged MCAP instead of keeping it as <file>.damaged')
 
 
 def record_command(args: argparse.Namespace) -> int:
@@ -74,12 +79,16 @@ def record_command(args: argparse.Namespace) -> int:
 
 def bag_report(info: Any, drift: Any) -> Dict[str, Any]:
     """Return what bag-info reports, as a JSON-able dict."""
-    return {'path': str(info.path), 'complete': info.complete, 'files': info.files,
+    return {'path': str(info.path), 'complete': info.complete, 'state': info.state,
+            'files': info.files,
             'start_ns': info.start_ns, 'duration_ns': info.duration_ns,
             'message_count': info.message_count,
             'topics': {name: {'type': t.msgtype, 'count': t.message_count}
                        for name, t in info.topics.items()},
             'problems': list(info.problems),
+            'messages_lost': info.messages_lost, 'chunks_lost': info.chunks_lost,
+            'lost_ranges': {f: [[r.start, r.end] for r in ranges]
+                            for f, ranges in info.lost_ranges.items()},
             'drift': None if drift is None else {'frame': drift.frame_id,
                                                  **drift.summary.as_dict()}}
 
@@ -90,7 +99,7 @@ def print_bag(report: Dict[str, Any]) -> None:
 
     start = report['start_ns']
     stamp = time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(start // 10**9))
-    print(f'bag               {report["path"]} ({"complete" if report["complete"] else "cut"})')
+    print(f'bag               {report["path"]} ({report["state"]})')
     print(f'files             {", ".join(report["files"])}')
     print(f'start             {stamp}.{start % 10**9:09d} UTC ({start} ns)')
     print(f'duration          {report["duration_ns"] / 1e9:.9f} s')
@@ -126,16 +135,23 @@ def bag_info_command(args: argparse.Namespace) -> int:
 
 
 def bag_repair_command(args: argparse.Namespace) -> int:
-    """Repair a bag whose writer died, then print what bag-info prints."""
+    """Repair a cut or damaged bag, then print what bag-info prints; 1 when data was lost."""
     from qref_ros.bag import repair_bag
     from qref_ros.bag.series import bag_drift
 
-    info = repair_bag(args.bag)
+    info = repair_bag(args.bag, keep_original=not args.discard_original)
     report = bag_report(info, bag_drift(args.bag))
     report['recovered_messages'] = info.message_count
+    report['original'] = None if info.original is None else str(info.original)
     if args.json:
         print(json.dumps(report))
+    elif not info.changed:
+        print(f'nothing to repair: {info.path} is complete; nothing changed')
+        print_bag(report)
     else:
         print(f'recovered         {info.message_count} messages')
         print_bag(report)
+    if info.data_lost:
+        print(f'qref bag-repair: {info.loss_line()}', file=sys.stderr)
+        return 1
     return 0
