@@ -3,8 +3,9 @@ Offline speed of the third-order chain: compiled engine against a per-step Pytho
 
 Both run the whole chain (model increments (8) → algorithm (9), (10) → error against Λ(t) (3)
 → LS drift) on the precession model of the paper's figure 7. The baseline is the plain-Python
-stepper pushed once per increment; everything else in it is vectorised numpy per chunk (model
-sampling, error vectors, LS sums), so the ratio measures the per-step loop only. A second,
+third-order update (9), (10) in plain Python floats, once per increment; everything else in it
+is vectorised numpy per chunk (model sampling, error vectors, LS sums), so the ratio measures
+the per-step loop only. A second,
 fully per-step baseline also samples the model and the error one step at a time. Prints the
 median of several repeats and the ratio. Usage: ``python benchmarks/offline_speed.py
 [--steps N] [--baseline-steps N] [--repeats N]``.
@@ -18,7 +19,6 @@ import time
 
 import numpy as np
 
-from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import DriftAccumulator, error_vector
 from qref_ros.core.experiment import run_experiment, STORED_UPDATES_LIMIT
 from qref_ros.core.models import make_model
@@ -28,10 +28,34 @@ DT = 1.0
 CHUNK = 4096
 
 
+class ThirdOrderStep:
+    """Eqs. (9), (10) and Λ_n = Λ_{n−1} ∘ ΔΛ_n in plain Python floats: the baseline's loop."""
+
+    def __init__(self, q0: np.ndarray) -> None:
+        self.q = [float(v) for v in q0]
+        self.prev = (0.0, 0.0, 0.0)
+
+    def push(self, increment: np.ndarray) -> np.ndarray:
+        """Take θ_n; return Λ_n."""
+        x, y, z = (float(v) for v in increment)
+        px, py, pz = self.prev
+        self.prev = (x, y, z)
+        s2 = x * x + y * y + z * z
+        f = 1.0 - s2 / 24.0
+        d0 = 1.0 - s2 / 8.0
+        d1 = 0.5 * (x * f + (py * z - pz * y) / 12.0)
+        d2 = 0.5 * (y * f + (pz * x - px * z) / 12.0)
+        d3 = 0.5 * (z * f + (px * y - py * x) / 12.0)
+        q0, q1, q2, q3 = self.q
+        self.q = [q0 * d0 - q1 * d1 - q2 * d2 - q3 * d3, q0 * d1 + q1 * d0 + q2 * d3 - q3 * d2,
+                  q0 * d2 - q1 * d3 + q2 * d0 + q3 * d1, q0 * d3 + q1 * d2 - q2 * d1 + q3 * d0]
+        return np.array(self.q)
+
+
 def python_chain(steps: int) -> float:
-    """Run the chain with the per-step stepper; return elapsed seconds."""
+    """Run the chain with the per-step Python update; return elapsed seconds."""
     model = make_model('precession', **PARAMS)
-    stepper = make_algorithm('third_order').stepper(model.quaternion(0.0))
+    stepper = ThirdOrderStep(model.quaternion(0.0))
     acc = DriftAccumulator(0.5 * (steps + 1) * DT)
     begin = time.perf_counter()
     for start in range(0, steps, CHUNK):
@@ -47,7 +71,7 @@ def python_chain(steps: int) -> float:
 def per_step_chain(steps: int) -> float:
     """Run the chain one step at a time (model, stepper, error, sums); return elapsed s."""
     model = make_model('precession', **PARAMS)
-    stepper = make_algorithm('third_order').stepper(model.quaternion(0.0))
+    stepper = ThirdOrderStep(model.quaternion(0.0))
     acc = DriftAccumulator(0.5 * (steps + 1) * DT)
     begin = time.perf_counter()
     for j in range(steps):
@@ -86,7 +110,7 @@ def main() -> None:
     print(f'compiled chain, third_order, {args.steps} steps ({passes} pass(es)): '
           f'median {fast / 1e6:.2f} M steps/s over {args.repeats} repeats '
           f'(one more run: {cpu / 1e6:.2f} M steps per CPU-second)')
-    print(f'per-step Python stepper chain, {args.baseline_steps} steps: '
+    print(f'per-step Python update chain, {args.baseline_steps} steps: '
           f'median {slow / 1e3:.1f} k steps/s')
     print(f'ratio: {fast / slow:.0f}x')
     print(f'fully per-step Python chain (numpy model, error, sums per step), '

@@ -1,5 +1,5 @@
 """
-The paper's figures 1–8 and the drift table of its four cases (Plaksiy 2013, MODEL.md).
+The paper's figures 1–8 and the drift table of its four cases (Plaksiy 2013, docs/model.md).
 
 Figures 1–4: body rates ω1..3(t), eq. (6). Figures 5–8: drift error φ(t) of the third-order
 algorithm (9), (10) on the same four cases, from run_experiment's decimated series.
@@ -12,7 +12,7 @@ import csv
 from dataclasses import dataclass
 import math
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -114,9 +114,14 @@ def _pyplot():
     return plt
 
 
-def _rate_figure(case: PaperCase, dt: float, duration: float, path: Path) -> None:
+RATE_SAMPLES = 4001
+"""Points of the continuous ω(t) curves of figures 1–4."""
+
+
+def rate_figure(case: PaperCase, dt: float, duration: float) -> Any:
+    """Figure 1–4 of ``case``: ω1..3(t), eq. (6), on RATE_SAMPLES points over the span."""
     plt = _pyplot()
-    t = np.linspace(0.0, duration, 4001)
+    t = np.linspace(0.0, duration, RATE_SAMPLES)
     rates = case.model().angular_velocity(t)
     fig, ax = plt.subplots(figsize=(9, 4.8))
     for axis in range(3):
@@ -129,12 +134,11 @@ def _rate_figure(case: PaperCase, dt: float, duration: float, path: Path) -> Non
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
-def plot_error_series(t: np.ndarray, e: np.ndarray, title: str, path: Path) -> Path:
-    """Plot φ1..3 and |φ| against t into ``path`` (PNG)."""
+def error_figure(t: np.ndarray, e: np.ndarray, title: str) -> Any:
+    """φ1..3 and |φ| against t."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9, 4.8))
     for axis in range(3):
@@ -147,20 +151,32 @@ def plot_error_series(t: np.ndarray, e: np.ndarray, title: str, path: Path) -> P
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
+    return fig
+
+
+def save(fig: Any, path: Path) -> Path:
+    """Write ``fig`` as PNG to ``path`` and release it."""
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _pyplot().close(fig)
     return path
 
 
-def _drift_figure(case: PaperCase, result: ExperimentResult, dt: float, path: Path) -> None:
+def plot_error_series(t: np.ndarray, e: np.ndarray, title: str, path: Path) -> Path:
+    """Plot φ1..3 and |φ| against t into ``path`` (PNG)."""
+    return save(error_figure(t, e, title), path)
+
+
+def drift_figure(case: PaperCase, result: ExperimentResult, dt: float) -> Any:
+    """Figure 5–8 of ``case``: the decimated error series of ``result`` and its verdict."""
     s = result.summary
-    assert result.t is not None and result.error is not None
-    plot_error_series(
+    if result.t is None or result.error is None:
+        raise ValueError('result has no error series: run with series_points')
+    return error_figure(
         result.t, result.error,
         f'Fig. {case.figure + 4}: drift error of third order (9), (10); fig. '
         f'{case.figure} case, {case.label()}\nΔt = {dt:g} s, {s.duration:g} s: drift '
         f'{math.hypot(*s.drift_rate_rad_s):.3g} rad/s ({s.drift_rate_deg_h:.3g} deg/h), '
-        f'harmonic amplitude {s.harmonic_amplitude_rad:.3g} rad → {verdict(s)}', path)
+        f'harmonic amplitude {s.harmonic_amplitude_rad:.3g} rad → {verdict(s)}')
 
 
 def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT_DURATION_S,
@@ -173,17 +189,14 @@ def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for case in cases:
-        path = out / f'fig{case.figure}.png'
-        _rate_figure(case, dt, duration, path)
-        paths.append(path)
+        paths.append(save(rate_figure(case, dt, duration), out / f'fig{case.figure}.png'))
         if progress:
-            progress(path.name)
+            progress(paths[-1].name)
     for case in cases:
-        path = out / f'fig{case.figure + 4}.png'
-        _drift_figure(case, paper[case.figure], dt, path)
-        paths.append(path)
+        paths.append(save(drift_figure(case, paper[case.figure], dt),
+                          out / f'fig{case.figure + 4}.png'))
         if progress:
-            progress(path.name)
+            progress(paths[-1].name)
     paths.append(_write_csv(out / 'summary.csv', rows))
     paths.append(_write_markdown(out / 'summary.md', cases, paper, rows, dt, duration))
     return paths
@@ -249,7 +262,7 @@ def _write_markdown(path: Path, cases: Sequence[PaperCase],
     lines = [
         '# Paper figures 1–8 and drift summary', '',
         f'Δt = {dt:g} s, duration = {duration:g} s; figures 5–8 use third_order (9), (10) '
-        'without renormalisation, inertial-frame error vector φ (ARCHITECTURE.md), Λ_0 exact.',
+        'without renormalisation, inertial-frame error vector φ (docs/conventions.md), Λ_0 exact.',
         '', '## Why this Δt and duration', '',
         f'The paper states neither. The rates of the four cases have periods of '
         f'{min(periods):.0f}–{max(periods):.0f} s and |ω| ≤ {peak:.3g} rad/s; {duration:g} s '

@@ -165,10 +165,14 @@ def test_progress_and_series_shape() -> None:
     model = ConingModel(HALF_ANGLE, CONING_RATE)
     result = ex.run_experiment(model, 'four_sample', CONING_DT, 100.0, chunk_steps=250,
                                series_points=30, progress=lambda d, t: calls.append((d, t)))
-    assert calls[-1] == (1200, 1200) and len(calls) == 5
-    assert result.t[-1] == pytest.approx(100.0) and result.error.shape == (result.t.size, 3)
-    assert 25 <= result.t.size <= 31
-    assert result.steps_per_s > 0 and result.elapsed_s > 0
+    assert calls == [(248 * k, 1200) for k in range(1, 5)] + [(1200, 1200)]  # 250 → 62 windows
+    # 300 updates of 4 steps, ⌈300/30⌉ = 10: every 10th update, the last one included.
+    m = np.arange(10, 301, 10)
+    np.testing.assert_array_equal(result.t, m * 4 * CONING_DT)
+    full = ex.run_experiment(model, 'four_sample', CONING_DT, 100.0, series_points=300)
+    np.testing.assert_array_equal(full.t, np.arange(1, 301) * 4 * CONING_DT)
+    np.testing.assert_array_equal(result.error, full.error[m - 1])
+    assert result.steps_per_s == pytest.approx(1200 / result.elapsed_s, rel=1e-12)
 
 
 @pytest.mark.parametrize('kwargs, message', [

@@ -2,12 +2,40 @@
 import csv
 import math
 
+import matplotlib.image
+import numpy as np
 from qref_ros import cli, figures
 from qref_ros.core.algorithms import algorithm_names
 from qref_ros.core.drift import DriftSummary
 from qref_ros.core.experiment import run_experiment
 
-PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+def test_rate_figure_plots_the_body_rate_of_eq_6():
+    """The three curves of figure 3 are ω1..3(t) of the model, sample for sample."""
+    case = figures.paper_case(3)
+    fig = figures.rate_figure(case, 0.1, 2000.0)
+    t = np.linspace(0.0, 2000.0, figures.RATE_SAMPLES)
+    want = case.model().angular_velocity(t)
+    lines = fig.axes[0].get_lines()
+    assert [line.get_label() for line in lines] == ['ω1', 'ω2', 'ω3']
+    for axis, line in enumerate(lines):
+        np.testing.assert_array_equal(line.get_xdata(), t)
+        np.testing.assert_array_equal(line.get_ydata(), want[:, axis])
+
+
+def test_drift_figure_plots_the_run_series_and_its_norm():
+    """Figure 7's curves are the decimated φ of run_experiment and |φ|; the title its verdict."""
+    case = figures.paper_case(7)
+    result = run_experiment(case.model(), 'third_order', 1.0, 400.0, series_points=50)
+    fig = figures.drift_figure(case, result, 1.0)
+    lines = fig.axes[0].get_lines()
+    assert [line.get_label() for line in lines] == ['φ1', 'φ2', 'φ3', '|φ|']
+    for axis in range(3):
+        np.testing.assert_array_equal(lines[axis].get_xdata(), result.t)
+        np.testing.assert_array_equal(lines[axis].get_ydata(), result.error[:, axis])
+    np.testing.assert_array_equal(lines[3].get_ydata(), np.linalg.norm(result.error, axis=1))
+    assert figures.verdict(result.summary) in fig.axes[0].get_title()
 
 
 def test_figures_command_writes_everything(tmp_path, capsys):
@@ -18,8 +46,9 @@ def test_figures_command_writes_everything(tmp_path, capsys):
     names = [f'fig{n}.png' for n in range(1, 9)] + ['summary.csv', 'summary.md']
     assert [p.rsplit('/', 1)[-1] for p in listed] == names
     for n in range(1, 9):
-        data = (out / f'fig{n}.png').read_bytes()
-        assert data.startswith(PNG_MAGIC) and len(data) > 10_000
+        image = matplotlib.image.imread(out / f'fig{n}.png')
+        assert image.shape[:2] == (528, 990)  # 9 x 4.8 in at 110 dpi
+        assert image[..., :3].std() > 0.05, f'fig{n}.png is blank'
     with open(out / 'summary.csv', newline='') as stream:
         rows = list(csv.DictReader(stream))
     assert len(rows) == len(algorithm_names()) * 4

@@ -1,22 +1,25 @@
 """
 The launch file and config/pipeline.yaml cannot silently rot.
 
-``launch`` and ``launch_ros`` are not installable here, so the launch description itself is
-only built when they can be imported. What always runs: the launch file parses, names only
-installed executables and declared parameters; pipeline.yaml loads, every key is a declared
-parameter of its node with an allowed value, and rclpy's own parameter-file loading gives the
-nodes exactly those values.
+``launch`` and ``launch_ros`` are not installable here, so the launch file runs against
+recording stand-ins of the few classes it uses: its description declares ARGUMENTS and its
+OpaqueFunction builds the three nodes with qref_ros.launching's parameter sources. Those
+sources are then loaded into the real nodes by rclpy, and every value must be declared and
+allowed; pipeline.yaml likewise.
 """
 from __future__ import annotations
 
-import ast
 from pathlib import Path
-import re
+import sys
+import types
+from typing import Any, Dict, List
 
 import pytest
+from qref_ros import launching
 from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
 from qref_ros.params import load_parameter_file
 import rclpy
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
@@ -24,120 +27,126 @@ ROOT = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = ROOT / 'launch' / 'qref_pipeline.launch.py'
 PIPELINE = ROOT / 'config' / 'pipeline.yaml'
 MODEL = ROOT / 'config' / 'paper_fig3.yaml'
-NODES = {'gyro_emulator': gyro_emulator, 'attitude_integrator': attitude_integrator,
-         'drift_evaluator': drift_evaluator}
+MODULES = {'gyro_emulator': gyro_emulator, 'attitude_integrator': attitude_integrator,
+           'drift_evaluator': drift_evaluator}
 CLASSES = {'gyro_emulator': gyro_emulator.GyroEmulator,
            'attitude_integrator': attitude_integrator.AttitudeIntegrator,
            'drift_evaluator': drift_evaluator.DriftEvaluator}
-OVERRIDES = {'emulator': 'gyro_emulator', 'integrator': 'attitude_integrator',
-             'evaluator': 'drift_evaluator'}
-"""Names of the launch file's parameter dicts → the node they are given to."""
+GIVEN = [
+    {},
+    {'clock': 'fast', 'dt': '0.1', 'duration': '600', 'bag': 'out/fig3'},
+    {'bag': 'out/live', 'overwrite': 'true', 'k3': '0.01', 'algorithm': 'two_sample'},
+    {'config': str(ROOT / 'config' / 'paper_fig1.yaml'), 'rate_factor': '2.5'},
+    {'model': 'coning', 'half_angle': '0.05', 'coning_rate': '3.0', 'clock': 'realtime'},
+]
 
 
-def _specs(node: str):
-    return {spec.name: spec for spec in NODES[node].SPECS}
+def _installed(name: str) -> str:
+    return str(ROOT / 'config' / name)
 
 
-def _console_scripts():
-    text = (ROOT / 'setup.py').read_text()
-    return set(re.findall(r"'(\w+) = qref_ros[\w.]*:main'", text))
+class _Recorded:
+    """A stand-in launch class: keeps its constructor arguments."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.args, self.kwargs = args, kwargs
 
 
-def test_setup_installs_launch_and_config():
-    text = (ROOT / 'setup.py').read_text()
-    assert "glob('launch/*.launch.py')" in text and "glob('config/*.yaml')" in text
-    assert {'gyro_emulator', 'attitude_integrator', 'drift_evaluator', 'qref'} <= \
-        _console_scripts()
+def _stub_launch(monkeypatch: pytest.MonkeyPatch, values: Dict[str, str]) -> None:
+    """Install recording ``launch``, ``launch_ros`` and ament_index stand-ins."""
+    class LaunchConfiguration(_Recorded):
+        def perform(self, context: Any) -> str:
+            return values.get(self.args[0], launching.ARGUMENTS[self.args[0]][0])
+
+    names = {'launch': ['LaunchDescription'],
+             'launch.actions': ['DeclareLaunchArgument', 'OpaqueFunction',
+                                'RegisterEventHandler', 'Shutdown', 'TimerAction'],
+             'launch.event_handlers': ['OnProcessExit'], 'launch.substitutions': [],
+             'launch_ros': [], 'launch_ros.actions': ['Node'], 'ament_index_python': [],
+             'ament_index_python.packages': []}
+    for module_name, classes in names.items():
+        module = types.ModuleType(module_name)
+        for cls in classes:
+            setattr(module, cls, type(cls, (_Recorded,), {}))
+        monkeypatch.setitem(sys.modules, module_name, module)
+    sys.modules['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
+    sys.modules['ament_index_python.packages'].get_package_share_directory = \
+        lambda package: str(ROOT)
 
 
-def test_launch_file_parses_and_names_installed_executables_and_declared_parameters():
-    tree = ast.parse(LAUNCH_FILE.read_text(), str(LAUNCH_FILE))
-    functions = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
-    assert 'generate_launch_description' in functions
-    nodes = []
-    for call in (n for n in ast.walk(tree) if isinstance(n, ast.Call)):
-        if getattr(call.func, 'id', None) == 'Node':
-            keywords = {k.arg: k.value for k in call.keywords}
-            executable, name = keywords['executable'].value, keywords['name'].value
-            nodes.append(executable)
-            assert executable in _console_scripts()
-            assert name == executable
-    assert sorted(nodes) == sorted(NODES)
-    # Every emulator['x'] = … / integrator[...] / evaluator[...] is a parameter of that node.
-    assigned = 0
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Subscript) and isinstance(node.ctx, ast.Store):
-            owner = OVERRIDES[node.value.id]
-            key = node.slice
-            if isinstance(key, ast.Constant):
-                assert key.value in _specs(owner), (owner, key.value)
-                assigned += 1
-            else:  # a loop over literal names
-                loop = next(n for n in ast.walk(tree) if isinstance(n, ast.For)
-                            and getattr(n.target, 'id', None) == key.id)
-                for element in loop.iter.elts:
-                    assert element.value in _specs(owner), (owner, element.value)
-                    assigned += 1
-    assert assigned >= 8
+@pytest.mark.parametrize('given', GIVEN)
+def test_the_launch_file_builds_the_three_nodes_from_launching(monkeypatch, given):
+    _stub_launch(monkeypatch, given)
+    namespace: Dict[str, Any] = {}
+    exec(compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), 'exec'), namespace)
+    description = namespace['generate_launch_description']()
+    actions = description.args[0]
+    declared = {a.args[0]: a.kwargs['default_value'] for a in actions[:-1]}
+    assert declared == {name: d for name, (d, _) in launching.ARGUMENTS.items()}
+    built = actions[-1].kwargs['function'](context=None)
+    nodes, handler = built[:3], built[3]
+    expected = launching.node_parameters(
+        {k: given.get(k, d) for k, (d, _) in launching.ARGUMENTS.items()}, _installed)
+    assert [n.kwargs['executable'] for n in nodes] == list(launching.NODES)
+    for node in nodes:
+        name = node.kwargs['executable']
+        assert node.kwargs['name'] == name and node.kwargs['package'] == 'qref_ros'
+        assert node.kwargs['parameters'] == expected[name]
+    exit_handler = handler.args[0]
+    assert exit_handler.kwargs['target_action'] is nodes[2]
+    timer = exit_handler.kwargs['on_exit'][0]
+    assert timer.kwargs['period'] == float(given.get('linger', '1.0'))
 
 
-def test_pipeline_yaml_keys_are_declared_parameters_with_allowed_values():
-    merged = load_parameter_file(PIPELINE)
-    sections = yaml.safe_load(PIPELINE.read_text())
-    assert set(sections) == set(NODES)
-    seen = {}
-    for node, section in sections.items():
-        parameters = section['ros__parameters']
-        specs = _specs(node)
-        for key, value in parameters.items():
-            assert key in specs, f'{node}: {key} is not a declared parameter'
-            assert specs[key].check(value) is None, specs[key].check(value)
-            seen[key] = value
-        # Model parameters belong in the model files, not here.
-        assert not set(parameters) & {'model', 'k1', 'k2', 'k3', 'xi', 'eta'}
-    assert merged == seen
-
-
-@pytest.mark.parametrize('node', sorted(NODES))
-def test_rclpy_loads_pipeline_yaml_into_the_nodes(node):
-    files = ['--params-file', str(PIPELINE)]
-    if node == 'gyro_emulator':
-        files += ['--params-file', str(MODEL)]
+def _load(node: str, sources: List[Any]) -> Dict[str, Any]:
+    """Start the real node with the sources (files via --params-file, dicts as overrides)."""
+    files = [a for s in sources if isinstance(s, str) for a in ('--params-file', s)]
+    overrides = [Parameter(k, value=v) for s in sources if isinstance(s, dict)
+                 for k, v in s.items()]
     context = rclpy.context.Context()
     rclpy.init(args=['--ros-args', *files], context=context,
                signal_handler_options=SignalHandlerOptions.NO)
     try:
-        instance = CLASSES[node](context=context)
+        instance = CLASSES[node](context=context, parameter_overrides=overrides)
         try:
-            expected = dict(yaml.safe_load(PIPELINE.read_text())[node]['ros__parameters'])
-            if node == 'gyro_emulator':
-                expected.update(load_parameter_file(MODEL))
-            for key, value in expected.items():
-                assert instance.get_parameter(key).value == value, key
+            return {name: instance.get_parameter(name).value for name in instance.values}
         finally:
             instance.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
 
 
-def test_generate_launch_description(tmp_path):
-    # launch_ros first: this checkout's launch/ directory imports as a namespace 'launch'.
-    pytest.importorskip('launch_ros.actions')
-    import launch
+@pytest.mark.parametrize('given', GIVEN[1:3])
+def test_launched_nodes_take_their_parameters(tmp_path, given):
+    """The real nodes accept every launched value and end with exactly what was given."""
+    given = {**given, **({'bag': str(tmp_path / 'bag')} if 'bag' in given else {})}
+    sources = launching.node_parameters(given, _installed)
+    for node, node_sources in sources.items():
+        values = _load(node, node_sources)
+        for source in node_sources:
+            items = load_parameter_file(source) if isinstance(source, str) else source
+            if isinstance(source, str) and source == str(PIPELINE):
+                items = yaml.safe_load(PIPELINE.read_text())[node]['ros__parameters']
+            for key, value in items.items():
+                if not any(isinstance(s, dict) and key in s for s in node_sources[
+                        node_sources.index(source) + 1:]):
+                    assert values[key] == value, (node, key)
 
-    namespace = {}
-    exec(compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), 'exec'), namespace)
-    description = namespace['generate_launch_description']()
-    assert isinstance(description, launch.LaunchDescription)
-    declared = {a.name: a for a in description.get_launch_arguments()}
-    assert set(declared) == set(namespace['ARGUMENTS'])
-    context = launch.LaunchContext()
-    for name, argument in declared.items():
-        context.launch_configurations[name] = argument.default_value[0].text \
-            if argument.default_value else ''
-    context.launch_configurations.update({
-        'params_file': str(PIPELINE), 'config': str(MODEL), 'clock': 'fast',
-        'bag': str(tmp_path / 'bag')})
-    actions = namespace['_nodes'](context)
-    executables = [a.node_executable for a in actions if hasattr(a, 'node_executable')]
-    assert sorted(executables) == sorted(NODES)
+
+def test_pipeline_yaml_keys_are_declared_parameters_with_allowed_values():
+    sections = yaml.safe_load(PIPELINE.read_text())
+    assert set(sections) == set(MODULES)
+    for node, section in sections.items():
+        specs = {spec.name: spec for spec in MODULES[node].SPECS}
+        for key, value in section['ros__parameters'].items():
+            assert key in specs, f'{node}: {key} is not a declared parameter'
+            assert specs[key].check(value) is None, specs[key].check(value)
+        # Model parameters belong in the model files, not here.
+        assert not set(section['ros__parameters']) & {'model', 'k1', 'k2', 'k3', 'xi', 'eta'}
+
+
+def test_launch_arguments_cover_every_model_parameter():
+    from qref_ros.core.models import PARAMETERS
+
+    assert set(PARAMETERS) | {'model'} <= set(launching.ARGUMENTS)
+    assert launching.node_parameters({'k1': '0.5'}, _installed)['gyro_emulator'][2]['k1'] == 0.5

@@ -314,3 +314,35 @@ def test_make_model_registry_and_errors() -> None:
         make_model('three_frequency', k1=1, k2=2, k3=3, k4=1)
     with pytest.raises(ValueError, match="^coning_rate is missing: model 'coning' needs"):
         make_model('coning', half_angle=0.1)
+
+
+def test_the_readme_model_example_runs_everywhere(monkeypatch, capsys) -> None:
+    """The README's SpinModel: one class and one entry make a model of every command."""
+    import re
+    from pathlib import Path
+
+    from qref_ros import cli, settings
+    from qref_ros.core import models
+    from qref_ros.core.experiment import run_experiment
+
+    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    source = re.search(r'```python\n(class SpinModel.*?)\n# … and in MODELS: (.*?)```',
+                       readme, re.S)
+    namespace = vars(models).copy()
+    exec(source.group(1), namespace)
+    entry = eval(re.sub(r'\n#\s*', ' ', source.group(2)).rstrip().rstrip(','), namespace)
+    monkeypatch.setitem(models.MODELS, 'spin', entry)
+    monkeypatch.setitem(models.PARAMETERS, 'omega', entry.parameters[0])
+    monkeypatch.setattr(settings, 'PARAMETERS', models.PARAMETERS)
+    model = make_model('spin', omega=2.0)
+    np.testing.assert_allclose(model.increments(0.1, 3), [[0, 0, 0.2]] * 3, rtol=0, atol=EPS)
+    rate = 2.0 * quat.multiply(quat.conjugate(model.quaternion(1.0)),
+                               derivative(model.quaternion, np.array(1.0), 1e-3))[1:]
+    np.testing.assert_allclose(rate, [0.0, 0.0, 2.0], rtol=0, atol=1e-9)
+    summary = run_experiment(model, 'third_order', 0.1, 100.0).summary
+    # Pure spin: the third-order truncation drift Ω⁵h⁴/480 about z (section 1.6 anchor).
+    assert summary.samples == 1000
+    assert summary.drift_rate_rad_s[2] == pytest.approx(2.0 ** 5 * 0.1 ** 4 / 480, rel=1e-2)
+    assert cli.main(['eval', '--model', 'spin', '--omega', '2', '--dt', '0.1', '--duration',
+                     '100', '--json', '--quiet']) == 0
+    assert '"params": {"omega": 2.0}' in capsys.readouterr().out

@@ -152,7 +152,7 @@ class HarmonicModel(ABC):
                 return np.full_like(t, h.amplitude)
             return h.amplitude * functions[h.function](h.frequency * t)
 
-        return self._sum(term)
+        return self._sum(term, t)
 
     def angle(self, t: ArrayLike) -> FloatArray:
         """Integrated angle θ(t) = ∫₀ᵗ ω dt."""
@@ -187,9 +187,10 @@ class HarmonicModel(ABC):
                 return h.amplitude * duration
             return h.amplitude * kernels[h.function](h.frequency, t)
 
-        return self._sum(term)
+        return self._sum(term, t)
 
-    def _sum(self, term: Callable[[Harmonic], FloatArray]) -> FloatArray:
+    def _sum(self, term: Callable[[Harmonic], FloatArray], t: FloatArray) -> FloatArray:
+        """Per axis, the terms summed left to right (zero for an axis without terms)."""
         axes = []
         for axis in range(3):
             total: Optional[FloatArray] = None
@@ -197,7 +198,7 @@ class HarmonicModel(ABC):
                 if h.axis == axis:
                     value = term(h)
                     total = value if total is None else total + value
-            axes.append(total)
+            axes.append(np.zeros_like(t) if total is None else total)
         return np.stack(axes, axis=-1)
 
 
