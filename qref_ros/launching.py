@@ -18,7 +18,7 @@ NODES = ('drift_evaluator', 'attitude_integrator', 'gyro_emulator')
 ARGUMENTS: Dict[str, Tuple[str, str]] = {
     'params_file': ('', 'node parameter file (default: share/qref_ros/config/pipeline.yaml)'),
     'config': ('', 'model parameter file (default: share/qref_ros/config/paper_fig3.yaml)'),
-    'model': ('', 'reference model (default: the model file\'s)'),
+    'model': ('', "reference model (default: the model file's)"),
     **{p.name: ('', f'{p.description}, {p.unit or "-"} (default: the model file\'s)')
        for p in PARAMETERS.values()},
     'clock': ('', 'realtime (paced by the wall clock) or fast (as fast as the nodes take)'),

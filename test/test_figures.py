@@ -10,7 +10,6 @@ from qref_ros.core.drift import DriftSummary
 from qref_ros.core.experiment import run_experiment
 
 
-
 def test_rate_figure_plots_the_body_rate_of_eq_6():
     """The three curves of figure 3 are ω1..3(t) of the model, sample for sample."""
     case = figures.paper_case(3)
