@@ -14,6 +14,7 @@ import math
 import allantools
 import numpy as np
 import pytest
+from qref_ros.core import _sensor_kernels as kernels
 from qref_ros.core import quaternion as quat
 from qref_ros.core.allan import allan_deviation, gauss_markov_adev
 from qref_ros.core.models import make_model
@@ -524,6 +525,18 @@ def test_numpy_twin_gives_the_same_bytes_as_the_compiled_loop():
         for name in ('white', 'walk', 'markov'):
             assert (getattr(a, name).bit_generator.state
                     == getattr(b, name).bit_generator.state), (sensor, name)
+
+
+def test_compiled_draws_and_rotation_equal_their_numpy_twins():
+    a = np.random.Generator(np.random.PCG64(np.random.SeedSequence(3, spawn_key=(0, 1))))
+    b = np.random.Generator(np.random.PCG64(np.random.SeedSequence(3, spawn_key=(0, 1))))
+    compiled = kernels.draw_compiled(a, np.empty(100_001))
+    assert compiled.tobytes() == kernels.draw_numpy(b, np.empty(100_001)).tobytes()
+    assert a.bit_generator.state == b.bit_generator.state
+    batch = stream_batch(5000, FAST)
+    field = np.array(ImuErrorConfig().magnetic_field)
+    assert (body_magnetic_field(batch.truth, field).tobytes()
+            == quat.rotate(quat.conjugate(batch.truth), field).tobytes())
 
 
 def test_gyro_alone_gives_the_same_bytes_as_the_whole_imu():

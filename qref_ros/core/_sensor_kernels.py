@@ -5,9 +5,11 @@ Private to qref_ros.core.sensor_errors, which builds the coefficients; the formu
 docs/imu-errors.md. The compiled loop draws its normals from the same numpy Generators, in
 the same order, as the twin's bulk ``standard_normal`` calls (numba's Generator support
 ports numpy's ziggurat), and does the same floating-point operations in the same order, so
-the two agree bit for bit (test/test_sensor_errors.py holds them equal). The loop exists for
-speed only: numpy's bulk normals cost about 11 ns each on the project machine, numba's
-in-loop draws about 4 ns, and a tact with every gyro term on needs 15 of them.
+the two agree bit for bit (test/test_sensor_errors.py holds them equal). Compiled for speed
+only: numpy's bulk normals cost about 11 ns each on the project machine, numba's in-loop
+draws about 4 ns, and a tact with every gyro term on needs 15 of them. Handing a Generator to
+numba costs about 9 µs, so small batches (the live path) draw with numpy instead: the same
+numbers either way.
 
 One call corrupts one sensor over one batch of rows. Every term is additive on the row's
 input ``x`` (an increment for the gyroscope, a sample for the other sensors):
@@ -79,20 +81,55 @@ FLAGS = 11
 
 
 @njit(cache=True, nogil=True)
+def into_body_compiled(q, v, out):
+    """
+    Write reference vector ``v`` seen in the body at each Λ of ``q`` (k, 4): Λ̃ ∘ v ∘ Λ.
+
+    The operations of qref_ros.core.quaternion.rotate(conjugate(q), v) in its order (u the
+    conjugate's vector part, t = 2 u × v, v + w t + u × t), so the bytes are the same.
+    """
+    for n in range(q.shape[0]):
+        w = q[n, 0]
+        u0 = -q[n, 1]
+        u1 = -q[n, 2]
+        u2 = -q[n, 3]
+        t0 = 2.0 * (u1 * v[2] - u2 * v[1])
+        t1 = 2.0 * (u2 * v[0] - u0 * v[2])
+        t2 = 2.0 * (u0 * v[1] - u1 * v[0])
+        out[n, 0] = v[0] + w * t0 + (u1 * t2 - u2 * t1)
+        out[n, 1] = v[1] + w * t1 + (u2 * t0 - u0 * t2)
+        out[n, 2] = v[2] + w * t2 + (u0 * t1 - u1 * t0)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def draw_compiled(generator, out):
+    """Fill the 1-D array ``out`` with standard normals of ``generator``, in order."""
+    for i in range(out.size):
+        out[i] = generator.standard_normal()
+    return out
+
+
+def draw_numpy(generator: np.random.Generator, out: FloatArray) -> FloatArray:
+    """Numpy twin of ``draw_compiled``: the same numbers, the generator left in the same state."""
+    return generator.standard_normal(out=out)
+
+
+@njit(cache=True, nogil=True)
 def corrupt_compiled(x, force, first_index, c, f, bias, matrix, g_matrix,
                      white, walk, markov, walk_bias, markov_bias, remainder, out):
     """
-    Corrupt rows ``x`` (k, 3) into ``out``; advance generators and state arrays in place.
+    Corrupt rows ``x`` (k, 3) into ``out``; advance the state arrays in place.
 
     ``bias`` is the turn-on bias b₀ in sensor units (rad/s, m/s², T); ``force`` the exact
-    specific force (read only with a g-sensitivity).
+    specific force (read only with a g-sensitivity); ``white`` (k, 3), ``walk`` and
+    ``markov`` (k, 2, 3) the unit normals of the three stochastic terms (z₁ then z₂), drawn
+    from their streams in order (empty when the term is off).
     """
     dt = c[C_DT]
     scale = c[C_SCALE]
     e = np.zeros(3)
     u = np.zeros(3)
-    z1 = np.zeros(3)
-    z2 = np.zeros(3)
     for n in range(x.shape[0]):
         for i in range(3):
             u[i] = x[n, i]
@@ -109,24 +146,18 @@ def corrupt_compiled(x, force, first_index, c, f, bias, matrix, g_matrix,
             e[i] = 0.0
         if f[F_WHITE]:
             for i in range(3):
-                e[i] = c[C_WHITE] * white.standard_normal()
+                e[i] = c[C_WHITE] * white[n, i]
         if f[F_WALK]:
             for i in range(3):
-                z1[i] = walk.standard_normal()
-            for i in range(3):
-                z2[i] = walk.standard_normal()
-            for i in range(3):
-                e[i] = e[i] + walk_bias[i] * dt + c[C_WALK_1] * z1[i] + c[C_WALK_2] * z2[i]
-                walk_bias[i] = walk_bias[i] + c[C_WALK_STEP] * z1[i]
+                e[i] = (e[i] + walk_bias[i] * dt + c[C_WALK_1] * walk[n, 0, i]
+                        + c[C_WALK_2] * walk[n, 1, i])
+                walk_bias[i] = walk_bias[i] + c[C_WALK_STEP] * walk[n, 0, i]
         if f[F_MARKOV]:
             for i in range(3):
-                z1[i] = markov.standard_normal()
-            for i in range(3):
-                z2[i] = markov.standard_normal()
-            for i in range(3):
-                e[i] = (e[i] + c[C_MARKOV_MEAN] * markov_bias[i] + c[C_MARKOV_1] * z1[i]
-                        + c[C_MARKOV_2] * z2[i])
-                markov_bias[i] = c[C_MARKOV_PHI] * markov_bias[i] + c[C_MARKOV_STEP] * z1[i]
+                e[i] = (e[i] + c[C_MARKOV_MEAN] * markov_bias[i] + c[C_MARKOV_1] * markov[n, 0, i]
+                        + c[C_MARKOV_2] * markov[n, 1, i])
+                markov_bias[i] = (c[C_MARKOV_PHI] * markov_bias[i]
+                                  + c[C_MARKOV_STEP] * markov[n, 0, i])
         if f[F_RAMP]:
             t_end = (first_index + n) * dt
             ramp = c[C_RAMP] * (t_end - 0.5 * dt) * dt
@@ -155,7 +186,7 @@ def corrupt_compiled(x, force, first_index, c, f, bias, matrix, g_matrix,
 def corrupt_numpy(x, force, first_index, c, f, bias, matrix, g_matrix,
                   white, walk, markov, walk_bias, markov_bias, remainder, out):
     """
-    Numpy twin of ``corrupt_compiled``: bulk draws and array arithmetic, same operation order.
+    Numpy twin of ``corrupt_compiled``: array arithmetic in the same operation order.
 
     The two recursions (Gauss–Markov bias, quantisation carry) are plain loops over rows; the
     random walk is a sequential ``cumsum``, which adds in the same order as the compiled loop.
@@ -172,20 +203,19 @@ def corrupt_numpy(x, force, first_index, c, f, bias, matrix, g_matrix,
                  + g_matrix[:, 2] * force[:, 2:]) * scale
     e = np.zeros((k, 3))
     if f[F_WHITE]:
-        e = c[C_WHITE] * white.standard_normal((k, 3))
+        e = c[C_WHITE] * white
     if f[F_WALK]:
-        z = walk.standard_normal((k, 2, 3))
-        path = np.cumsum(np.vstack([walk_bias[None, :], c[C_WALK_STEP] * z[:, 0]]), axis=0)
-        e = e + path[:-1] * dt + c[C_WALK_1] * z[:, 0] + c[C_WALK_2] * z[:, 1]
+        path = np.cumsum(np.vstack([walk_bias[None, :], c[C_WALK_STEP] * walk[:, 0]]), axis=0)
+        e = e + path[:-1] * dt + c[C_WALK_1] * walk[:, 0] + c[C_WALK_2] * walk[:, 1]
         walk_bias[:] = path[-1]
     if f[F_MARKOV]:
-        z = markov.standard_normal((k, 2, 3))
         previous = np.empty((k, 3))
         level = markov_bias.copy()
         for n in range(k):
             previous[n] = level
-            level = c[C_MARKOV_PHI] * level + c[C_MARKOV_STEP] * z[n, 0]
-        e = e + c[C_MARKOV_MEAN] * previous + c[C_MARKOV_1] * z[:, 0] + c[C_MARKOV_2] * z[:, 1]
+            level = c[C_MARKOV_PHI] * level + c[C_MARKOV_STEP] * markov[n, 0]
+        e = (e + c[C_MARKOV_MEAN] * previous + c[C_MARKOV_1] * markov[:, 0]
+             + c[C_MARKOV_2] * markov[:, 1])
         markov_bias[:] = level
     if f[F_RAMP]:
         t_end = (first_index + np.arange(k)) * dt

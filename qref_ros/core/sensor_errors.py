@@ -27,6 +27,12 @@ SENSORS = ('gyroscope', 'accelerometer', 'magnetometer')
 TERMS = ('turn_on_bias', 'white_noise', 'random_walk', 'gauss_markov')
 """Random terms, in the order of their SeedSequence spawn key: stream (sensor, term)."""
 
+CHUNK_TACTS = 8192
+"""Tacts corrupted per kernel call (the normals of a chunk are held in memory)."""
+COMPILED_DRAW_TACTS = 256
+"""From this many tacts a chunk's normals are drawn by numba (9 µs to hand it a Generator,
+then 4 ns a normal) rather than by numpy (11 ns a normal): the same numbers either way."""
+
 DEFAULT_MAGNETIC_FIELD = (5.5645e-6, 22.8758e-6, -42.3884e-6)
 """
 Reference-frame field (T), x east, y north, z up: SDFormat's default world <magnetic_field>.
@@ -350,8 +356,17 @@ class CorruptedImu:
 
 
 def body_magnetic_field(truth: ArrayLike, field_reference: ArrayLike) -> FloatArray:
-    """Reference-frame field seen in the body: Λ̃ ∘ B ∘ Λ (Λ maps body to reference)."""
-    return quat.rotate(quat.conjugate(truth), np.asarray(field_reference, dtype=float))
+    """
+    Reference-frame field seen in the body: Λ̃ ∘ B ∘ Λ (Λ maps body to reference).
+
+    The same bytes as ``quat.rotate(quat.conjugate(truth), B)``, the specific force's rule
+    (qref_ros/core/imu.py), computed in one compiled loop.
+    """
+    q = np.ascontiguousarray(truth, dtype=float)
+    field_reference = np.ascontiguousarray(field_reference, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 4 or field_reference.shape != (3,):
+        return quat.rotate(quat.conjugate(q), field_reference)
+    return kernels.into_body_compiled(q, field_reference, np.empty((len(q), 3)))
 
 
 def gauss_markov_integral_coefficients(dt: float, correlation_time: float,
@@ -466,6 +481,7 @@ class SensorErrorModel:
         if not isinstance(config, ImuErrorConfig):
             raise ValueError(f'config = {config!r} is not allowed: must be an ImuErrorConfig')
         self.config = config
+        self._compiled = bool(compiled)
         self._corrupt_rows: Callable[..., FloatArray] = (
             kernels.corrupt_compiled if compiled else kernels.corrupt_numpy)
         self._channels = {
@@ -476,6 +492,7 @@ class SensorErrorModel:
                                      carry=False),
         }
         self._field = np.array(config.magnetic_field, dtype=float)
+        self._ideal = {sensor: getattr(config, sensor).is_ideal for sensor in SENSORS}
         self._inputs: Dict[Tuple[str, float], Tuple[Any, ...]] = {}
         """Kernel inputs per (sensor, Δt), computed once."""
 
@@ -590,7 +607,7 @@ class SensorErrorModel:
                  rows: FloatArray, force: FloatArray) -> FloatArray:
         channel_state: ChannelState = getattr(state, sensor)
         channel = self._channels[sensor]
-        if channel.term.is_ideal or len(rows) == 0:
+        if self._ideal[sensor] or len(rows) == 0:
             channel_state.last_index += len(rows)
             return rows
         key = (sensor, dt)
@@ -598,12 +615,29 @@ class SensorErrorModel:
             self._inputs[key] = channel.inputs(dt)
         c, f, matrix, g_matrix = self._inputs[key]
         out = np.empty_like(rows)
-        self._corrupt_rows(rows, force, int(first_index), c, f, channel_state.turn_on_bias,
-                           matrix, g_matrix, channel_state.white, channel_state.walk,
-                           channel_state.markov, channel_state.walk_bias,
-                           channel_state.markov_bias, channel_state.remainder, out)
+        for lo in range(0, len(rows), CHUNK_TACTS):
+            hi = min(lo + CHUNK_TACTS, len(rows))
+            draw = (kernels.draw_compiled if self._compiled and hi - lo >= COMPILED_DRAW_TACTS
+                    else kernels.draw_numpy)
+            white = _normals(draw, channel_state.white, (hi - lo, 3), f[kernels.F_WHITE])
+            walk = _normals(draw, channel_state.walk, (hi - lo, 2, 3), f[kernels.F_WALK])
+            markov = _normals(draw, channel_state.markov, (hi - lo, 2, 3), f[kernels.F_MARKOV])
+            self._corrupt_rows(rows[lo:hi], force[lo:hi], int(first_index) + lo, c, f,
+                               channel_state.turn_on_bias, matrix, g_matrix, white, walk, markov,
+                               channel_state.walk_bias, channel_state.markov_bias,
+                               channel_state.remainder, out[lo:hi])
         channel_state.last_index += len(rows)
         return out
+
+
+def _normals(draw: Callable[[np.random.Generator, FloatArray], FloatArray],
+             generator: np.random.Generator, shape: Tuple[int, ...], used: int) -> FloatArray:
+    """Draw one term's unit normals for a chunk, in stream order (empty when it is off)."""
+    if not used:
+        return np.empty((0,) + shape[1:])
+    out = np.empty(shape)
+    draw(generator, out.reshape(-1))
+    return out
 
 
 def _checked_dt(dt: Any) -> float:
