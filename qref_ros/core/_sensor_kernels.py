@@ -23,12 +23,11 @@ input ``x`` (an increment for the gyroscope, a sample for the other sensors):
 """
 from __future__ import annotations
 
-import numba  # noqa: F401  (imported first: _kernels points numba at a writable cache)
 from numba import njit
 import numpy as np
 from numpy.typing import NDArray
 
-from qref_ros.core import _kernels  # noqa: F401
+from qref_ros.core import _kernels  # noqa: F401  (points numba at a writable cache first)
 
 FloatArray = NDArray[np.float64]
 
