@@ -19,7 +19,7 @@ import argparse
 import os
 import statistics
 import time
-from typing import Callable
+from typing import Callable, Tuple
 
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model
@@ -45,10 +45,11 @@ OTHERS = {
 }
 
 
-def timed(run: Callable[[], None]) -> float:
-    begin = time.perf_counter()
+def timed(run: Callable[[], None]) -> Tuple[float, float]:
+    """Return the wall-clock and CPU seconds of one call of ``run``."""
+    wall, cpu = time.perf_counter(), time.process_time()
     run()
-    return time.perf_counter() - begin
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def gyro_pass(config: ImuErrorConfig, batch, size: int, compiled: bool = True,
@@ -78,9 +79,11 @@ def imu_pass(config: ImuErrorConfig, batch, size: int, tacts: int) -> Callable[[
     return run
 
 
-def rate(tacts: int, run: Callable[[], None], repeats: int) -> float:
-    """Median tacts per second over ``repeats`` runs."""
-    return statistics.median(tacts / timed(run) for _ in range(repeats))
+def rate(tacts: int, run: Callable[[], None], repeats: int) -> Tuple[float, float]:
+    """Return the median tacts per wall-clock second and per CPU second over ``repeats``."""
+    times = [timed(run) for _ in range(repeats)]
+    return (statistics.median(tacts / wall for wall, _ in times),
+            statistics.median(tacts / max(cpu, 1e-9) for _, cpu in times))
 
 
 def main() -> None:
@@ -115,20 +118,24 @@ def main() -> None:
             n / run_experiment(model, 'third_order', DT, n * DT, compiled=compiled).elapsed_s
             for _ in range(args.repeats))
     print(f'machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}')
-    print(f'{n} tacts, batches of {args.batch}, median of {args.repeats} repeats:')
-    print(f'  ideal path (inputs returned):          {ideal_rate / 1e6:8.1f} M tacts/s')
-    print(f'  every gyro term on (compiled loop):    {gyro_rate / 1e6:8.2f} M tacts/s '
-          f'({1e9 / gyro_rate:.0f} ns/tact)')
-    print(f'  every gyro term on, one batch:         {one_batch / 1e6:8.2f} M tacts/s')
-    print(f'  every gyro term on, numpy twin:        {twin_rate / 1e6:8.2f} M tacts/s '
-          f'({twin_tacts} tacts)')
-    print(f'  whole IMU, every term of 3 sensors:    {imu_rate / 1e6:8.2f} M tacts/s')
-    print(f'  whole IMU, one call per tact (live):   {live_rate / 1e3:8.1f} k tacts/s '
-          f'({1e6 / live_rate:.1f} µs per call)')
+    print(f'{n} tacts, batches of {args.batch}, median of {args.repeats} repeats '
+          '(per wall-clock second; per CPU second):')
+
+    def line(label: str, rates: Tuple[float, float], scale: float = 1e6,
+             unit: str = 'M tacts/s') -> None:
+        print(f'  {label:<40} {rates[0] / scale:8.2f} {unit}; {rates[1] / scale:8.2f} '
+              f'({1e9 / rates[1]:.0f} ns/tact of CPU)')
+
+    line('ideal path (inputs returned)', ideal_rate)
+    line('every gyro term on (compiled loop)', gyro_rate)
+    line('every gyro term on, one batch', one_batch)
+    line(f'every gyro term on, numpy twin ({twin_tacts})', twin_rate)
+    line('whole IMU, every term of 3 sensors', imu_rate)
+    line('whole IMU, one call per tact (live)', live_rate, 1e3, 'k tacts/s')
     for compiled, label in ((True, 'model in the compiled engine'),
                             (False, 'model sampled by numpy: the array path errors would use')):
         chain = chains[compiled]
-        estimate = 1.0 / (1.0 / chain + 1.0 / gyro_rate)
+        estimate = 1.0 / (1.0 / chain + 1.0 / gyro_rate[0])
         print(f'ideal offline chain (run_experiment, third_order, {label}): '
               f'{chain / 1e6:.2f} M steps/s; with every gyro term in series (estimate): '
               f'{estimate / 1e6:.2f} M steps/s ({estimate / chain:.0%})')
