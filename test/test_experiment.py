@@ -200,11 +200,26 @@ MEMORY_SCRIPT = """
 import resource, sys
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model
+
+
+def peak_kb():
+    # VmHWM is this process's own high-water mark. Linux keeps ru_maxrss across execve, so
+    # there it starts at the size of the parent that spawned us (the test runner).
+    try:
+        with open('/proc/self/status') as status:
+            for line in status:
+                if line.startswith('VmHWM:'):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 model = make_model('precession', k1=-0.015, k2=0.025, k3=0.005, xi=0.6, eta=0.8)
 run_experiment(model, 'third_order', 1.0, 1000.0)  # compile / load the cache first
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+base = peak_kb()
 r = run_experiment(model, 'third_order', 1.0, float(sys.argv[1]), series_points=2000)
-print(base, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, r.passes)
+print(base, peak_kb(), r.passes)
 """
 
 
