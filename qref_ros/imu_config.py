@@ -1,11 +1,8 @@
 """
 IMU error configuration: error files, Kalibr imu.yaml, presets, and the flat ROS form.
 
-One YAML rule everywhere, ROS's: a plain scalar is a bool (true/false, yes/no, on/off, y/n in
-their capitalisations), else an integer (C strtoll, base 0: 0x1f, 017 octal), else a double
-(C strtod: 1e-3, .5, inf, nan; out of range stays a string), else a string; quoted scalars
-are strings; an empty value is null. PyYAML's safe_load (YAML 1.1) differs: it reads ``1e-3``
-as the string '1e-3'. Layout, keys and the Kalibr mapping: docs/imu-errors.md.
+Files are read with the one YAML rule of qref_ros.params (ROS's). Layout, keys and the Kalibr
+mapping: docs/imu-errors.md.
 """
 from __future__ import annotations
 
@@ -13,14 +10,13 @@ import array
 import math
 import os
 from pathlib import Path
-import re
 import sys
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from qref_ros.core.sensor_errors import (check_value, checked_term, ImuErrorConfig,
                                          NONNEGATIVE_KEYS, sensor_keys, SENSORS,
                                          SensorTermConfig, unit_of, VECTOR_KEYS)
-import yaml
+from qref_ros.params import parse_yaml
 
 PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 """Preset names: config/imu/<name>.yaml (installed under share/qref_ros/config/imu)."""
@@ -43,97 +39,6 @@ KALIBR_OTHER_KEYS = ('rostopic', 'update_rate', 'time_offset', 'model', 'T_i_b')
 """Kalibr keys that describe the recording, not the errors: accepted, checked, not used."""
 
 ERROR_FILE_KEYS = ('seed', 'magnetic_field') + SENSORS
-
-
-# --- the YAML rule -------------------------------------------------------------------------
-
-_TRUE = frozenset('y Y yes Yes YES true True TRUE on On ON'.split())
-_FALSE = frozenset('n N no No NO false False FALSE off Off OFF'.split())
-_INTEGER = re.compile(r'[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
-_DECIMAL = re.compile(r'[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|inf(inity)?|nan)',
-                      re.IGNORECASE)
-_HEX_FLOAT = re.compile(r'[+-]?0[xX]([0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)'
-                        r'([pP][+-]?\d+)?')
-_YAML_INF = re.compile(r'[+-]?\.(inf|Inf|INF)')
-_YAML_NAN = re.compile(r'\.(nan|NaN|NAN)')
-_INT64 = 2 ** 63
-_SMALLEST_NORMAL = sys.float_info.min
-
-
-def ros_scalar(text: str) -> Any:
-    """
-    Type of an unquoted YAML scalar as ROS 2's parameter parser gives it.
-
-    rcl_yaml_param_parser tries bool words, then strtoll (base 0, whole text), then YAML's
-    .inf/.nan spellings, then strtod (whole text, refused on ERANGE: overflow and underflow),
-    and else keeps the string.
-    """
-    if text in _TRUE:
-        return True
-    if text in _FALSE:
-        return False
-    if _INTEGER.fullmatch(text):
-        digits = text.lstrip('+-')
-        base = 16 if digits[:2] in ('0x', '0X') else 8 if digits.startswith('0') else 10
-        value = int(digits, base) * (-1 if text.startswith('-') else 1)
-        if -_INT64 <= value < _INT64:
-            return value
-    number: Optional[float] = None
-    if _YAML_INF.fullmatch(text):
-        return -math.inf if text.startswith('-') else math.inf
-    if _YAML_NAN.fullmatch(text):
-        return math.nan
-    if _DECIMAL.fullmatch(text):
-        number = float(text)
-        mantissa = re.sub(r'[eE].*', '', text).strip('+-.0')
-        if math.isinf(number) and 'inf' not in text.lower():
-            return text  # strtod overflow (ERANGE)
-        if mantissa and 'n' not in text.lower() and abs(number) < _SMALLEST_NORMAL:
-            return text  # strtod underflow (ERANGE)
-    elif _HEX_FLOAT.fullmatch(text):
-        number = float.fromhex(text)
-    return text if number is None else number
-
-
-class RosYamlLoader(yaml.SafeLoader):
-    """PyYAML loader whose plain scalars follow ``ros_scalar``; duplicate keys are refused."""
-
-
-RosYamlLoader.yaml_implicit_resolvers = {}
-
-
-def _construct_scalar(loader: RosYamlLoader, node: yaml.ScalarNode) -> Any:
-    value = loader.construct_scalar(node)
-    if node.style is not None:
-        return value  # quoted: a string, as in ROS
-    return None if value == '' else ros_scalar(value)
-
-
-def _construct_mapping(loader: RosYamlLoader, node: yaml.MappingNode) -> Dict[Any, Any]:
-    loader.flatten_mapping(node)
-    out: Dict[Any, Any] = {}
-    for key_node, value_node in node.value:
-        # Keys are names, never typed (a key ``y`` stays 'y').
-        key = (key_node.value if isinstance(key_node, yaml.ScalarNode)
-               else loader.construct_object(key_node, deep=True))
-        if key in out:
-            raise yaml.constructor.ConstructorError(
-                None, None, f'duplicate key {key!r}', key_node.start_mark)
-        out[key] = loader.construct_object(value_node, deep=True)
-    return out
-
-
-RosYamlLoader.add_constructor('tag:yaml.org,2002:str', _construct_scalar)
-RosYamlLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
-def load_yaml(text: str, source: str) -> Any:
-    """Parse ``text`` with the ROS scalar rule; raise ValueError naming ``source``."""
-    try:
-        return yaml.load(text, Loader=RosYamlLoader)
-    except yaml.YAMLError as error:
-        reason = ' '.join(str(error).split())
-        raise ValueError(f'{source} is not valid YAML: {reason}') from None
 
 
 # --- error files, Kalibr files, presets ----------------------------------------------------
@@ -185,7 +90,7 @@ def load_error_file(path: str | Path) -> ImuErrorConfig:
     except (OSError, UnicodeDecodeError) as error:
         reason = getattr(error, 'strerror', None) or str(error)
         raise ValueError(f'imu = {str(path)!r} cannot be read: {reason}') from None
-    document = load_yaml(text, f'imu = {str(path)!r}')
+    document = parse_yaml(text, f'imu = {str(path)!r}')
     try:
         return config_from_document(document)
     except ValueError as error:

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from qref_ros.core.sensor_errors import ImuErrorConfig, SensorTermConfig
 from qref_ros.imu_config import (config_from_parameters, imu_parameters, kalibr_config,
-                                 load_error_file, load_imu_errors, load_yaml,
-                                 parameters_from_config, PRESETS, ros_scalar,
-                                 SOURCE_PRESET_DIR)
+                                 load_error_file, load_imu_errors, parameters_from_config,
+                                 PRESETS, SOURCE_PRESET_DIR)
+from qref_ros.params import parse_yaml, ros_scalar
 import yaml
 
 KALIBR_FILE = """\
@@ -228,15 +228,15 @@ def ros_values(tmp_path_factory):
 
 
 def test_scalars_are_typed_as_ros_types_them(ros_values):
-    disagree = [(literal, load_yaml(f'p: {literal}\n', 'test')['p'], ros)
+    disagree = [(literal, parse_yaml(f'p: {literal}\n', 'test')['p'], ros)
                 for literal, ros in zip(LITERALS, ros_values)
-                if not same(load_yaml(f'p: {literal}\n', 'test')['p'], ros)]
+                if not same(parse_yaml(f'p: {literal}\n', 'test')['p'], ros)]
     assert not disagree
     assert yaml.safe_load('p: 1e-3')['p'] == '1e-3'  # what a plain safe_load would give
 
 
 def test_keys_stay_names_and_empty_values_are_null():
-    document = load_yaml('y: 1\nn: {}\nempty:\n', 'test')
+    document = parse_yaml('y: 1\nn: {}\nempty:\n', 'test')
     assert document == {'y': 1, 'n': {}, 'empty': None}
     assert ros_scalar('0x10') == 16 and ros_scalar('1e-3') == 1e-3
 
