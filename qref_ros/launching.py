@@ -60,6 +60,7 @@ def node_parameters(given: Dict[str, str], installed: Callable[[str], str]
     bag = given.get('bag', '')
     # Subscriptions to wait for on imu/data_raw, imu/delta_angle, truth/orientation: the
     # integrator takes delta_angle and truth, the evaluator truth and, when recording, all.
+    emulator['start_on'] = 'min_subscribers'
     emulator['min_subscribers'] = [1, 2, 2] if bag else [0, 1, 2]
     integrator: Dict[str, object] = {}
     if given.get('algorithm'):

@@ -225,7 +225,8 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
             'clock': options.clock, 'rate_factor': options.rate_factor,
             **({'flow_control_topic': topics.DRIFT_ERROR} if fast
                else {'realtime_priority': REALTIME_PRIORITY}),
-            'min_subscribers': [1, 2, 2], 'report_file': str(report), **options.emulator_extra},
+            'start_on': 'min_subscribers', 'min_subscribers': [1, 2, 2],
+            'report_file': str(report), **options.emulator_extra},
             logs / 'gyro_emulator.log')
         started = time.monotonic()
         consumer_died = False

@@ -12,6 +12,7 @@ DRIFT_ERROR = 'drift/error'
 DRIFT_STATUS = 'drift/status'
 ATTITUDE_STATUS = 'attitude/status'
 EMULATOR_STATUS = 'emulator/status'
+EMULATOR_DESCRIPTION = 'emulator/description'
 MAGNETIC_FIELD = 'imu/mag'
 CLOCK = '/clock'
 
@@ -25,6 +26,7 @@ PIPELINE_TOPICS: Dict[str, str] = {
     DRIFT_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
     ATTITUDE_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
     EMULATOR_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
+    EMULATOR_DESCRIPTION: 'std_msgs/msg/String',
     CLOCK: 'rosgraph_msgs/msg/Clock',
 }
 """Relative topic name → message type."""

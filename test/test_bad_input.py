@@ -114,7 +114,7 @@ def test_the_console_script_gives_the_same_one_line(files):
         'qref eval: error: dt = nan is not allowed: must be a finite real number']
 
 
-EMULATOR_REALTIME = {'min_subscribers': [0, 0, 0]}
+EMULATOR_REALTIME = {'start_on': 'now'}
 # (node, -p parameters or --params-file name, words the error line must contain)
 NODE_CASES = [
     ('gyro_emulator', {'dt': -0.001}, ['dt = -0.001', '(0, 10]']),
@@ -230,7 +230,7 @@ def test_running_nodes_refuse_bad_sets_and_stay_up(tmp_path):
     try:
         nodes['gyro_emulator'] = NodeProcess(
             'gyro_emulator', {**FIG3, 'clock': 'realtime', 'dt': 0.01, 'duration': 0.0,
-                              'min_subscribers': [0, 0, 0]}, domain, tmp_path)
+                              'start_on': 'now'}, domain, tmp_path)
         nodes['attitude_integrator'] = NodeProcess('attitude_integrator', {}, domain, tmp_path)
         nodes['drift_evaluator'] = NodeProcess('drift_evaluator', {}, domain, tmp_path)
         clients = {name: ParamClient(probe, name) for name in nodes}

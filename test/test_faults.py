@@ -28,7 +28,8 @@ TOPICS = ('/imu/data_raw', '/imu/delta_angle', '/truth/orientation', '/attitude/
 
 def _emulator(**extra):
     return {**FIG3, 'clock': 'realtime', 'dt': DT, 'duration': 0.0,
-            'min_subscribers': [1, 2, 3], **extra}
+            'start_on': 'min_subscribers', 'min_subscribers': [1, 2, 3],
+            **extra}
 
 
 def _expected(increments: int, truths: int):

@@ -49,7 +49,8 @@ def _limit_file_size(limit: int):
 
 def _emulator(**extra):
     return {**FIG3, 'clock': 'realtime', 'dt': 0.001, 'duration': 0.0,
-            'min_subscribers': [1, 2, 3], **extra}
+            'start_on': 'min_subscribers', 'min_subscribers': [1, 2, 3],
+            **extra}
 
 
 def test_disk_full_under_the_evaluator_one_line_exit_1_bag_readable(graph, tiny_dir):
@@ -171,7 +172,8 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
     probe.wait_for(lambda: probe.number('drift_evaluator', 'publishers attitude/orientation')
                    >= 1, what='evaluator matched', nodes=[ev, it])
     emu = start('gyro_emulator', {**FIG3, 'clock': 'fast', 'dt': 0.001, 'duration': 20.0,
-                                  'batch': 500, 'min_subscribers': [1, 2, 2], **qos})
+                                  'batch': 500, 'start_on': 'min_subscribers',
+                                  'min_subscribers': [1, 2, 2], **qos})
     assert emu.wait(timeout=60) == 0
     increments, truths = published(emu.output())
     probe.wait_for(lambda: recorded(probe, '/truth/orientation') > 0, what='status')

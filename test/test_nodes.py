@@ -145,7 +145,7 @@ def graph():
 def _emulator_values(model: Dict[str, Any], dt: float, duration: float,
                      **extra: Any) -> Dict[str, Any]:
     return {**model, 'clock': 'fast', 'dt': dt, 'duration': duration, 'start_time': START_S,
-            'batch': 20, **extra}
+            'batch': 20, 'start_on': 'min_subscribers', **extra}
 
 
 def _core_stream(model: Dict[str, Any], dt: float, duration: float) -> GyroStream:

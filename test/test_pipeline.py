@@ -114,7 +114,8 @@ def test_emulator_ends_on_sigint(probe):
     sub = probe.node.create_subscription(QuaternionStamped, 'truth/orientation', got.append,
                                          RELIABLE)
     proc = _start('gyro_emulator', 'clock:=realtime', 'dt:=0.01', 'duration:=0.0',
-                  'start_time:=1700000000.5', 'min_subscribers:=[0,0,1]')
+                  'start_time:=1700000000.5', 'start_on:=min_subscribers',
+                  'min_subscribers:=[0,0,1]')
     try:
         probe.spin_until(lambda: sub.get_publisher_count() >= 1, [proc])
         probe.spin_until(lambda: len(got) >= 10, [proc])

@@ -47,7 +47,8 @@ def _stream(values: Dict[str, Any]) -> Tuple[List[Imu], List[QuaternionStamped]]
     collector.create_subscription(QuaternionStamped, 'truth/orientation', truth.append, qos)
     executor.add_node(collector)
     overrides = {'clock': 'fast', 'start_time': 1_700_000_000.0, 'batch': 100,
-                 'min_subscribers': [1, 0, 1], **values}
+                 'start_on': 'min_subscribers', 'min_subscribers': [1, 0, 1],
+                 **values}
     emulator = GyroEmulator(context=context, parameter_overrides=[
         Parameter(k, value=v) for k, v in overrides.items()])
     try:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Tuple
 
 
 @dataclass
@@ -44,3 +45,42 @@ def flow_room(acked_stamp_ns: int, start_ns: int, dt_ns: int, window: int,
     """
     acked = max(0, (acked_stamp_ns - start_ns) // dt_ns)
     return acked + window - next_index + 1
+
+
+START_POLICIES = ('subscriber', 'min_subscribers', 'now')
+"""When the emulator publishes tact 0: the first subscriber on imu/data_raw or
+imu/delta_angle (a standalone sensor read by one stack), ``min_subscribers`` on each of its
+three topics (qref run and the launch file wait for their own consumers), or at once."""
+
+SENSOR_TOPICS = ('imu/data_raw', 'imu/delta_angle', 'truth/orientation')
+
+
+@dataclass(frozen=True)
+class StartPolicy:
+    """Whether the emulator may start, and what it still waits for, from matched counts."""
+
+    start_on: str = 'subscriber'
+    min_subscribers: Tuple[int, ...] = (1, 1, 1)
+
+    def __post_init__(self) -> None:
+        if self.start_on not in START_POLICIES:
+            raise ValueError(f'start_on = {self.start_on!r} is not allowed: must be one of '
+                             f'{", ".join(START_POLICIES)}')
+        need = list(self.min_subscribers)
+        if len(need) != 3 or any(n < 0 for n in need):
+            raise ValueError(f'min_subscribers = {need} is not allowed: must be 3 integers >= 0 '
+                             f'({", ".join(SENSOR_TOPICS)})')
+
+    def waiting_for(self, matched: Tuple[int, ...], flow_topic: str = '',
+                    flow_publishers: int = 1) -> str:
+        """Return what is still missing ('' when tact 0 may go), from (raw, delta, truth)."""
+        missing = []
+        if self.start_on == 'subscriber' and matched[0] + matched[1] < 1:
+            missing.append(f'a subscriber on {SENSOR_TOPICS[0]} or {SENSOR_TOPICS[1]} '
+                           f'(matched {matched[0]}, {matched[1]})')
+        if self.start_on == 'min_subscribers':
+            missing += [f'{topic} {have}/{need}' for topic, have, need in
+                        zip(SENSOR_TOPICS, matched, self.min_subscribers) if have < need]
+        if flow_topic and flow_publishers < 1:
+            missing.append(f'a publisher on {flow_topic} (flow control)')
+        return '; '.join(missing)

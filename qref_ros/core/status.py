@@ -183,6 +183,13 @@ class EmulatorStatus:
                    f'waiting for {self.waiting_for}' if self.waiting_for else 'publishing')
         return status_cdr(stamp_ns, self.NAME, LEVEL_OK, message, self.pairs())
 
+    def exit_line(self) -> str:
+        """Return the emulator's last line: what it published, or what it waited for."""
+        if self.truths:
+            return (f'published {self.published_tacts} tacts ({self.truths} truths) in '
+                    f'{self.span_s:.3f} s from tact 0')
+        return f'published 0 tacts (0 truths): was waiting for {self.waiting_for or "nothing"}'
+
     def as_dict(self) -> Dict[str, object]:
         """Plain dict (for the report file)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -86,6 +86,34 @@ def decode(messages: List[bytes], type_name: str
         return stamps, rows.reshape(len(typed), -1), [m.header.frame_id for m in typed]
 
 
+OUR_NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
+"""Section names a qref_ros parameter file may hold besides wildcards."""
+
+
+def foreign_sections(args: List[str]) -> List[str]:
+    """
+    Return one warning per section of a ``--params-file`` that names no node of ours.
+
+    rcl silently ignores such a section (e.g. ``gyro_emulatr:``), so its parameters would
+    quietly not apply. Wildcards (``/**``, ``/*/…``) and any namespace are accepted.
+    """
+    from qref_ros.params import load_yaml
+
+    lines = []
+    files = [args[i + 1] for i, a in enumerate(args[:-1]) if a == '--params-file']
+    for path in files:
+        try:
+            document = load_yaml(path, '--params-file')
+        except ValueError:
+            continue  # rcl reports an unreadable file itself
+        for section in document if isinstance(document, dict) else ():
+            name = str(section).rstrip('/').split('/')[-1]
+            if '*' not in str(section) and name not in OUR_NODES:
+                lines.append(f'--params-file {path}: section {section!r} names no node of '
+                             f'qref_ros ({", ".join(OUR_NODES)}); its parameters are ignored')
+    return lines
+
+
 def write_report(path: str, report: Dict[str, Any]) -> None:
     """Write a node's closing report as JSON, atomically (temporary file, then rename)."""
     if not path:
@@ -124,6 +152,8 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
     node: Optional[Node] = None
     try:
         node = factory()
+        for line in foreign_sections(list(args if args is not None else sys.argv)):
+            node.get_logger().warn(line)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop and rclpy.ok() and not finished(node):

@@ -4,8 +4,21 @@ from __future__ import annotations
 import time
 from typing import Callable, Optional, Sequence
 
+from qref_ros.core.lateness import LatenessStats
 from qref_ros.core.pacing import flow_room
 from qref_ros.core.processors import EmulatorCore
+from qref_ros.nodes.common import FLOW_CONTROL_TYPES
+from qref_ros.nodes.parameters import Spec
+
+
+FAST_SPECS = [
+    Spec('flow_control_topic', '', 'fast only: stamped topic whose progress paces publishing'),
+    Spec('flow_control_type', FLOW_CONTROL_TYPES[0], 'type of flow_control_topic',
+         choices=FLOW_CONTROL_TYPES),
+    Spec('flow_control_window', 200, 'fast only: tacts allowed ahead of flow_control_topic',
+         low=1, high=100000),
+]
+"""The emulator parameters of this mode."""
 
 
 class FastLoop:
@@ -34,6 +47,7 @@ class FastLoop:
         self.finished = False
         self.error: Optional[str] = None
         self.scheduling = 'fast'
+        self.lateness: Optional[LatenessStats] = None
 
     def tick(self) -> None:
         """Start once the graph is ready; without flow control, one acknowledged batch."""

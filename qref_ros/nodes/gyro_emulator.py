@@ -2,11 +2,10 @@
 gyro_emulator: a reference model published as a delta-angle IMU with exact truth.
 
 Topics: ``imu/data_raw`` (sensor_msgs/Imu, REP-145), ``imu/delta_angle`` (Vector3Stamped,
-θ*_n in rad), ``truth/orientation`` (QuaternionStamped, Λ(t_n)) and, in ``fast`` mode,
-``/clock``; ``emulator/status`` once a second. ``realtime`` publishes tact n at
-start + n·Δt/rate_factor on the monotonic clock (nodes.realtime); ``fast`` publishes as fast
-as the consumers take, at most ``flow_control_window`` tacts ahead of the last stamp seen on
-``flow_control_topic``. Both start once ``min_subscribers`` are matched. The numbers and
+θ*_n in rad), ``truth/orientation`` (QuaternionStamped, Λ(t_n)), ``emulator/description``
+(latched JSON, core.description), ``/clock`` in fast mode, ``emulator/status`` at 1 Hz.
+``realtime`` publishes tact n at start + n·Δt/rate_factor (nodes.realtime); ``fast`` as fast
+as the consumers take (nodes.fast). Tact 0 goes out as ``start_on`` says; the numbers and
 messages are EmulatorCore's (docs/architecture.md).
 """
 from __future__ import annotations
@@ -16,22 +15,27 @@ from typing import Any, Dict, List, Optional, Sequence, Union
 
 from qref_ros import topics
 from qref_ros.core import cdr
-from qref_ros.core.lateness import LatenessStats
 from qref_ros.core.models import make_model, model_parameter_names
+from qref_ros.core.pacing import START_POLICIES, StartPolicy
 from qref_ros.core.processors import EmulatorCore
 from qref_ros.core.processors.emulator import REFERENCE_FRAME, SENSOR_FRAME
 from qref_ros.core.status import EmulatorStatus
 from qref_ros.core.timegrid import stamp_ns_from_seconds
-from qref_ros.nodes.common import (FLOW_CONTROL_TYPES, message_class, qos_profile, run_node,
-                                   subscribe_batches, write_report)
-from qref_ros.nodes.fast import FastLoop
-from qref_ros.nodes.parameters import declare, model_specs, qos_specs, Spec
-from qref_ros.nodes.realtime import RealtimeLoop
+from qref_ros.nodes.common import (message_class, qos_profile, run_node, subscribe_batches,
+                                   write_report)
+from qref_ros.nodes.fast import FAST_SPECS, FastLoop
+from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
+from qref_ros.nodes.parameters import Spec
+from qref_ros.nodes.realtime import REALTIME_SPECS, RealtimeLoop
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH)
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""emulator/description: late subscribers (the evaluator, a recorder) still get it."""
+WAIT_LOG_PERIOD_S = 3.0
 
 SPECS: List[Spec] = [
     *model_specs(),
@@ -39,8 +43,6 @@ SPECS: List[Spec] = [
     Spec('duration', 0.0, 'model time to publish, s (0 = unbounded)', low=0.0),
     Spec('clock', 'realtime', 'realtime (paced, absolute schedule) or fast (as consumers take)',
          choices=('realtime', 'fast')),
-    Spec('rate_factor', 1.0, 'realtime only: model seconds per wall second', read_only=False,
-         low=1e-3, high=1e3),
     Spec('start_time', 0.0, 'stamp of tact 0, s since the epoch (0 = the wall clock when '
          'tact 0 is published)', low=0.0),
     Spec('frame_id', SENSOR_FRAME, 'sensor frame of the IMU messages (REP-145)'),
@@ -48,19 +50,14 @@ SPECS: List[Spec] = [
     Spec('gravity', 9.80665, 'gravity magnitude for the specific force, m/s²', low=0.0,
          high=100.0),
     *qos_specs(),
-    Spec('flow_control_topic', '', 'fast only: stamped topic whose progress paces publishing'),
-    Spec('flow_control_type', FLOW_CONTROL_TYPES[0], 'type of flow_control_topic',
-         choices=FLOW_CONTROL_TYPES),
-    Spec('flow_control_window', 200, 'fast only: tacts allowed ahead of flow_control_topic',
-         low=1, high=100000),
-    Spec('min_subscribers', [1, 1, 1], 'matched subscriptions to wait for before tact 0 on '
-         'imu/data_raw, imu/delta_angle, truth/orientation ([0, 0, 0]: start at once)'),
+    Spec('start_on', START_POLICIES[0], 'when tact 0 goes out: subscriber (the first '
+         'subscriber on imu/data_raw or imu/delta_angle), min_subscribers, or now',
+         choices=START_POLICIES),
+    Spec('min_subscribers', [1, 1, 1], 'start_on=min_subscribers: matched subscriptions to '
+         'wait for on imu/data_raw, imu/delta_angle, truth/orientation'),
     Spec('batch', 50, 'tacts computed per batch (vectorised core call)', low=1, high=10000),
-    Spec('spin_before', 0.0002, 'realtime only: busy-wait this long before a tact is due '
-         'instead of sleeping, s (0 = sleep only)', low=0.0, high=0.01),
-    Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread '
-         '(0 = normal; refused by the system: a warning, normal priority)', low=0, high=99),
-    Spec('lateness_file', '', 'realtime only: write the lateness of every tact (int64 ns) here'),
+    *FAST_SPECS,
+    *REALTIME_SPECS,
     Spec('report_file', '', 'write the closing report (JSON: counts, span, lateness) here'),
 ]
 
@@ -73,10 +70,7 @@ class GyroEmulator(Node):
         self.values: Dict[str, Any] = declare(self, SPECS, on_change=self._on_change)
         v = self.values
         model = make_model(v['model'], **{k: v[k] for k in model_parameter_names(v['model'])})
-        need = list(v['min_subscribers'])
-        if len(need) != 3 or any(n < 0 for n in need):
-            raise ValueError(f'min_subscribers = {need} is not allowed: must be 3 integers >= 0 '
-                             '(imu/data_raw, imu/delta_angle, truth/orientation)')
+        self.policy = StartPolicy(v['start_on'], tuple(v['min_subscribers']))
         fixed = stamp_ns_from_seconds('start_time', v['start_time']) if v['start_time'] else None
         fast = v['clock'] == 'fast'
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
@@ -85,32 +79,36 @@ class GyroEmulator(Node):
                                  start_ns=fixed if fixed is not None or not fast
                                  else time.time_ns())
         qos = qos_profile(v)
-        self.sensor_pubs = [self.create_publisher(message_class(topics.PIPELINE_TOPICS[t]), t,
-                                                  qos) for t in SENSOR_TOPICS]
+        self.description_pub = self._publisher(topics.EMULATOR_DESCRIPTION, LATCHED)
+        self.sensor_pubs = [self._publisher(t, qos) for t in SENSOR_TOPICS]
         self.imu_pub, self.delta_pub, self.truth_pub = self.sensor_pubs
-        self.clock_pub = (self.create_publisher(message_class(topics.PIPELINE_TOPICS[
-            topics.CLOCK]), topics.CLOCK, QoSProfile(depth=10)) if fast else None)
-        self.status_pub = self.create_publisher(message_class(topics.PIPELINE_TOPICS[
-            topics.EMULATOR_STATUS]), topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
+        self.clock_pub = self._publisher(topics.CLOCK, QoSProfile(depth=10)) if fast else None
+        self.status_pub = self._publisher(topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
-        self.lateness = LatenessStats('' if fast else v['lateness_file'])
+        self.waiting_for, self._waiting_logged = '', 0.0
         self.create_timer(1.0, self._report)
         self.loop: Union[FastLoop, RealtimeLoop]
         if fast:
             self.loop = FastLoop(
-                self.core, self._ready, self._publish_tact, self.truth_pub.publish,
+                self.core, self._ready, self._publish_tact, self._publish_initial,
                 self.clock_pub.publish, self._wait_acked, batch=v['batch'],
                 window=v['flow_control_window'], flow_control=bool(v['flow_control_topic']))
             self.create_timer(0.005, self.loop.tick)
         else:
             self.loop = RealtimeLoop(
-                self.core, self._ready, self._publish_tact, self.truth_pub.publish,
+                self.core, self._ready, self._publish_tact, self._publish_initial,
                 rate_factor=v['rate_factor'], batch=v['batch'], spin_before_s=v['spin_before'],
-                priority=v['realtime_priority'], lateness=self.lateness,
+                priority=v['realtime_priority'], lateness_file=v['lateness_file'],
                 warn=self.get_logger().warn)
         if v['flow_control_topic']:
             subscribe_batches(self, message_class(v['flow_control_type']),
                               v['flow_control_topic'], self._on_flow, qos)
+        self.get_logger().info('configuration: ' + configuration_line(v, [
+            'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
+            'start_time', 'rate_factor', 'qos_reliability', 'qos_depth']))
+
+    def _publisher(self, topic: str, qos: Any) -> Any:
+        return self.create_publisher(message_class(topics.PIPELINE_TOPICS[topic]), topic, qos)
 
     @property
     def finished(self) -> bool:
@@ -127,8 +125,7 @@ class GyroEmulator(Node):
     def _on_change(self, updates: Dict[str, Any]) -> None:
         self.values.update(updates)
         if isinstance(self.loop, RealtimeLoop) and 'rate_factor' in updates:
-            self.loop.rate_factor = updates['rate_factor']
-            self.loop.rate_changed = True
+            self.loop.rate_factor, self.loop.rate_changed = updates['rate_factor'], True
 
     def _on_flow(self, batch: List[bytes]) -> None:
         if isinstance(self.loop, FastLoop):
@@ -143,12 +140,24 @@ class GyroEmulator(Node):
             publisher.wait_for_all_acked(Duration(seconds=1))
 
     def _ready(self) -> bool:
-        """Every topic has its subscribers and the flow-control topic a publisher."""
-        if any(p.get_subscription_count() < need
-               for p, need in zip(self.sensor_pubs, self.values['min_subscribers'])):
-            return False
+        """Tact 0 may go (start_on); log what is missing every few seconds until then."""
         topic = self.values['flow_control_topic']
-        return not topic or self.count_publishers(topic) > 0
+        self.waiting_for = self.policy.waiting_for(
+            tuple(p.get_subscription_count() for p in self.sensor_pubs), topic,
+            self.count_publishers(topic) if topic else 1)
+        now = time.monotonic()
+        if self.waiting_for and now - self._waiting_logged >= WAIT_LOG_PERIOD_S:
+            self._waiting_logged = now
+            self.get_logger().info(f'waiting for {self.waiting_for} before tact 0')
+        return not self.waiting_for
+
+    def _publish_initial(self, truth: bytes) -> None:
+        """Publish tact 0's truth Λ(t_0) and the description (the evaluator's model)."""
+        self.waiting_for = ''
+        self.truth_pub.publish(truth)
+        self.description_pub.publish(String(data=self.core.description().to_json()))
+        self.get_logger().info(f'publishing ({self.values["clock"]}): tact 0 at stamp '
+                               f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
 
     def status(self) -> EmulatorStatus:
         """Return what emulator/status and the report file carry."""
@@ -156,9 +165,8 @@ class GyroEmulator(Node):
         truths = self.published_tacts() + 1 if started else 0
         status = EmulatorStatus(self.values['clock'], self.published_tacts(), truths,
                                 self.finished, (time.monotonic_ns() - started) * 1e-9
-                                if started else 0.0)
-        if isinstance(self.loop, RealtimeLoop):
-            status.lateness = self.lateness.summary()
+                                if started else 0.0, self.waiting_for)
+        status.lateness = self.loop.lateness.summary() if self.loop.lateness else {}
         status.scheduling = self.loop.scheduling
         return status
 
@@ -168,14 +176,11 @@ class GyroEmulator(Node):
     def close(self) -> None:
         """Stop publishing, report, let reliable subscribers acknowledge the tail."""
         self.loop.stop()
-        self.lateness.close()
         status = self.status()
         write_report(self.values['report_file'], status.as_dict())
-        if self.lateness.count:
-            print(f'gyro_emulator: {self.lateness.line(status.scheduling)}', flush=True)
-        span = f' in {status.span_s:.3f} s from tact 0' if status.truths else ''
-        print(f'gyro_emulator: published {status.published_tacts} tacts ({status.truths} '
-              f'truths){span}', flush=True)
+        if self.loop.lateness and self.loop.lateness.count:
+            print(f'gyro_emulator: {self.loop.lateness.line(status.scheduling)}', flush=True)
+        print(f'gyro_emulator: {status.exit_line()}', flush=True)
         if self.context.ok():
             for publisher in self.sensor_pubs:
                 publisher.wait_for_all_acked(Duration(seconds=2))

@@ -7,6 +7,7 @@ at start (the node exits with code 2) and at run time (the set is refused, the n
 from __future__ import annotations
 
 from dataclasses import dataclass
+import difflib
 import math
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -145,7 +146,31 @@ def declare(node: Node, specs: Sequence[Spec],
             if updates:
                 on_change(updates)
         node.add_post_set_parameters_callback(changed)
+    for line in undeclared(overrides, table):
+        node.get_logger().warn(line)
     return values
+
+
+BUILTIN_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service',
+                                'qos_overrides'})
+"""Parameters rclpy itself takes; never warned about."""
+
+
+def undeclared(overrides: Dict[str, Any], table: Dict[str, Spec]) -> List[str]:
+    """Return one warning per given parameter this node does not have (a typo, say)."""
+    lines = []
+    for name in sorted(overrides):
+        if name in table or name.split('.')[0] in BUILTIN_PARAMETERS:
+            continue
+        close = difflib.get_close_matches(name, list(table), n=1)
+        hint = f' (did you mean {close[0]}?)' if close else ''
+        lines.append(f'parameter {name} is not a parameter of this node and is ignored{hint}')
+    return lines
+
+
+def configuration_line(values: Dict[str, Any], names: Sequence[str]) -> str:
+    """Return the values of ``names`` as one ``name=value`` line for the start-up log."""
+    return ', '.join(f'{name}={values[name]!r}' for name in names if name in values)
 
 
 def qos_specs(depth: int = topics.QOS_DEPTH) -> List[Spec]:

@@ -10,11 +10,24 @@ from typing import Callable, List, Optional, Sequence, Tuple
 from qref_ros.core.lateness import LatenessStats
 from qref_ros.core.pacing import RealtimeSchedule
 from qref_ros.core.processors import EmulatorCore
+from qref_ros.nodes.parameters import Spec
 
 START_LEAD_NS = 3_000_000
 """Tact 0 goes out this long after the subscribers are ready: time to encode ahead."""
 Publish = Callable[[Sequence[bytes]], None]
 """Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation)."""
+
+
+REALTIME_SPECS = [
+    Spec('rate_factor', 1.0, 'realtime only: model seconds per wall second', read_only=False,
+         low=1e-3, high=1e3),
+    Spec('spin_before', 0.0002, 'realtime only: busy-wait this long before a tact is due '
+         'instead of sleeping, s (0 = sleep only)', low=0.0, high=0.01),
+    Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread '
+         '(0 = normal; refused by the system: a warning, normal priority)', low=0, high=99),
+    Spec('lateness_file', '', 'realtime only: write the lateness of every tact (int64 ns) here'),
+]
+"""The emulator parameters of this mode."""
 
 
 class RealtimeLoop:
@@ -30,7 +43,7 @@ class RealtimeLoop:
 
     def __init__(self, core: EmulatorCore, ready: Callable[[], bool], publish: Publish,
                  publish_initial: Callable[[bytes], None], *, rate_factor: float, batch: int,
-                 spin_before_s: float, priority: int, lateness: LatenessStats,
+                 spin_before_s: float, priority: int, lateness_file: str,
                  warn: Callable[[str], None]) -> None:
         self.core = core
         self._ready, self._publish, self._publish_initial = ready, publish, publish_initial
@@ -39,7 +52,7 @@ class RealtimeLoop:
         self.batch = batch
         self.spin_ns = round(spin_before_s * 1e9)
         self.priority = priority
-        self.lateness = lateness
+        self.lateness: Optional[LatenessStats] = LatenessStats(lateness_file)
         self.warn = warn
         self.scheduling = 'normal'
         self.next_index = 0
@@ -51,9 +64,11 @@ class RealtimeLoop:
         self._thread.start()
 
     def stop(self) -> None:
-        """Stop publishing and wait for the thread."""
+        """Stop publishing, wait for the thread, write out the lateness file."""
         self._stop.set()
         self._thread.join(timeout=2.0)
+        if self.lateness is not None:
+            self.lateness.close()
 
     def _run(self) -> None:
         try:
@@ -90,7 +105,7 @@ class RealtimeLoop:
 
     def _schedule(self) -> None:
         """Sleep until ``spin_before`` ahead of each due time, spin, publish, compute ahead."""
-        core, stop, clock = self.core, self._stop, time.monotonic_ns
+        core, stop, clock, lateness = self.core, self._stop, time.monotonic_ns, self.lateness
         anchor_ns = clock() + START_LEAD_NS
         if not core.started:  # tact 0 is stamped when it goes out: START_LEAD_NS from now
             core.start(time.time_ns() + START_LEAD_NS)
@@ -114,7 +129,7 @@ class RealtimeLoop:
             while now < due_ns:
                 now = clock()
             self._publish(ahead.pop())
-            self.lateness.add(now - due_ns)
+            lateness.add(now - due_ns)
             self.next_index += 1
             if not ahead and not core.done(self.next_index):
                 ahead = self._encoded(self.next_index)

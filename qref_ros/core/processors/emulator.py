@@ -4,7 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import List, Optional
 
+from qref_ros import __version__
 from qref_ros.core import cdr
+from qref_ros.core.description import RunDescription
 from qref_ros.core.imu import STANDARD_GRAVITY
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.stream import GyroStream, StreamBatch
@@ -43,6 +45,7 @@ class EmulatorCore:
                  sensor_frame: str = SENSOR_FRAME,
                  reference_frame: str = REFERENCE_FRAME) -> None:
         self.stream = GyroStream(model, dt, 0, duration, gravity)
+        self.duration = float(duration)
         self.sensor_frame = sensor_frame
         self.reference_frame = reference_frame
         self.started = False
@@ -87,6 +90,15 @@ class EmulatorCore:
                                              tacts.increment, tacts.truth, self.sensor_frame,
                                              self.reference_frame)
         return EmulatorBatch(tacts, imu, delta, truth)
+
+    def description(self, **extra: object) -> RunDescription:
+        """Return what determines this stream (once started): model, time grid, frames."""
+        model = self.stream.model
+        return RunDescription(model=model.name, params=dict(model.params), dt=self.stream.dt,
+                              start_ns=self.stream.start_ns, duration=self.duration,
+                              gravity=self.stream.gravity, sensor_frame=self.sensor_frame,
+                              reference_frame=self.reference_frame,
+                              package_version=__version__, **extra)  # type: ignore[arg-type]
 
     def clock(self, stamp_ns: int) -> bytes:
         """/clock at ``stamp_ns`` (rosgraph_msgs/Clock)."""
