@@ -9,10 +9,21 @@ PYTEST_ARGS ?=
 
 venv: $(STAMP)
 
+SCRIPTS := qref gyro_emulator attitude_integrator drift_evaluator
+SHARE := $(VENV)/share/qref_ros
+
 $(STAMP): requirements.txt constraints.txt setup.py package.xml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	# The console scripts go to lib/qref_ros (where ros2 run looks); put them on the venv's
+	# PATH too, and the package's share files (config, launch) where an install has them.
+	for s in $(SCRIPTS); do ln -sf ../lib/qref_ros/$$s $(VENV)/bin/$$s; done
+	mkdir -p $(SHARE) $(VENV)/share/ament_index/resource_index/packages
+	ln -sfn $(CURDIR)/config $(SHARE)/config
+	ln -sfn $(CURDIR)/launch $(SHARE)/launch
+	ln -sf $(CURDIR)/package.xml $(SHARE)/package.xml
+	touch $(VENV)/share/ament_index/resource_index/packages/qref_ros
 	touch $(STAMP)
 
 run: venv

@@ -19,6 +19,26 @@ import yaml
 
 PAPER_CONFIG_DIR = Path(__file__).resolve().parents[1] / 'config'
 """The paper parameter files of a source checkout (installed under share/qref_ros/config)."""
+SHARE_CONFIG_DIR = Path(sys.prefix) / 'share' / 'qref_ros' / 'config'
+"""Where an install (and `make venv`) puts them."""
+
+
+def find_config(name: str | Path) -> Path:
+    """
+    Find the parameter file ``name``: a path, or the name of an installed one (paper_fig3).
+
+    A path that exists wins; else ``name`` or ``name.yaml`` in the checkout's config/ or the
+    installed share/qref_ros/config; else ``name`` itself (the reader then says it is not
+    there).
+    """
+    path = Path(name)
+    if path.exists():
+        return path
+    for folder in (PAPER_CONFIG_DIR, SHARE_CONFIG_DIR):
+        for candidate in (folder / path, folder / f'{path}.yaml'):
+            if path.parent == Path('.') and candidate.is_file():
+                return candidate
+    return path
 
 
 _TRUE = frozenset('y Y yes Yes YES true True TRUE on On ON'.split())
@@ -141,7 +161,7 @@ def load_parameter_file(path: str | Path) -> Dict[str, Any]:
     Sections for named nodes are merged after ``/**`` in file order. Raises ValueError naming
     the file and what is wrong with it.
     """
-    document = load_yaml(path)
+    document = load_yaml(find_config(path))
     if not isinstance(document, dict) or not document:
         raise ValueError(f'config = {str(path)!r} is not allowed: must map node names to '
                          "'ros__parameters' (a ROS 2 parameter file)")

@@ -24,7 +24,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional
 
 from qref_ros import topics
 from qref_ros.core.status import EmulatorStatus, EvaluatorStatus
@@ -59,7 +59,7 @@ def _die_with_parent() -> None:
         pass
 
 
-def _node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
+def start_node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
     """
     Start one node process in a process group of its own (same session).
 
@@ -127,7 +127,7 @@ class StatusProbe:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
             if SIGNALS:
-                raise _Interrupted()
+                raise Interrupted()
 
     def close(self) -> None:
         """Shut the probe's node and context down."""
@@ -136,7 +136,9 @@ class StatusProbe:
         self._rclpy.try_shutdown(context=self.context)
 
 
-def _wait(probe: StatusProbe, ready, timeout_s: float, procs: List[subprocess.Popen]) -> bool:
+def wait_until(probe: StatusProbe, ready: Callable[[], bool], timeout_s: float,
+               procs: List[subprocess.Popen]) -> bool:
+    """Spin the probe until ``ready()``; False at the deadline or when a process died."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if ready():
@@ -147,7 +149,8 @@ def _wait(probe: StatusProbe, ready, timeout_s: float, procs: List[subprocess.Po
     return ready()
 
 
-def _stop(procs: List[subprocess.Popen], timeout_s: float = 20.0) -> List[Optional[int]]:
+def stop_nodes(procs: List[subprocess.Popen], timeout_s: float = 20.0) -> List[Optional[int]]:
+    """SIGINT each process, wait (kill at the timeout); return their exit codes."""
     for proc in procs:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -161,8 +164,8 @@ def _stop(procs: List[subprocess.Popen], timeout_s: float = 20.0) -> List[Option
     return codes
 
 
-class _Interrupted(Exception):
-    pass
+class Interrupted(Exception):
+    """A SIGINT or SIGTERM arrived while the probe was spinning."""
 
 
 SIGNALS: List[int] = []
@@ -198,7 +201,7 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
 
     def interrupt(signum, frame) -> None:
         # Only note it: raising here could land inside an rclpy (pybind11) call, which turns
-        # the exception into a RuntimeError. The probe raises _Interrupted between spins.
+        # the exception into a RuntimeError. The probe raises Interrupted between spins.
         SIGNALS.append(signum)
 
     previous = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -207,20 +210,20 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
     emulator: Optional[subprocess.Popen] = None
     interrupted = False
     try:
-        procs.append(_node('drift_evaluator', {
+        procs.append(start_node('drift_evaluator', {
             'bag': str(bag), 'overwrite': bool(options.overwrite), 'frame': run.frame},
             logs / 'drift_evaluator.log'))
-        procs.append(_node('attitude_integrator', {
+        procs.append(start_node('attitude_integrator', {
             'algorithm': run.algorithm.name, 'normalize': run.algorithm.normalize},
             logs / 'attitude_integrator.log'))
-        linked = _wait(probe, lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
+        linked = wait_until(probe, lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
             topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs)
         if not linked:
             print(f'qref run: error: the evaluator and integrator did not connect within '
                   f'{NODE_START_TIMEOUT_S:g} s (logs in {logs})', file=sys.stderr)
-            _stop(procs)
+            stop_nodes(procs)
             return 1
-        emulator = _node('gyro_emulator', {
+        emulator = start_node('gyro_emulator', {
             'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,
             'clock': options.clock, 'rate_factor': options.rate_factor,
             **({'flow_control_topic': topics.DRIFT_ERROR} if fast
@@ -241,19 +244,20 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
         if not options.quiet:
             print(file=sys.stderr)
         wall_s = 0.0 if consumer_died else time.monotonic() - started
-        complete = _wait(probe, lambda: probe.has_recorded(expected_records(steps, steps + 1)),
-                         DRAIN_TIMEOUT_S, procs)
-    except _Interrupted:
+        expected = expected_records(steps, steps + 1)
+        complete = wait_until(probe, lambda: probe.has_recorded(expected), DRAIN_TIMEOUT_S,
+                              procs)
+    except Interrupted:
         interrupted, complete, wall_s = True, False, 0.0
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         codes = []
         if emulator is not None:
-            codes = _stop([emulator])
+            codes = stop_nodes([emulator])
         if interrupted:
             complete = _drain_after_interrupt(probe, procs, report)
-        codes = _stop(procs) + codes
+        codes = stop_nodes(procs) + codes
         probe.close()
     return _report(bag, steps, codes, complete, interrupted, wall_s, logs)
 
@@ -275,9 +279,9 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
     previous = {s: signal.signal(s, lambda signum, frame: SIGNALS.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        return _wait(probe, lambda: probe.has_recorded(expected), INTERRUPT_DRAIN_TIMEOUT_S,
-                     procs)
-    except _Interrupted:
+        return wait_until(probe, lambda: probe.has_recorded(expected),
+                          INTERRUPT_DRAIN_TIMEOUT_S, procs)
+    except Interrupted:
         return False
     finally:
         for signum, handler in previous.items():
@@ -297,11 +301,11 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
     if wall_s > 0 and span_s:
         print(f'throughput        {steps / span_s:.0f} tacts/s ({steps} tacts in {span_s:.3f} s '
               f'from tact 0 to the last one recorded; {wall_s:.2f} s with start-up)')
-    plot = _plot(bag)
+    plot = plot_bag(bag)
     if plot is not None:
         print(f'plot              {plot}')
     if any(code != 0 for code in codes):
-        reasons = [line for line in (_error_line(log) for log in sorted(logs.glob('*.log')))
+        reasons = [line for line in (error_line(log) for log in sorted(logs.glob('*.log')))
                    if line]
         print(f'qref run: error: {"; ".join(reasons) or "a node failed"} (node exit codes '
               f'{codes}, logs in {logs})', file=sys.stderr)
@@ -319,7 +323,7 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
     return 0
 
 
-def _error_line(log: Path) -> str:
+def error_line(log: Path) -> str:
     """Return the last error a node logged, as ``node: message``, or ''."""
     try:
         lines = log.read_text(errors='replace').splitlines()
@@ -334,7 +338,7 @@ def _error_line(log: Path) -> str:
     return ''
 
 
-def _plot(bag: Path) -> Optional[Path]:
+def plot_bag(bag: Path) -> Optional[Path]:
     """Plot the recorded drift error next to the bag and print its summary."""
     from qref_ros.bag.series import bag_error_series
     from qref_ros.core.drift import summarize

@@ -57,7 +57,7 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
     for p in PARAMETERS.values():
         unit = f' {p.unit}' if p.unit else ''
         g.add_argument(option(p.name), dest=p.name, type=number,
-                       help=f'{p.description}{unit}, {p.rule()} (default {p.default:g})')
+                       help=f'{p.description}, {p.rule()} (default {p.default:g}{unit})')
     g.add_argument('--config', help='ROS 2 parameter file (e.g. config/paper_fig3.yaml); '
                    'options given here override it')
 
@@ -124,6 +124,20 @@ def resolve_run(args: argparse.Namespace, stamped: bool = False) -> RunSettings:
     steps = steps_for(dt, duration)
     return RunSettings(str(name), dict(model.params), model, algorithm, float(dt),
                        float(duration), check_frame(str(settings['frame'])), steps)
+
+
+def make_run(model: str = DEFAULT_MODEL, params: Optional[Dict[str, float]] = None,
+             dt: float = 0.01, duration: float = 10.0, algorithm: str = DEFAULT_ALGORITHM,
+             normalize: bool = False, frame: str = FRAMES[0]) -> RunSettings:
+    """Build RunSettings from Python values (registry defaults for parameters not given)."""
+    if model not in MODELS:
+        raise refuse('model', model, f'must be one of {", ".join(MODELS)}')
+    values = {**MODELS[model].defaults(), **(params or {})}
+    built = make_model(model, **values)
+    tact_ns(dt)
+    return RunSettings(model, dict(built.params), built,
+                       make_algorithm(algorithm, normalize=normalize), float(dt),
+                       float(duration), check_frame(frame), steps_for(dt, duration))
 
 
 def start_stamp_ns(text: Optional[str], name: str = 'start_time') -> int:

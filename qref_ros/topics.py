@@ -31,6 +31,11 @@ PIPELINE_TOPICS: Dict[str, str] = {
 }
 """Relative topic name → message type."""
 
+ESTIMATE_TYPES: Dict[str, str] = {name.split('/')[-1]: name for name in (
+    'geometry_msgs/msg/QuaternionStamped', 'sensor_msgs/msg/Imu', 'geometry_msgs/msg/PoseStamped',
+    'geometry_msgs/msg/PoseWithCovarianceStamped', 'nav_msgs/msg/Odometry')}
+"""What an estimate may be (short name → type): any message with a stamped orientation."""
+
 EVALUATOR_OUTPUTS = (DRIFT_ERROR, DRIFT_STATUS)
 """Topics the drift evaluator writes to its bag itself instead of subscribing."""
 

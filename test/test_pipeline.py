@@ -193,3 +193,23 @@ def test_evaluator_bag_is_complete_after_signal(probe, tmp_path: Path, signum):
     assert [r[0] for r in recorded] == [start_ns + k * dt_ns for k in range(1, n + 1)]
     assert [r[1] * 1_000_000_000 + r[2] for r in recorded] == [r[0] for r in recorded]
     assert np.array_equal([r[3:] for r in recorded], got)
+
+
+def test_a_typo_and_a_foreign_params_file_section_are_warned_about(tmp_path: Path):
+    """Both are ignored by rcl in silence; the node names what it ignores."""
+    params = tmp_path / 'params.yaml'
+    params.write_text('gyro_emulatr:\n  ros__parameters:\n    dt: 0.5\n'
+                      '/**:\n  ros__parameters:\n    k1: -0.015\n')
+    proc = subprocess.run(
+        [sys.executable, '-m', 'qref_ros.nodes.gyro_emulator', '--ros-args', '--params-file',
+         str(params), '-p', 'durration:=5.0', '-p', 'duration:=0.05', '-p', 'clock:=fast',
+         '-p', 'start_on:=now'], capture_output=True, text=True, timeout=60,
+        env=dict(os.environ))
+    assert proc.returncode == 0, proc.stderr
+    log = proc.stdout + proc.stderr
+    assert ('parameter durration is not a parameter of this node and is ignored (did you mean '
+            'duration?)') in log
+    assert (f"--params-file {params}: section 'gyro_emulatr' names no node of qref_ros "
+            '(gyro_emulator, attitude_integrator, drift_evaluator); its parameters are '
+            'ignored') in log
+    assert 'configuration: model=' in log and 'published 50 tacts (51 truths)' in log

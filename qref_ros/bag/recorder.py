@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 import os
-from typing import Callable, Dict, Iterator, Optional, Sequence
+from typing import Any, Callable, Dict, Iterator, Optional, Sequence
 
 from .errors import BagError
 from .qos import QosProfile
@@ -32,6 +32,15 @@ class Recorder:
         self.error: Optional[str] = None
         self.dropped = 0
         self._counts: Dict[str, int] = dict(self.writer.counts)
+
+    @classmethod
+    def create(cls, path: str | os.PathLike[str], topics: Dict[str, str], qos: QosProfile,
+               **options: Any) -> Recorder:
+        """Create a Recorder; a bag that cannot be created is a ValueError naming ``bag``."""
+        try:
+            return cls(path, topics, qos, **options)
+        except BagError as error:
+            raise ValueError(f'bag = {str(path)!r} is not allowed: {error}') from None
 
     @property
     def counts(self) -> Dict[str, int]:

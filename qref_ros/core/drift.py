@@ -221,3 +221,32 @@ class DriftAccumulator:
             final_error_rad=_vec(self.final),
             harmonic_amplitude_rad=float(harmonic_amplitude_rad),
             steps=int(steps), duration=float(duration), samples=self.count)
+
+
+VERTICAL = np.array([0.0, 0.0, 1.0])
+"""The reference frame's up axis (REP-103: z up; gravity is −g along it)."""
+
+
+def tilt_heading(q_est: ArrayLike, q_ref: ArrayLike) -> Tuple[FloatArray, FloatArray]:
+    """
+    Split the attitude error into tilt and heading, rad, shapes (...,).
+
+    Tilt: the angle between the reference vertical seen in the body by the estimate
+    (Λ̃_est ∘ z ∘ Λ_est) and by the truth (Λ̃_ref ∘ z ∘ Λ_ref): what accelerometer aiding can
+    correct. Heading: the twist of the inertial error δΛ = Λ_est ∘ Λ̃_ref about the vertical,
+    2·atan2(δλ3, δλ0) wrapped to (−π, π]: what only a magnetometer (or a heading aid) sees.
+    """
+    up_est = quat.rotate(quat.conjugate(quat.normalize(q_est)), VERTICAL)
+    up_ref = quat.rotate(quat.conjugate(quat.normalize(q_ref)), VERTICAL)
+    cross = np.linalg.norm(np.cross(up_est, up_ref), axis=-1)
+    tilt = np.arctan2(cross, np.einsum('...i,...i->...', up_est, up_ref))
+    delta = error_quaternion(q_est, q_ref, 'inertial')
+    sign = np.where(delta[..., 0] < 0.0, -1.0, 1.0)
+    heading = 2.0 * np.arctan2(sign * delta[..., 3], sign * delta[..., 0])
+    heading = np.where(heading > np.pi, heading - 2.0 * np.pi, heading)
+    return tilt, heading
+
+
+def error_angle(q_est: ArrayLike, q_ref: ArrayLike) -> FloatArray:
+    """Return the total error angle |φ|, rad, shape (...,)."""
+    return np.linalg.norm(error_vector(q_est, q_ref), axis=-1)

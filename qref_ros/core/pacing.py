@@ -53,6 +53,7 @@ imu/delta_angle (a standalone sensor read by one stack), ``min_subscribers`` on 
 three topics (qref run and the launch file wait for their own consumers), or at once."""
 
 SENSOR_TOPICS = ('imu/data_raw', 'imu/delta_angle', 'truth/orientation')
+START_SETTLE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,17 @@ class StartPolicy:
 
     start_on: str = 'subscriber'
     min_subscribers: Tuple[int, ...] = (1, 1, 1)
+
+    @property
+    def settle_s(self) -> float:
+        """
+        Return the seconds from the match to tact 0.
+
+        A reader matched by the writer may not have matched the writer yet, and what it is
+        sent meanwhile arrives only with the next heartbeat
+        (hundreds of ms late, measured); START_SETTLE_S lets discovery finish both ways.
+        """
+        return 0.0 if self.start_on == 'now' else START_SETTLE_S
 
     def __post_init__(self) -> None:
         if self.start_on not in START_POLICIES:

@@ -24,6 +24,11 @@ RECORDED = 'recorded '
 PUBLISHERS = 'publishers '
 DRIFT_KEYS = ('drift_rate_x_rad_s', 'drift_rate_y_rad_s', 'drift_rate_z_rad_s',
               'drift_rate_deg_h', 'max_error_rad')
+ATTITUDE_KEYS = ('tilt_error_rad', 'tilt_error_max_rad', 'heading_error_rad',
+                 'heading_error_max_rad', 'error_angle_max_rad', 'estimate_rate_hz')
+"""The error split (core.drift.tilt_heading) over the whole run, and the estimate rate."""
+LATENCY_KEYS = ('latency_p50_ms', 'latency_p99_ms', 'latency_max_ms')
+"""Arrival − stamp of the estimates (live only)."""
 
 
 def _number(text: str) -> float:
@@ -46,8 +51,16 @@ class EvaluatorStatus:
     missing_truth_tacts: int = 0
     missing_estimate_tacts: int = 0
     segment_samples: int = 0
+    estimates: int = 0
+    """Estimate messages received."""
+    outside_span: int = 0
+    """Estimates stamped outside the truth's span (a clock mismatch), not judged."""
     drift: Optional[Dict[str, float]] = None
     """``DRIFT_KEYS`` → value once the segment has 2 samples: rad/s, deg/h, rad."""
+    attitude: Optional[Dict[str, float]] = None
+    """``ATTITUDE_KEYS`` → value once a pair was judged: rad, Hz."""
+    latency: Optional[Dict[str, float]] = None
+    """``LATENCY_KEYS`` → value once estimates with an arrival time came: ms."""
     recorded: Dict[str, int] = field(default_factory=dict)
     """Absolute topic → messages recorded in the bag so far."""
     publishers: Dict[str, int] = field(default_factory=dict)
@@ -56,12 +69,12 @@ class EvaluatorStatus:
     NAME = 'drift_evaluator'
     COUNTS = ('matched', 'unmatched_truth', 'unmatched_estimate', 'pending_truth',
               'pending_estimate', 'restarts', 'missing_truth_tacts', 'missing_estimate_tacts',
-              'segment_samples')
+              'segment_samples', 'estimates', 'outside_span')
 
     @property
     def lost(self) -> int:
-        """Messages that found no partner."""
-        return self.unmatched_truth + self.unmatched_estimate
+        """Messages that found no partner (or a clock that does not match the truth's)."""
+        return self.unmatched_truth + self.unmatched_estimate + self.outside_span
 
     @property
     def level(self) -> int:
@@ -79,6 +92,8 @@ class EvaluatorStatus:
         """Key → value (int or float) in the order drift/status carries them."""
         values: Dict[str, object] = {k: getattr(self, k) for k in self.COUNTS}
         values.update(self.drift or {})
+        values.update(self.attitude or {})
+        values.update(self.latency or {})
         values.update({RECORDED + t: n for t, n in self.recorded.items()})
         values.update({PUBLISHERS + t: n for t, n in self.publishers.items()})
         return values
@@ -96,8 +111,10 @@ class EvaluatorStatus:
         """Parse what ``pairs`` wrote (unknown keys are ignored)."""
         values = dict(pairs)
         status = cls(**{k: int(_number(values[k])) for k in cls.COUNTS if k in values})
-        if all(k in values for k in DRIFT_KEYS):
-            status.drift = {k: _number(values[k]) for k in DRIFT_KEYS}
+        for name, keys in (('drift', DRIFT_KEYS), ('attitude', ATTITUDE_KEYS),
+                           ('latency', LATENCY_KEYS)):
+            if all(k in values for k in keys):
+                setattr(status, name, {k: _number(values[k]) for k in keys})
         status.recorded = {k[len(RECORDED):]: int(_number(v)) for k, v in values.items()
                            if k.startswith(RECORDED)}
         status.publishers = {k[len(PUBLISHERS):]: int(_number(v)) for k, v in values.items()

@@ -19,9 +19,10 @@ from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.processors import IntegratorCore, IntegratorOutput
 from qref_ros.core.processors.emulator import REFERENCE_FRAME
 from qref_ros.core.processors.integrator import ALIGNMENTS, INPUTS
-from qref_ros.nodes.common import decode, message_class, qos_profile, run_node
+from qref_ros.nodes.common import decode, message_class, publisher, qos_profile, run_node
 from qref_ros.nodes.common import subscribe_batches, write_report
-from qref_ros.nodes.parameters import algorithm_specs, declare, qos_specs, Spec
+from qref_ros.nodes.parameters import algorithm_specs, configuration_line, declare, qos_specs
+from qref_ros.nodes.parameters import Spec
 from rclpy.node import Node
 
 SPECS: List[Spec] = [
@@ -55,18 +56,17 @@ class AttitudeIntegrator(Node):
             alignment=v['alignment'], given_q0=cdr.from_ros_order(given / np.linalg.norm(given)),
             frame_id=v['frame_id'], publish_imu=v['publish_imu'])
         qos = qos_profile(v)
-        self.attitude_pub = self._publisher(topics.ATTITUDE, qos)
-        self.imu_pub = self._publisher(topics.IMU_DATA, qos) if v['publish_imu'] else None
-        self.status_pub = self._publisher(topics.ATTITUDE_STATUS, topics.STATUS_DEPTH)
+        self.attitude_pub = publisher(self, topics.ATTITUDE, qos)
+        self.imu_pub = publisher(self, topics.IMU_DATA, qos) if v['publish_imu'] else None
+        self.status_pub = publisher(self, topics.ATTITUDE_STATUS, topics.STATUS_DEPTH)
         self._subscribe(topics.TRUTH, self._on_truth, qos)
         if v['input'] == 'delta_angle':
             self._subscribe(topics.DELTA_ANGLE, self._on_delta, qos)
         else:
             self._subscribe(topics.IMU_RAW, self._on_imu, qos)
         self.create_timer(1.0, self._report)
-
-    def _publisher(self, topic: str, qos: Any) -> Any:
-        return self.create_publisher(message_class(topics.PIPELINE_TOPICS[topic]), topic, qos)
+        self.get_logger().info('configuration: ' + configuration_line(v, [
+            'algorithm', 'normalize', 'input', 'alignment', 'frame_id', 'qos_reliability']))
 
     def _subscribe(self, topic: str, handle: Any, qos: Any) -> None:
         subscribe_batches(self, message_class(topics.PIPELINE_TOPICS[topic]), topic, handle,

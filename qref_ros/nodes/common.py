@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 import re
 import signal
 import sys
+import time
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -18,11 +20,13 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""emulator/description: a late subscriber (the evaluator, a recorder) still gets it."""
 FLOW_CONTROL_TYPES = ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/QuaternionStamped',
                       'sensor_msgs/msg/Imu')
 """Stamped types a node may take its pace from."""
@@ -36,6 +40,13 @@ def qos_profile(values: Dict[str, Any], depth: Optional[int] = None) -> QoSProfi
                       depth=int(depth if depth is not None else values['qos_depth']))
 
 
+def publisher(node: Node, topic: str, qos: Any) -> Any:
+    """Create ``node``'s publisher of a pipeline topic (type from topics.PIPELINE_TOPICS)."""
+    from qref_ros import topics
+
+    return node.create_publisher(message_class(topics.PIPELINE_TOPICS[topic]), topic, qos)
+
+
 def message_class(type_name: str) -> type:
     """Return the Python class of ``pkg/msg/Type``."""
     package, _, name = type_name.split('/')
@@ -43,26 +54,31 @@ def message_class(type_name: str) -> type:
     return getattr(module, name)
 
 
-def subscribe_batches(node: Node, msg_type: type, topic: str,
-                      handle: Callable[[List[bytes]], None], qos: QoSProfile) -> Subscription:
+def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[..., None],
+                      qos: QoSProfile, with_arrival: bool = False) -> Subscription:
     """
     Subscribe with raw CDR; each executor wake-up hands over every message waiting, in order.
 
     The rclpy executor costs about 300 µs per wake-up on this machine while a take costs 3 µs,
     so draining the reader queue per wake-up (and decoding the batch with numpy) is what lets a
-    node keep up with kHz streams.
+    node keep up with kHz streams. ``with_arrival``: ``handle(batch, arrivals)`` also gets each
+    message's reception time (rmw ``received_timestamp``, wall-clock ns).
     """
     subscription: Optional[Subscription] = None
 
-    def callback(cdr: bytes) -> None:
-        batch = [cdr]
+    def callback(cdr: bytes, info: Dict[str, int]) -> None:
+        batch, arrivals = [cdr], [info['received_timestamp']]
         with subscription.handle:
             while True:
                 taken = subscription.handle.take_message(msg_type, True)
                 if taken is None:
                     break
                 batch.append(taken[0])
-        handle(batch)
+                arrivals.append(taken[1]['received_timestamp'])
+        if with_arrival:
+            handle(batch, arrivals)
+        else:
+            handle(batch)
 
     subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
     return subscription
@@ -112,6 +128,21 @@ def foreign_sections(args: List[str]) -> List[str]:
                 lines.append(f'--params-file {path}: section {section!r} names no node of '
                              f'qref_ros ({", ".join(OUR_NODES)}); its parameters are ignored')
     return lines
+
+
+class Throttled:
+    """Log a recurring warning at most once per ``period_s`` per key."""
+
+    def __init__(self, logger: Any, period_s: float = 5.0) -> None:
+        self.logger, self.period_s = logger, period_s
+        self._last: Dict[str, float] = {}
+
+    def warn(self, key: str, line: str) -> None:
+        """Warn with ``line`` unless ``key`` was warned about within the period."""
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= self.period_s:
+            self._last[key] = now
+            self.logger.warn(line)
 
 
 def write_report(path: str, report: Dict[str, Any]) -> None:

@@ -21,20 +21,18 @@ from qref_ros.core.processors import EmulatorCore
 from qref_ros.core.processors.emulator import REFERENCE_FRAME, SENSOR_FRAME
 from qref_ros.core.status import EmulatorStatus
 from qref_ros.core.timegrid import stamp_ns_from_seconds
-from qref_ros.nodes.common import (message_class, qos_profile, run_node, subscribe_batches,
-                                   write_report)
+from qref_ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
+                                   subscribe_batches, write_report)
 from qref_ros.nodes.fast import FAST_SPECS, FastLoop
 from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.nodes.parameters import Spec
 from qref_ros.nodes.realtime import REALTIME_SPECS, RealtimeLoop
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH)
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""emulator/description: late subscribers (the evaluator, a recorder) still get it."""
 WAIT_LOG_PERIOD_S = 3.0
 
 SPECS: List[Spec] = [
@@ -79,13 +77,14 @@ class GyroEmulator(Node):
                                  start_ns=fixed if fixed is not None or not fast
                                  else time.time_ns())
         qos = qos_profile(v)
-        self.description_pub = self._publisher(topics.EMULATOR_DESCRIPTION, LATCHED)
-        self.sensor_pubs = [self._publisher(t, qos) for t in SENSOR_TOPICS]
+        self.description_pub = publisher(self, topics.EMULATOR_DESCRIPTION, LATCHED)
+        self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS]
         self.imu_pub, self.delta_pub, self.truth_pub = self.sensor_pubs
-        self.clock_pub = self._publisher(topics.CLOCK, QoSProfile(depth=10)) if fast else None
-        self.status_pub = self._publisher(topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
+        self.clock_pub = publisher(self, topics.CLOCK, QoSProfile(depth=10)) if fast else None
+        self.status_pub = publisher(self, topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
         self.waiting_for, self._waiting_logged = '', 0.0
+        self._ready_since: Optional[float] = None
         self.create_timer(1.0, self._report)
         self.loop: Union[FastLoop, RealtimeLoop]
         if fast:
@@ -106,9 +105,6 @@ class GyroEmulator(Node):
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
             'start_time', 'rate_factor', 'qos_reliability', 'qos_depth']))
-
-    def _publisher(self, topic: str, qos: Any) -> Any:
-        return self.create_publisher(message_class(topics.PIPELINE_TOPICS[topic]), topic, qos)
 
     @property
     def finished(self) -> bool:
@@ -132,12 +128,12 @@ class GyroEmulator(Node):
             self.loop.on_flow(max(map(cdr.header_stamp_ns, batch)))
 
     def _publish_tact(self, messages: Sequence[bytes]) -> None:
-        for publisher, data in zip(self.sensor_pubs, messages):
-            publisher.publish(data)
+        for pub, data in zip(self.sensor_pubs, messages):
+            pub.publish(data)
 
     def _wait_acked(self) -> None:
-        for publisher in self.sensor_pubs:
-            publisher.wait_for_all_acked(Duration(seconds=1))
+        for pub in self.sensor_pubs:
+            pub.wait_for_all_acked(Duration(seconds=1))
 
     def _ready(self) -> bool:
         """Tact 0 may go (start_on); log what is missing every few seconds until then."""
@@ -149,7 +145,8 @@ class GyroEmulator(Node):
         if self.waiting_for and now - self._waiting_logged >= WAIT_LOG_PERIOD_S:
             self._waiting_logged = now
             self.get_logger().info(f'waiting for {self.waiting_for} before tact 0')
-        return not self.waiting_for
+        self._ready_since = None if self.waiting_for else (self._ready_since or now)
+        return self._ready_since is not None and now - self._ready_since >= self.policy.settle_s
 
     def _publish_initial(self, truth: bytes) -> None:
         """Publish tact 0's truth Λ(t_0) and the description (the evaluator's model)."""
@@ -182,8 +179,8 @@ class GyroEmulator(Node):
             print(f'gyro_emulator: {self.loop.lateness.line(status.scheduling)}', flush=True)
         print(f'gyro_emulator: {status.exit_line()}', flush=True)
         if self.context.ok():
-            for publisher in self.sensor_pubs:
-                publisher.wait_for_all_acked(Duration(seconds=2))
+            for pub in self.sensor_pubs:
+                pub.wait_for_all_acked(Duration(seconds=2))
 
     def destroy_node(self) -> None:
         """Stop the realtime thread first: it must not publish on destroyed publishers."""
