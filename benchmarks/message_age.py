@@ -47,7 +47,7 @@ BASELINE_PUBLISHER = textwrap.dedent("""
 
 
 def ages(command: List[str], late_s: float, seconds: float, rate: float) -> np.ndarray:
-    """Start ``command``, subscribe after ``late_s``, return the ages (ms) of ``seconds``."""
+    """Run ``command``, subscribe after ``late_s`` s; return the message age (ms) seen."""
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(late_s)
