@@ -63,13 +63,14 @@ def baseline(messages: int, env: dict) -> float:
     return int(count) / float(span)
 
 
-def pipeline(tacts: int, dt: float, env: dict, out: Path) -> float:
+def pipeline(tacts: int, dt: float, env: dict, out: Path, separate: bool = False) -> float:
     """Tacts per second of qref run --clock fast; raises if the bag lost anything."""
     bag = out / 'bag'
     result = subprocess.run(
         [sys.executable, '-m', 'qref_ros', 'run', '--config', 'config/paper_fig3.yaml',
          '--dt', repr(dt), '--duration', repr(tacts * dt), '--bag', str(bag), '--overwrite',
-         '--quiet'], env=env, capture_output=True, text=True,
+         '--quiet', *(['--separate-processes'] if separate else [])],
+        env=env, capture_output=True, text=True,
         cwd=Path(__file__).resolve().parents[1])
     if result.returncode != 0:
         raise RuntimeError(f'qref run failed ({result.returncode}): {result.stderr[-2000:]}')
@@ -90,16 +91,19 @@ def main() -> None:
     parser.add_argument('--tacts', type=int, default=10000)
     parser.add_argument('--dt', type=float, default=0.01)
     parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--separate-processes', action='store_true',
+                        help='the integrator and the evaluator in a process each')
     args = parser.parse_args()
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '91')}
     rates, base = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeats):
-            rates.append(pipeline(args.tacts, args.dt, env, Path(tmp)))
+            rates.append(pipeline(args.tacts, args.dt, env, Path(tmp), args.separate_processes))
             base.append(baseline(20000, env))
     pipe_median, base_median = statistics.median(rates), statistics.median(base)
-    print(f'pipeline (3 nodes, fast, zero loss): median {pipe_median:.0f} tacts/s '
+    layout = 'a process each' if args.separate_processes else 'integrator+evaluator composed'
+    print(f'pipeline (3 nodes, {layout}, fast, zero loss): median {pipe_median:.0f} tacts/s '
           f'over {args.repeats} runs of {args.tacts} tacts: {[round(r) for r in rates]}')
     print(f'baseline (1 rclpy subscriber, SingleThreadedExecutor): median {base_median:.0f} '
           f'msg/s: {[round(b) for b in base]}')

@@ -39,7 +39,8 @@ from qref_ros.bag.scan import FileScan
 from qref_ros.commands import live
 from qref_ros.core.timegrid import steps_for
 
-NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
+NODES = ('gyro_emulator', 'consumers', 'attitude_integrator', 'drift_evaluator')
+"""Node processes: the emulator, and the composed consumers or the two apart."""
 WINDOW = 1000
 
 
@@ -189,7 +190,7 @@ def print_result(r: Dict[str, object]) -> None:
           f'max {lag["max"]:.0f} us; mean first/last {WINDOW}: {first:.0f}/{last:.0f} us, '
           f'trend {r["recorder_lag_trend_us_s"]:+.3f} us/s')
     print('  cpu               ' + ', '.join(f'{name} {r["cpu_s"].get(name, 0):.1f} s'
-                                             for name in NODES))
+                                             for name in NODES if name in r['cpu_s']))
     print(f'  emulator          {r["emulator_line"]}')
 
 

@@ -29,7 +29,8 @@ from qref_ros.bag import read_bag_info
 from qref_ros.commands import live
 from qref_ros.core.timegrid import steps_for
 
-NODES = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator')
+NODES = ('gyro_emulator', 'consumers', 'attitude_integrator', 'drift_evaluator')
+"""Node processes: the emulator, and the composed consumers or the two apart."""
 MB = 1024.0 * 1024.0
 
 
@@ -44,6 +45,11 @@ class NodeSampler(threading.Thread):
         self.end_rss: Dict[str, int] = {}
         self.peak_rss: Dict[str, int] = {}
         self.cpu_s: Dict[str, float] = {}
+        self.cpu_start: Dict[str, float] = {}
+        self.cpu_end: Dict[str, float] = {}
+        self.window_s = 0.0
+        """Seconds between the warm-up sample and the last one (where cpu_end was taken)."""
+        self._window_start = 0.0
         self.emulator_seen: Optional[float] = None
         self.samples: List[Tuple[float, Dict[str, int]]] = []
 
@@ -73,14 +79,18 @@ class NodeSampler(threading.Thread):
                     continue
             if 'gyro_emulator' in rss and self.emulator_seen is None:
                 self.emulator_seen = time.monotonic()
-            if len(rss) < len(NODES) or self.emulator_seen is None:
+            apart = {'attitude_integrator', 'drift_evaluator'}
+            consumers = 'consumers' in rss or apart <= set(rss)
+            if not consumers or self.emulator_seen is None:
                 continue
             now = time.monotonic()
             self.samples.append((now, rss))
             if not self.start_rss and now - self.emulator_seen >= self.warmup_s:
                 self.start_rss = dict(rss)
-            if self.start_rss:
+                self.cpu_start, self._window_start = dict(self.cpu_s), now
+            if self.start_rss and 'gyro_emulator' in rss:
                 self.end_rss = dict(rss)
+                self.cpu_end, self.window_s = dict(self.cpu_s), now - self._window_start
             for name, value in rss.items():
                 self.peak_rss[name] = max(self.peak_rss.get(name, 0), value)
 
@@ -104,15 +114,16 @@ def last_status(bag: Path) -> Dict[str, str]:
     return values
 
 
-def soak(minutes: float, dt: float, bag: Path, warmup_s: float,
-         quiet: bool = False) -> Dict[str, object]:
+def soak(minutes: float, dt: float, bag: Path, warmup_s: float, quiet: bool = False,
+         separate: bool = False) -> Dict[str, object]:
     """Run the soak; return the figures."""
     duration = round(minutes * 60.0, 6)
     argv = ['run', '--config', str(Path(__file__).resolve().parents[1] / 'config'
                                    / 'paper_fig3.yaml'),
             '--dt', repr(dt), '--duration', repr(duration), '--clock', 'realtime',
             '--bag', str(bag), '--overwrite', '--quiet']
-    settings, options = live.resolve(cli.build_parser().parse_args(argv))
+    settings, options = live.resolve(cli.build_parser().parse_args(
+        argv + (['--separate-processes'] if separate else [])))
     sampler = NodeSampler(warmup_s)
     sampler.start()
     output = io.StringIO()
@@ -141,6 +152,8 @@ def soak(minutes: float, dt: float, bag: Path, warmup_s: float,
             + sum(v for k, v in reported.items() if k != 'restarts'), 'reported': reported,
             'start_rss': sampler.start_rss, 'end_rss': sampler.end_rss,
             'peak_rss': sampler.peak_rss, 'cpu_s': sampler.cpu_s,
+            'window_cpu_s': {k: sampler.cpu_end[k] - sampler.cpu_start.get(k, 0.0)
+                             for k in sampler.cpu_end}, 'window_s': sampler.window_s,
             'sampled_s': (sampler.samples[-1][0] - sampler.samples[0][0]
                           if len(sampler.samples) > 1 else 0.0),
             'rss_quarters': [sampler.samples[min(len(sampler.samples) - 1,
@@ -160,16 +173,23 @@ def print_report(r: Dict[str, object], minutes: float, dt: float) -> None:
     print(f'loss              {r["loss"]}')
     print(f'rss (MB)          start -> end (peak), start after warm-up, '
           f'{r["sampled_s"]:.0f} s sampled')
-    for name in NODES:
+    present = [name for name in NODES if name in r['cpu_s']]
+    window = max(r['window_s'], 1e-9)
+    cpu = r['window_cpu_s']
+    tacts = window / dt
+    print(f'cpu while publishing (after warm-up, {window:.1f} s, {tacts:.0f} tacts): '
+          f'{sum(cpu.values()) / window:.3f} cores, {sum(cpu.values()) / tacts * 1e6:.0f} us per '
+          'tact; ' + ', '.join(f'{n} {cpu.get(n, 0.0) / window:.3f} cores' for n in present))
+    for name in present:
         start = r['start_rss'].get(name, 0) / MB
         end = r['end_rss'].get(name, 0) / MB
         peak = r['peak_rss'].get(name, 0) / MB
         print(f'  {name:<20} {start:7.1f} -> {end:7.1f} ({peak:7.1f}), growth '
-              f'{end - start:+.1f} MB, cpu {r["cpu_s"].get(name, 0.0):.0f} s')
+              f'{end - start:+.1f} MB, cpu {r["cpu_s"].get(name, 0.0):.1f} s in all')
     if r['rss_quarters']:
         print('rss at 0/25/50/75/100 % of the run (MB): ' + '; '.join(
             f'{name} ' + ' '.join(f'{q.get(name, 0) / MB:.1f}' for q in r['rss_quarters'])
-            for name in NODES))
+            for name in present))
     if r['lateness']:
         print(r['lateness'])
 
@@ -182,12 +202,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--warmup', type=float, default=5.0, help='s before the start RSS')
     parser.add_argument('--bag', help='bag directory (default: a temporary one)')
     parser.add_argument('--keep', action='store_true', help='keep the bag')
+    parser.add_argument('--separate-processes', action='store_true',
+                        help='integrator and evaluator in a process each (the old layout)')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     root = Path(tempfile.mkdtemp(prefix='qref_soak_'))
     bag = Path(args.bag) if args.bag else root / 'bag'
     try:
-        result = soak(args.minutes, args.dt, bag, min(args.warmup, args.minutes * 30.0))
+        result = soak(args.minutes, args.dt, bag, min(args.warmup, args.minutes * 30.0),
+                      separate=args.separate_processes)
         print_report(result, args.minutes, args.dt)
     finally:
         if not args.keep:

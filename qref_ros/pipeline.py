@@ -1,11 +1,13 @@
 """
-``qref run``: the three nodes over real DDS, one process each, until the run is recorded.
+``qref run``: the three nodes over real DDS in two processes, until the run is recorded.
 
-Three processes rather than one process with an executor: measured here, the pipeline is
-CPU-bound in rclpy (each node used 50–70 % of a core at once in fast mode), and one Python
-process would put all three behind one interpreter lock, i.e. on one core.
+The emulator in one process, the integrator and the evaluator composed in another
+(nodes.consumers; ``compose=False`` starts them apart): two processes for the machine's two
+cores, and the integrator-evaluator ping-pong inside one. The consumers poll their readers
+(every 10 ms in real time, 2 ms in fast mode) instead of waking per message
+(docs/architecture.md, "DDS").
 
-Order: start drift_evaluator and attitude_integrator; wait until the evaluator reports that it
+Order: start the consumers; wait until the evaluator reports that it
 is matched with the integrator's publishers; start gyro_emulator, which itself waits until its
 three topics have their subscribers (and, in fast mode, paces itself by ``drift/error``); wait
 for it to finish; wait until the evaluator has recorded every published message; SIGINT both;
@@ -29,10 +31,19 @@ from typing import Any, Callable, Dict, List, Optional
 from qref_ros import topics
 from qref_ros.core.status import EmulatorStatus, EvaluatorStatus
 from qref_ros.settings import RunSettings
+import yaml
 
 NODE_START_TIMEOUT_S = 60.0
 DRAIN_TIMEOUT_S = 60.0
 INTERRUPT_DRAIN_TIMEOUT_S = 10.0
+REALTIME_POLL_S = 0.01
+"""Real time: the consumers take their messages every 10 ms instead of waking per message."""
+FAST_POLL_S = 0.002
+"""Fast mode: the consumers and the emulator's flow-control reader take their messages every
+2 ms, so each wake-up takes a batch."""
+FAST_FLOW_WINDOW = 400
+"""Fast mode: tacts the emulator may run ahead of drift/error; well inside the history depth
+(topics.QOS_DEPTH), so a slow consumer never makes a writer drop what it has not taken."""
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority asked for the emulator's publishing thread in realtime mode; without
 the privilege the emulator warns in its log and runs at normal priority."""
@@ -59,7 +70,8 @@ def _die_with_parent() -> None:
         pass
 
 
-def start_node(name: str, params: Dict[str, object], log: Path) -> subprocess.Popen:
+def start_node(name: str, params: Dict[str, object], log: Path,
+               params_file: Optional[Path] = None) -> subprocess.Popen:
     """
     Start one node process in a process group of its own (same session).
 
@@ -70,6 +82,8 @@ def start_node(name: str, params: Dict[str, object], log: Path) -> subprocess.Po
     about 5 times slower (1.1k instead of 5.8k tacts/s here).
     """
     args = [sys.executable, '-m', f'qref_ros.nodes.{name}', '--ros-args']
+    if params_file is not None:
+        args += ['--params-file', str(params_file)]
     for key, value in params.items():
         args += _param(key, value)
     return subprocess.Popen(args, stdout=log.open('w'), stderr=subprocess.STDOUT,
@@ -183,6 +197,8 @@ class PipelineOptions:
     quiet: bool = False
     emulator_extra: Dict[str, object] = field(default_factory=dict)
     """More gyro_emulator parameters (benchmarks: lateness_file, realtime_priority, …)."""
+    compose: bool = True
+    """The integrator and the evaluator in one process (nodes.consumers), or one each."""
 
 
 def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
@@ -209,13 +225,21 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
     procs: List[subprocess.Popen] = []
     emulator: Optional[subprocess.Popen] = None
     interrupted = False
+    poll = FAST_POLL_S if fast else REALTIME_POLL_S
+    consumers = {
+        'drift_evaluator': {'bag': str(bag), 'overwrite': bool(options.overwrite),
+                            'frame': run.frame, 'poll_period': poll},
+        'attitude_integrator': {'algorithm': run.algorithm.name,
+                                'normalize': run.algorithm.normalize, 'poll_period': poll}}
     try:
-        procs.append(start_node('drift_evaluator', {
-            'bag': str(bag), 'overwrite': bool(options.overwrite), 'frame': run.frame},
-            logs / 'drift_evaluator.log'))
-        procs.append(start_node('attitude_integrator', {
-            'algorithm': run.algorithm.name, 'normalize': run.algorithm.normalize},
-            logs / 'attitude_integrator.log'))
+        if options.compose:
+            params = logs / 'consumers.yaml'
+            params.write_text(yaml.safe_dump({name: {'ros__parameters': values}
+                                              for name, values in consumers.items()}))
+            procs.append(start_node('consumers', {}, logs / 'consumers.log', params))
+        else:
+            procs += [start_node(name, values, logs / f'{name}.log')
+                      for name, values in consumers.items()]
         linked = wait_until(probe, lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
             topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs)
         if not linked:
@@ -226,7 +250,8 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
         emulator = start_node('gyro_emulator', {
             'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,
             'clock': options.clock, 'rate_factor': options.rate_factor,
-            **({'flow_control_topic': topics.DRIFT_ERROR} if fast
+            **({'flow_control_topic': topics.DRIFT_ERROR, 'poll_period': poll,
+                'flow_control_window': FAST_FLOW_WINDOW} if fast
                else {'realtime_priority': REALTIME_PRIORITY}),
             'start_on': 'min_subscribers', 'min_subscribers': [1, 2, 2],
             'report_file': str(report), **options.emulator_extra},

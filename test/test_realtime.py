@@ -85,4 +85,6 @@ def test_short_soak_loses_nothing(tmp_path, monkeypatch):
     assert r['loss'] == 0
     assert all(n == 0 for n in r['missing'].values())
     assert r['counts']['/drift/error'] == 6000
-    assert set(r['start_rss']) == set(soak.NODES) and all(v > 0 for v in r['end_rss'].values())
+    # qref run composes the integrator and the evaluator: two node processes were sampled.
+    assert set(r['start_rss']) == {'gyro_emulator', 'consumers'}
+    assert all(v > 0 for v in r['end_rss'].values())

@@ -23,6 +23,8 @@ def register(commands: Any) -> None:
     run.add_argument('--clock', default='fast', choices=('realtime', 'fast'))
     run.add_argument('--rate-factor', type=positive, default=1.0,
                      help='realtime: model seconds per wall second')
+    run.add_argument('--separate-processes', action='store_true',
+                     help='integrator and evaluator in a process each (default: composed in one)')
     add_bag_output(run, required=False)
     run.set_defaults(handler=run_command)
 
@@ -101,4 +103,5 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
 
     return resolve_run(args, stamped=True), PipelineOptions(
         clock=args.clock, rate_factor=args.rate_factor, bag=Path(args.bag or 'out/qref_run'),
-        overwrite=args.overwrite, quiet=args.quiet, emulator_extra=dict(emulator_extra or {}))
+        overwrite=args.overwrite, quiet=args.quiet, emulator_extra=dict(emulator_extra or {}),
+        compose=not getattr(args, 'separate_processes', False))

@@ -23,7 +23,11 @@ from qref_ros.nodes.common import decode, message_class, publisher, qos_profile,
 from qref_ros.nodes.common import subscribe_batches, write_report
 from qref_ros.nodes.parameters import algorithm_specs, configuration_line, declare, qos_specs
 from qref_ros.nodes.parameters import Spec
+from rclpy.duration import Duration
 from rclpy.node import Node
+
+CLOSE_ACK_TIMEOUT_S = 2.0
+"""At close, how long reliable subscribers may take to acknowledge the last estimates."""
 
 SPECS: List[Spec] = [
     *algorithm_specs(),
@@ -70,7 +74,7 @@ class AttitudeIntegrator(Node):
 
     def _subscribe(self, topic: str, handle: Any, qos: Any) -> None:
         subscribe_batches(self, message_class(topics.PIPELINE_TOPICS[topic]), topic, handle,
-                          qos)
+                          qos, poll_period_s=self.values['poll_period'])
 
     def _on_truth(self, batch: List[bytes]) -> None:
         stamps, quaternions, _ = decode(batch, topics.PIPELINE_TOPICS[topics.TRUTH])
@@ -96,7 +100,10 @@ class AttitudeIntegrator(Node):
         self.status_pub.publish(self.core.status().cdr(self.get_clock().now().nanoseconds))
 
     def close(self) -> None:
-        """Write the closing report and print the counts."""
+        """Let reliable subscribers take the last estimates; write the report, print counts."""
+        for pub in (self.attitude_pub, self.imu_pub):
+            if pub is not None:
+                pub.wait_for_all_acked(Duration(seconds=CLOSE_ACK_TIMEOUT_S))
         status = self.core.status()
         write_report(self.values['report_file'], {'updates': status.updates,
                                                   'realignments': status.realignments,

@@ -9,12 +9,13 @@ import re
 import signal
 import sys
 import time
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
 from qref_ros.conversions import ns_from_time, payload
 from qref_ros.core import cdr
+from qref_ros.params import find_config
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
@@ -55,19 +56,22 @@ def message_class(type_name: str) -> type:
 
 
 def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[..., None],
-                      qos: QoSProfile, with_arrival: bool = False) -> Subscription:
+                      qos: QoSProfile, with_arrival: bool = False,
+                      poll_period_s: float = 0.0) -> Subscription:
     """
     Subscribe with raw CDR; each executor wake-up hands over every message waiting, in order.
 
     The rclpy executor costs about 300 µs per wake-up on this machine while a take costs 3 µs,
     so draining the reader queue per wake-up (and decoding the batch with numpy) is what lets a
     node keep up with kHz streams. ``with_arrival``: ``handle(batch, arrivals)`` also gets each
-    message's reception time (rmw ``received_timestamp``, wall-clock ns).
+    message's reception time (rmw ``received_timestamp``, wall-clock ns). ``poll_period_s`` > 0:
+    no wake-up per message at all; a timer drains the queue that often (the subscription
+    belongs to a node the executor does not wait on), which at 1 kHz turns thousands of
+    wake-ups a second into tens.
     """
     subscription: Optional[Subscription] = None
 
-    def callback(cdr: bytes, info: Dict[str, int]) -> None:
-        batch, arrivals = [cdr], [info['received_timestamp']]
+    def drain(batch: List[bytes], arrivals: List[int]) -> None:
         with subscription.handle:
             while True:
                 taken = subscription.handle.take_message(msg_type, True)
@@ -75,13 +79,57 @@ def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[.
                     break
                 batch.append(taken[0])
                 arrivals.append(taken[1]['received_timestamp'])
+        if not batch:
+            return
         if with_arrival:
             handle(batch, arrivals)
         else:
             handle(batch)
 
-    subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
+    def callback(cdr: bytes, info: Dict[str, int]) -> None:
+        drain([cdr], [info['received_timestamp']])
+
+    if poll_period_s > 0.0:
+        owner = _polled_readers(node, poll_period_s)
+        subscription = owner.create_subscription(msg_type, topic, callback, qos, raw=True)
+        owner.drains.append((node, lambda: drain([], [])))
+    else:
+        subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
     return subscription
+
+
+class _PolledReaders(Node):
+    """
+    The home of a process's polled readers: a node no executor waits on.
+
+    One timer (of the first node that polls) drains every reader of the process in the order
+    they were created (truth before the estimate in the evaluator; the integrator before the
+    evaluator when composed), so the process wakes once per period, not once per reader or
+    message.
+    """
+
+    def __init__(self, node: Node, period_s: float) -> None:
+        super().__init__(f'{node.get_name()}_polled', context=node.context,
+                         enable_rosout=False, start_parameter_services=False)
+        self.drains: List[Tuple[Node, Callable[[], None]]] = []
+        self.timer = node.create_timer(period_s, self.drain)
+
+    def drain(self, only: Optional[Node] = None) -> None:
+        """Hand over everything waiting, reader by reader (only ``only``'s readers if given)."""
+        for owner, drain in self.drains:
+            if only is None or owner is only:
+                drain()
+
+
+_POLLED: Dict[int, _PolledReaders] = {}
+"""The polled readers of each context (by id): one drain timer per process."""
+
+
+def _polled_readers(node: Node, period_s: float) -> _PolledReaders:
+    owner = _POLLED.get(id(node.context))
+    if owner is None:
+        owner = _POLLED[id(node.context)] = _PolledReaders(node, period_s)
+    return owner
 
 
 def decode(messages: List[bytes], type_name: str
@@ -155,21 +203,52 @@ def write_report(path: str, report: Dict[str, Any]) -> None:
     os.replace(tmp, target)
 
 
+DDS_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+"""Where Fast DDS (2.x, 3.x) looks for its XML profiles."""
+
+
+def use_dds_profile() -> None:
+    """
+    Give Fast DDS the package's profile (config/fastdds.xml: a 10 ms writer heartbeat).
+
+    Unless the user named a profiles file: then theirs is used as it is. Without it, one sample
+    dropped by a full transport queue stopped a reliable topic until the next heartbeat, 3 s
+    by default (docs/architecture.md, "DDS").
+    """
+    if any(os.environ.get(name) for name in DDS_PROFILE_VARIABLES):
+        return
+    profile = find_config('fastdds.xml')
+    if profile.is_file():
+        for name in DDS_PROFILE_VARIABLES:
+            os.environ[name] = str(profile.resolve())
+
+
 def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] = None,
              finished: Callable[[Node], bool] = lambda node: False) -> int:
-    """
-    Run one node to completion: the Jazzy shutdown idiom, with one-line start errors.
+    """Run one node to completion (``run_nodes`` with one factory)."""
+    return run_nodes(name, [factory], args, lambda nodes: finished(nodes[0]))
 
-    Exit codes: the node's ``exit_code`` (default 0) after SIGINT/SIGTERM or when
-    ``finished(node)`` becomes true; 2 when the node refuses its parameters (one line on
-    stderr, no traceback).
+
+def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
+              args: Optional[List[str]] = None,
+              finished: Callable[[List[Node]], bool] = lambda nodes: False) -> int:
+    """
+    Run nodes in one executor to completion: the Jazzy shutdown idiom, one-line start errors.
+
+    Several factories compose nodes in one process (as ROS composition does; each reads its
+    parameters, e.g. its own --params-file section, by its name). Exit codes: the largest
+    ``exit_code`` of the nodes (default 0) after SIGINT/SIGTERM or when ``finished(nodes)``
+    becomes true; 2 when a node refuses its parameters (one line on stderr, no traceback).
 
     SIGINT and SIGTERM are handled here, not by rclpy: they end the spin loop (within 0.1 s)
     while the context is still valid, so ``close`` can still wait for reliable subscribers to
-    acknowledge the last messages and finalise a bag; the context is shut down after it.
+    acknowledge the last messages and finalise a bag. The nodes close in the order they were
+    created (upstream first: the integrator's last estimates reach a composed evaluator), each
+    after its polled readers were drained; the context is shut down after them.
     """
     stop: List[int] = []
     try:
+        use_dds_profile()
         rclpy.init(args=args if args is not None else sys.argv,
                    signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as error:  # e.g. a malformed --params-file or -p rule
@@ -180,33 +259,50 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
         return 2
     previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
-    node: Optional[Node] = None
+    nodes: List[Node] = []
+
+    def code() -> int:
+        return max([getattr(n, 'exit_code', 0) for n in nodes] or [0])
+
     try:
-        node = factory()
+        for factory in factories:
+            nodes.append(factory())
         for line in foreign_sections(list(args if args is not None else sys.argv)):
-            node.get_logger().warn(line)
+            nodes[0].get_logger().warn(line)
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and rclpy.ok() and not finished(node):
+        for node in nodes:
+            executor.add_node(node)
+        while not stop and rclpy.ok() and not finished(nodes):
             executor.spin_once(timeout_sec=0.1)
-        return getattr(node, 'exit_code', 0)
+        return code()
     except (KeyboardInterrupt, ExternalShutdownException):
-        return getattr(node, 'exit_code', 0)
+        return code()
     except (ValueError, ParameterException) as error:
         print(f'{name}: error: {error}', file=sys.stderr)
-        if node is None:
-            # Refused at start: nothing was written, so leave at once. Tearing down a node
-            # whose constructor failed hung in DDS shutdown in about 1 of 20 loaded starts.
+        if len(nodes) < len(factories):
+            # Refused at start: leave at once (what was built wrote nothing yet that a close
+            # must finish). Tearing down a node whose constructor failed hung in DDS shutdown
+            # in about 1 of 20 loaded starts.
+            for node in reversed(nodes):
+                close = getattr(node, 'close', None)
+                if close is not None:
+                    close()
             sys.stderr.flush()
             sys.stdout.flush()
             os._exit(2)
         return 2
     finally:
-        if node is not None:
+        polled = _POLLED.pop(id(nodes[0].context), None) if nodes else None
+        for node in nodes:  # upstream first: what a node still holds reaches the next one
+            if polled is not None and polled.context.ok():
+                polled.drain(only=node)
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+        for node in reversed(nodes):
             node.destroy_node()
+        if polled is not None:
+            polled.destroy_node()
         rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)

@@ -92,7 +92,7 @@ class DriftEvaluator(Node):
                 flush_period_s=v['flush_period'])
         self.subscriptions_by_topic = {
             t: subscribe_batches(self, message_class(recorded[t]), t, self._handler(t), qos,
-                                 with_arrival=True) for t in topics.subscribed(recorded)}
+                                 True, v['poll_period']) for t in topics.subscribed(recorded)}
         self.create_subscription(String, topics.EMULATOR_DESCRIPTION, self._on_description,
                                  LATCHED)
         self.get_logger().info('configuration: ' + configuration_line(v, [
@@ -115,6 +115,8 @@ class DriftEvaluator(Node):
             if is_estimate:
                 stamps, rows, _ = decode(batch, self.estimate_type)
                 self.core.add_estimate(stamps, rows[:, self.orientation], arrivals)
+            if not (is_truth or is_estimate):
+                return
             matches = self.core.flush()
             errors = self.core.error_messages(matches)
             for data in errors:

@@ -101,7 +101,8 @@ class GyroEmulator(Node):
                 warn=self.get_logger().warn)
         if v['flow_control_topic']:
             subscribe_batches(self, message_class(v['flow_control_type']),
-                              v['flow_control_topic'], self._on_flow, qos)
+                              v['flow_control_topic'], self._on_flow, qos,
+                              poll_period_s=v['poll_period'])
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
             'start_time', 'rate_factor', 'qos_reliability', 'qos_depth']))

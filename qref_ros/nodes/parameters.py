@@ -181,6 +181,9 @@ def qos_specs(depth: int = topics.QOS_DEPTH) -> List[Spec]:
              choices=('reliable', 'best_effort')),
         Spec('qos_depth', depth, 'KEEP_LAST history depth of publishers and subscriptions',
              low=1, high=100000),
+        Spec('poll_period', 0.0, "take the subscriptions' messages every this many s instead "
+             'of waking per message (0 = per message; real time: 0.01 saves most of the CPU)',
+             low=0.0, high=60.0),
     ]
 
 

@@ -21,7 +21,7 @@ Publish = Callable[[Sequence[bytes]], None]
 REALTIME_SPECS = [
     Spec('rate_factor', 1.0, 'realtime only: model seconds per wall second', read_only=False,
          low=1e-3, high=1e3),
-    Spec('spin_before', 0.0002, 'realtime only: busy-wait this long before a tact is due '
+    Spec('spin_before', 0.0001, 'realtime only: busy-wait this long before a tact is due '
          'instead of sleeping, s (0 = sleep only)', low=0.0, high=0.01),
     Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread '
          '(0 = normal; refused by the system: a warning, normal priority)', low=0, high=99),

@@ -1,0 +1,83 @@
+"""
+qref run's process layout (docs/architecture.md, "DDS").
+
+The integrator and the evaluator composed, polled readers, and the Fast DDS profile every
+node process uses.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+
+from qref_ros.nodes.common import DDS_PROFILE_VARIABLES
+from qref_ros.params import find_config
+from test_faults_support import bag_counts, new_domain, node_env, NodeProcess
+import yaml
+
+PROFILE = find_config('fastdds.xml').resolve()
+SHOW_PROFILE = ('import os; from qref_ros.nodes.common import use_dds_profile; '
+                'use_dds_profile(); print(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"), '
+                'os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"))')
+PUBLISH = ('import rclpy; from std_msgs.msg import String; rclpy.init(); '
+           'n = rclpy.create_node("profile_check"); n.create_publisher(String, "x", 10); '
+           'n.destroy_node(); rclpy.shutdown()')
+
+
+def _without_profiles(**extra: str) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in DDS_PROFILE_VARIABLES}
+    env.update(extra)
+    return env
+
+
+def test_nodes_use_the_package_profile_unless_the_user_names_one(tmp_path):
+    ours = subprocess.run([sys.executable, '-c', SHOW_PROFILE], env=_without_profiles(),
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert ours == [str(PROFILE), str(PROFILE)]
+    theirs = tmp_path / 'theirs.xml'
+    user = subprocess.run([sys.executable, '-c', SHOW_PROFILE],
+                          env=_without_profiles(FASTDDS_DEFAULT_PROFILES_FILE=str(theirs)),
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert user == ['None', str(theirs)]
+
+
+def test_fast_dds_accepts_the_profile(tmp_path):
+    def log(profile: Path) -> str:
+        env = node_env(new_domain(), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
+        done = subprocess.run([sys.executable, '-c', PUBLISH], env=env, capture_output=True,
+                              text=True, timeout=60)
+        return done.stdout + done.stderr  # Fast DDS logs its errors to stdout
+
+    assert 'XML' not in log(PROFILE)
+    # The check can fail: Fast DDS reports a profile it cannot parse.
+    broken = tmp_path / 'broken.xml'
+    broken.write_text(PROFILE.read_text().replace('</profiles>', ''))
+    assert 'XML' in log(broken)
+
+
+def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
+    """Polled every 30 s: only the drain at close can have taken the 40 tacts."""
+    domain, bag = new_domain(), tmp_path / 'bag'
+    params = tmp_path / 'consumers.yaml'
+    params.write_text(yaml.safe_dump({
+        'drift_evaluator': {'ros__parameters': {'bag': str(bag), 'poll_period': 30.0}},
+        'attitude_integrator': {'ros__parameters': {'poll_period': 30.0}}}))
+    consumers = NodeProcess('consumers', {}, domain, tmp_path,
+                            extra_args=['--params-file', str(params)])
+    emulator = NodeProcess('gyro_emulator', {
+        'clock': 'fast', 'dt': 0.01, 'duration': 0.4, 'start_on': 'min_subscribers',
+        'min_subscribers': [1, 2, 2]}, domain, tmp_path)
+    try:
+        assert emulator.wait(60.0) == 0, emulator.output()
+        consumers.signal(signal.SIGINT)
+        assert consumers.wait(30.0) == 0, consumers.output()
+    finally:
+        emulator.stop()
+        consumers.stop()
+    counts = bag_counts(bag)
+    assert counts['/imu/data_raw'] == 40 and counts['/truth/orientation'] == 41
+    # The integrator's last estimates, published in its close drain, reached the evaluator.
+    assert counts['/attitude/orientation'] == 40 and counts['/drift/error'] == 40
+    assert 'attitude_integrator: 40 updates' in consumers.output()
