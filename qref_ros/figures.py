@@ -17,7 +17,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
-from qref_ros.core.drift import DriftSummary
+from qref_ros.core.drift import DriftSummary, growth_ratio
 from qref_ros.core.experiment import ExperimentResult, run_experiment
 from qref_ros.core.models import make_model, model_parameter_names, ReferenceModel
 from qref_ros.params import load_parameter_file, PAPER_CONFIG_DIR
@@ -67,13 +67,6 @@ def paper_case(figure: int) -> PaperCase:
 def paper_cases() -> List[PaperCase]:
     """Return the four cases of figures 1–4."""
     return [paper_case(figure) for figure in (1, 2, 3, 4)]
-
-
-def growth_ratio(summary: DriftSummary) -> float:
-    """|drift rate|·duration / harmonic amplitude: ≫ 1 growing, ≲ 1 harmonic."""
-    rate = math.hypot(*summary.drift_rate_rad_s)
-    amplitude = summary.harmonic_amplitude_rad
-    return rate * summary.duration / amplitude if amplitude > 0 else math.inf
 
 
 def verdict(summary: DriftSummary) -> str:

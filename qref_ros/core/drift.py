@@ -114,6 +114,13 @@ class DriftSummary:
         return result
 
 
+def growth_ratio(summary: DriftSummary) -> float:
+    """|drift rate|·duration / harmonic amplitude: ≫ 1 growing, ≲ 1 harmonic."""
+    rate = math.hypot(*summary.drift_rate_rad_s)
+    amplitude = summary.harmonic_amplitude_rad
+    return rate * summary.duration / amplitude if amplitude > 0 else math.inf
+
+
 def _vec(x: ArrayLike) -> Tuple[float, float, float]:
     a, b, c = (float(v) for v in np.asarray(x, dtype=float).reshape(3))
     return a, b, c
