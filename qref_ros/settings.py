@@ -12,7 +12,7 @@ import argparse
 from dataclasses import dataclass
 import math
 import time
-from typing import Dict, Optional
+from typing import Callable, Collection, Dict, Optional
 
 from qref_ros.core.algorithms import (ALGORITHMS, CoefficientAlgorithm, DEFAULT_ALGORITHM,
                                       make_algorithm)
@@ -48,28 +48,49 @@ def option(name: str) -> str:
     return '--' + name.replace('_', '-')
 
 
-def add_model_options(parser: argparse.ArgumentParser) -> None:
-    """--model, --config and one option per model parameter of the registry."""
+GRID_HELP = '; a grid: START:STOP:NUM (inclusive) or a comma list'
+"""Help suffix of an option that takes a grid of values (``qref sweep``)."""
+
+
+def _value_type(name: str, grid: Collection[str]) -> Callable[[str], object]:
+    """Parse a number, or keep the text of an option that takes a grid (parsed later)."""
+    return str if name in grid else number
+
+
+def add_model_options(parser: argparse.ArgumentParser, grid: Collection[str] = ()) -> None:
+    """
+    --model, --config and one option per model parameter of the registry.
+
+    Options named in ``grid`` keep their text, for a grid of values parsed by the command.
+    """
     g = parser.add_argument_group('model')
     g.add_argument('--model', help='; '.join(f'{e.name}: {e.description}'
                                              for e in MODELS.values())
                    + f' (default {DEFAULT_MODEL})')
     for p in PARAMETERS.values():
         unit = f' {p.unit}' if p.unit else ''
-        g.add_argument(option(p.name), dest=p.name, type=number,
-                       help=f'{p.description}{unit}, {p.rule()} (default {p.default:g})')
+        g.add_argument(option(p.name), dest=p.name, type=_value_type(p.name, grid),
+                       help=f'{p.description}{unit}, {p.rule()} (default {p.default:g})'
+                       + (GRID_HELP if p.name in grid else ''))
     g.add_argument('--config', help='ROS 2 parameter file (e.g. config/paper_fig3.yaml); '
                    'options given here override it')
 
 
-def add_run_options(parser: argparse.ArgumentParser, dt: float, duration: float) -> None:
-    """Model, algorithm, tact and span options shared by eval, record, run and the rest."""
-    add_model_options(parser)
+def add_run_options(parser: argparse.ArgumentParser, dt: float, duration: float,
+                    grid: Collection[str] = ()) -> None:
+    """
+    Model, algorithm, tact and span options shared by eval, record, run and the rest.
+
+    Options named in ``grid`` (model parameters, ``dt``, ``algorithm``) keep their text.
+    """
+    add_model_options(parser, grid)
     g = parser.add_argument_group('run')
     g.add_argument('--algorithm', help='; '.join(f'{name}: {spec.description}'
                                                  for name, spec in ALGORITHMS.items())
-                   + f' (default {DEFAULT_ALGORITHM})')
-    g.add_argument('--dt', type=number, help=f'tact Δt, s (default {dt:g})')
+                   + f' (default {DEFAULT_ALGORITHM})'
+                   + ('; a comma list or all' if 'algorithm' in grid else ''))
+    g.add_argument('--dt', type=_value_type('dt', grid),
+                   help=f'tact Δt, s (default {dt:g})' + (GRID_HELP if 'dt' in grid else ''))
     g.add_argument('--duration', type=number, help=f'model time, s (default {duration:g})')
     g.add_argument('--frame', help=f'error frame: {", ".join(FRAMES)} (default inertial)')
     g.add_argument('--normalize', action='store_const', const=True,

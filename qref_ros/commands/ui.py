@@ -2,26 +2,25 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from typing import List, Optional, TextIO
 
-from qref_ros.core.drift import DriftSummary
+from qref_ros.core.drift import DriftSummary, WRAP_WARNING_RAD
 
 PROGRESS_AFTER_S = 2.0
-WRAP_WARNING_RAD = 0.9 * math.pi
-"""A max error above this is near the wrap of φ at π: the LS fit means nothing."""
 
 
 class Progress:
     """A one-line progress bar on stderr, drawn only once a run has taken ``after_s``."""
 
     def __init__(self, label: str, stream: TextIO = sys.stderr,
-                 after_s: float = PROGRESS_AFTER_S) -> None:
+                 after_s: float = PROGRESS_AFTER_S, unit: Optional[str] = None) -> None:
         self.label = label
         self.stream = stream
         self.after_s = after_s
+        self.unit = unit
+        """Name of the units counted (e.g. 'cases'): the bar then shows their rate."""
         self.begin = time.monotonic()
         self.last_draw = -1.0
         self.drawn = False
@@ -34,7 +33,8 @@ class Progress:
         fraction = done / total if total else 1.0
         eta = now / fraction - now if fraction > 0 else 0.0
         bar = '#' * int(30 * fraction)
-        self.stream.write(f'\r{self.label} [{bar:<30}] {100 * fraction:5.1f}% '
+        rate = f' {done / now:,.1f} {self.unit}/s,' if self.unit and now > 0 else ''
+        self.stream.write(f'\r{self.label} [{bar:<30}] {100 * fraction:5.1f}%{rate} '
                           f'{now:6.1f} s, {eta:6.1f} s left')
         self.stream.flush()
         self.last_draw = now

@@ -24,6 +24,9 @@ FloatArray = NDArray[np.float64]
 RAD_S_TO_DEG_H = 180.0 / math.pi * 3600.0
 """1 rad/s = 206264.806 deg/h."""
 
+WRAP_WARNING_RAD = 0.9 * math.pi
+"""A max error above this is near the wrap of φ at π: the LS fit means nothing."""
+
 FRAMES: Tuple[str, ...] = ('inertial', 'body')
 FRAME_CODES: Dict[str, int] = {'inertial': 0, 'body': 1}
 """Error frame → its code in the compiled kernels."""
