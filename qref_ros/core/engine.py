@@ -1,0 +1,129 @@
+"""
+Where sweep cases run: one ``concurrent.futures.Executor``, a local process pool or Dask.
+
+Locally a ``ProcessPoolExecutor`` sized to the cores this process may use (no server); with a
+scheduler address, an existing Dask distributed cluster through ``Client.get_executor()``.
+Either way each worker loads the compiled kernels once before its first case, and a case is
+a pure function of its parameters (core.sweep.run_case), so results do not depend on where
+they ran. ``distributed`` is imported only when a scheduler is given.
+"""
+from __future__ import annotations
+
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass
+import multiprocessing
+import os
+import re
+import signal
+from typing import Iterator, Optional
+
+from qref_ros.core.checks import refuse
+
+CONNECT_TIMEOUT_S = 5.0
+"""How long to wait for a scheduler to answer, and then for its first worker."""
+
+SCHEDULER_RULE = 'must be tcp://HOST:PORT of a running Dask scheduler (e.g. tcp://127.0.0.1:8786)'
+_ADDRESS = re.compile(r'^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})$')
+
+
+def warm_kernels() -> None:
+    """Load (or compile) the compiled kernels with a tiny run, so no case pays for it."""
+    from qref_ros.core.experiment import run_experiment
+    from qref_ros.core.models import MODELS
+
+    entry = MODELS['precession']
+    run_experiment(entry.factory(**entry.defaults()), 'third_order', 1.0, 4.0)
+
+
+def _start_local_worker() -> None:
+    """Initialise a local pool worker: Ctrl-C is the parent's to handle, then warm up."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    warm_kernels()
+
+
+def local_cores() -> int:
+    """Return the number of cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def check_scheduler(address: str) -> str:
+    """Return ``address`` if it has the form tcp://HOST:PORT, else raise ValueError."""
+    match = _ADDRESS.match(address.strip())
+    if match is None or not 0 < int(match.group(3)) < 65536:
+        raise refuse('scheduler', address, SCHEDULER_RULE)
+    return address.strip()
+
+
+@dataclass(frozen=True)
+class Engine:
+    """An open executor and what it is."""
+
+    executor: Executor
+    workers: int
+    """Worker processes (local) or worker threads (Dask) when it was opened."""
+    scheduler: Optional[str]
+    """The Dask scheduler's address, or None for the local pool."""
+
+
+def _local(workers: Optional[int]) -> Engine:
+    count = local_cores() if workers is None else workers
+    context = multiprocessing.get_context('forkserver')
+    context.set_forkserver_preload(['qref_ros.core.sweep'])
+    pool = ProcessPoolExecutor(max_workers=count, mp_context=context,
+                               initializer=_start_local_worker)
+    return Engine(pool, count, None)
+
+
+@contextmanager
+def _dask(address: str, timeout_s: float) -> Iterator[Engine]:
+    from distributed import Client
+
+    try:
+        client = Client(address, timeout=timeout_s, set_as_default=False)
+    except (OSError, TimeoutError) as error:
+        raise refuse('scheduler', address, f'no Dask scheduler answered within {timeout_s:g} '
+                     f's ({error}); {SCHEDULER_RULE}') from None
+    try:
+        try:
+            client.wait_for_workers(1, timeout=timeout_s)
+        except (OSError, TimeoutError):
+            raise refuse('scheduler', address, f'the scheduler has no workers after '
+                         f'{timeout_s:g} s; start some with `dask worker {address} '
+                         '--nthreads 1`') from None
+        client.run(warm_kernels)
+        threads = sum(client.nthreads().values())
+        executor = client.get_executor()
+        try:
+            yield Engine(executor, threads, address)
+        finally:
+            executor.shutdown(wait=False)
+    finally:
+        client.close()
+
+
+@contextmanager
+def open_engine(scheduler: Optional[str] = None, workers: Optional[int] = None,
+                timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Engine]:
+    """
+    Open the local pool (``workers`` processes, default the cores) or a Dask cluster.
+
+    An unreachable scheduler, or one without workers, raises ValueError within
+    ``timeout_s`` each. Pending work is cancelled when the block is left by an exception.
+    """
+    if scheduler is not None:
+        with _dask(check_scheduler(scheduler), timeout_s) as engine:
+            yield engine
+        return
+    if workers is not None and (isinstance(workers, bool) or workers < 1):
+        raise refuse('workers', workers, 'must be an integer >= 1')
+    engine = _local(workers)
+    done = False
+    try:
+        yield engine
+        done = True
+    finally:
+        engine.executor.shutdown(wait=True, cancel_futures=not done)
