@@ -16,11 +16,12 @@ import multiprocessing
 import os
 import re
 import signal
-from typing import Iterator, Optional
+import socket
+from typing import Iterator, Optional, Tuple
 
 from qref_ros.core.checks import refuse
 
-CONNECT_TIMEOUT_S = 5.0
+CONNECT_TIMEOUT_S = 4.0
 """How long to wait for a scheduler to answer, and then for its first worker."""
 
 SCHEDULER_RULE = 'must be tcp://HOST:PORT of a running Dask scheduler (e.g. tcp://127.0.0.1:8786)'
@@ -50,12 +51,42 @@ def local_cores() -> int:
         return os.cpu_count() or 1
 
 
-def check_scheduler(address: str) -> str:
-    """Return ``address`` if it has the form tcp://HOST:PORT, else raise ValueError."""
+def check_scheduler(address: str) -> Tuple[str, int]:
+    """Return the host and port of a tcp://HOST:PORT address, else raise ValueError."""
     match = _ADDRESS.match(address.strip())
     if match is None or not 0 < int(match.group(3)) < 65536:
         raise refuse('scheduler', address, SCHEDULER_RULE)
-    return address.strip()
+    return match.group(2).strip('[]'), int(match.group(3))
+
+
+def _reach(address: str, timeout_s: float) -> None:
+    """
+    Refuse an address where no Dask server answers, within ``timeout_s``.
+
+    A refused TCP connection fails at once. Then Dask's own handshake is awaited with a
+    deadline: distributed's Client waits for it without one, so a peer that accepts the
+    connection and never answers would hold it forever.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    try:
+        socket.create_connection(check_scheduler(address), timeout=timeout_s).close()
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise refuse('scheduler', address, f'nothing answers there ({reason}); '
+                     f'{SCHEDULER_RULE}') from None
+
+    async def handshake() -> None:
+        comm = await asyncio.wait_for(connect(address, timeout=timeout_s), timeout_s)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except (OSError, asyncio.TimeoutError) as error:
+        raise refuse('scheduler', address, f'no Dask scheduler answered within {timeout_s:g} '
+                     f's ({type(error).__name__}); {SCHEDULER_RULE}') from None
 
 
 @dataclass(frozen=True)
@@ -82,6 +113,7 @@ def _local(workers: Optional[int]) -> Engine:
 def _dask(address: str, timeout_s: float) -> Iterator[Engine]:
     from distributed import Client
 
+    _reach(address, timeout_s)
     try:
         client = Client(address, timeout=timeout_s, set_as_default=False)
     except (OSError, TimeoutError) as error:
@@ -112,10 +144,11 @@ def open_engine(scheduler: Optional[str] = None, workers: Optional[int] = None,
     Open the local pool (``workers`` processes, default the cores) or a Dask cluster.
 
     An unreachable scheduler, or one without workers, raises ValueError within
-    ``timeout_s`` each. Pending work is cancelled when the block is left by an exception.
+    ``timeout_s`` each (at once where the connection is refused). Pending work is cancelled
+    when the block is left by an exception.
     """
     if scheduler is not None:
-        with _dask(check_scheduler(scheduler), timeout_s) as engine:
+        with _dask(scheduler.strip(), timeout_s) as engine:
             yield engine
         return
     if workers is not None and (isinstance(workers, bool) or workers < 1):
