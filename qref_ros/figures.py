@@ -12,7 +12,7 @@ import csv
 from dataclasses import dataclass
 import math
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -33,6 +33,10 @@ GROWING_RATIO = 5.0
 HARMONIC_RATIO = 2.0
 """drift·T / harmonic amplitude below this: the error looks harmonic."""
 DT_SCAN_S = (0.01, 0.1, 1.0, 2.0, 5.0)
+PAPER_MAX_RATE_RAD_S = 0.04
+"""Peak |ω| of the cases of figures 7 and 8: the rate bound of the worst-case search."""
+WORST_EVALUATIONS = 4000
+WORST_SEED = 0
 SPAN_SCAN_S = (500.0, 2000.0, 20000.0, 200000.0)
 
 Progress = Callable[[str], None]
@@ -71,7 +75,11 @@ def paper_cases() -> List[PaperCase]:
 
 def verdict(summary: DriftSummary) -> str:
     """Return 'growing', 'harmonic' or 'mixed' from the growth ratio."""
-    ratio = growth_ratio(summary)
+    return ratio_verdict(growth_ratio(summary))
+
+
+def ratio_verdict(ratio: float) -> str:
+    """Return 'growing', 'harmonic' or 'mixed' for a growth ratio."""
     if ratio > GROWING_RATIO:
         return 'growing'
     return 'harmonic' if ratio < HARMONIC_RATIO else 'mixed'
@@ -163,6 +171,7 @@ def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT
     paper = {case.figure: run_experiment(case.model(), PAPER_ALGORITHM, dt, duration,
                                          series_points=SERIES_POINTS) for case in cases}
     rows = drift_table(algorithm_names(), dt, duration, cases)
+    worst = find_worst(worst_settings(dt, duration))
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for case in cases:
@@ -178,7 +187,7 @@ def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT
         if progress:
             progress(path.name)
     paths.append(_write_csv(out / 'summary.csv', rows))
-    paths.append(_write_markdown(out / 'summary.md', cases, paper, rows, dt, duration))
+    paths.append(_write_markdown(out / 'summary.md', cases, paper, rows, dt, duration, worst))
     return paths
 
 
@@ -227,7 +236,7 @@ def rate_periods_s(case: PaperCase) -> List[float]:
 
 def _write_markdown(path: Path, cases: Sequence[PaperCase],
                     paper: Dict[int, ExperimentResult], rows: Sequence[TableRow],
-                    dt: float, duration: float) -> Path:
+                    dt: float, duration: float, worst: Dict[str, Any]) -> Path:
     v = {f: verdict(r.summary) for f, r in paper.items()}
     rate = {f: math.hypot(*r.summary.drift_rate_rad_s) for f, r in paper.items()}
     periods = [x for case in cases if case.model_name == 'precession'
@@ -298,6 +307,7 @@ def _write_markdown(path: Path, cases: Sequence[PaperCase],
               'growth ratio | looks |', '|---|---|---|---|---|---|---|']
     lines += [_scan_line(8, dt, span, s) for span in SPAN_SCAN_S
               if (s := _scan(cases[3], dt, span)) is not None]
+    lines += worst_lines(worst)
     lines += ['', '## Every algorithm × the four cases', '',
               f'Δt = {dt:g} s, duration = {duration:g} s (also in summary.csv, full precision).',
               '', '| algorithm | figure | drift rate x, y, z, rad/s | deg/h | harmonic '
@@ -310,3 +320,77 @@ def _write_markdown(path: Path, cases: Sequence[PaperCase],
                      f'{s.max_error_rad:.3e} |')
     path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
     return path
+
+
+def worst_settings(dt: float, duration: float) -> Any:
+    """Return the worst-case search of summary.md: the default box, |ω| <= 0.04 rad/s."""
+    from qref_ros.core.worst import DEFAULT_BOUNDS
+    from qref_ros.worst_report import WorstSettings
+
+    return WorstSettings(PAPER_ALGORITHM, dt, duration, DEFAULT_BOUNDS, PAPER_MAX_RATE_RAD_S,
+                         WORST_SEED, WORST_EVALUATIONS)
+
+
+def find_worst(settings: Any) -> Dict[str, Any]:
+    """Run the worst-case search in this process (qref_ros.worst_report)."""
+    from qref_ros.worst_report import find_worst as search
+
+    return search(settings)
+
+
+def worst_lines(report: Dict[str, Any]) -> List[str]:
+    """Return the summary.md section that answers the paper's question with a search."""
+    from qref_ros.core.drift import WRAP_WARNING_RAD
+    from qref_ros.worst_report import at_edges
+
+    w, b = report['worst'], report['bounds']
+    by_figure = {c['figure']: c for c in report['paper_cases']}
+    fig7, fig8 = by_figure[7], by_figure[8]
+    edges = at_edges(report)
+    command = (f'qref worst --dt {report["dt"]:g} --duration {report["duration"]:g} '
+               f'--max-rate {report["max_rate"]:g} --max-evaluations '
+               f'{report["max_evaluations"]} --seed {report["seed"]}')
+
+    def row(label: str, c: Dict[str, Any], ratio: str) -> str:
+        return (f'| {label} | {c["k1"]:.5g}, {c["k2"]:.5g}, {c["k3"]:.5g} | {c["xi"]:.4g}, '
+                f'{c["eta"]:.4g} | {c["max_rate_rad_s"]:.4g} | {c["drift_rate_deg_h"]:.3e} | '
+                f'{c["growth_ratio"]:.3g} ({ratio_verdict(c["growth_ratio"])}) | {ratio} |')
+
+    lines = [
+        '', '## Is regular precession the worst case? A search of the family', '',
+        f'`qref worst` searched model (3) over k1 ∈ [{b["k1"][0]:g}, {b["k1"][1]:g}], '
+        f'k2 ∈ [{b["k2"][0]:g}, {b["k2"][1]:g}], k3 ∈ [{b["k3"][0]:g}, {b["k3"][1]:g}] rad/s, '
+        f'ξ ∈ [{b["xi"][0]:g}, {b["xi"][1]:g}], η = +√(1 − ξ²), for the motion of the largest '
+        f'drift rate of {report["algorithm"]} at Δt = {report["dt"]:g} s over '
+        f'{report["duration"]:g} s, with |ω| ≤ {report["max_rate"]:g} rad/s over the run (the '
+        'peak rate of figures 7 and 8, so all three share one peak rate): differential '
+        'evolution started from the paper cases inside these bounds, then a Nelder–Mead '
+        f'refinement, {report["evaluations"]} runs, seed {report["seed"]}. Cases whose max '
+        f'error exceeds {WRAP_WARNING_RAD / math.pi:.1f}π would be excluded (penalised): φ wraps '
+        'there and the LS drift fit means nothing. The worst case found has a max error of '
+        f'{w["max_error_rad"]:.2e} rad, far from that. `{command}` gives the same numbers on '
+        'any engine.', '',
+        '| case | k1, k2, k3, rad/s | ξ, η | max \\|ω\\|, rad/s | drift, deg/h | growth ratio '
+        '| worst ÷ case |', '|---|---|---|---|---|---|---|',
+        row('worst found', w, '—')]
+    for figure, c in sorted(by_figure.items()):
+        inside = c['inside_bounds'] and c['admissible']
+        lines.append(row(f'figure {figure}', c, f'{c["worst_to_case"]:.3g}'
+                         + ('' if inside else ' (outside the bounds)')))
+    lines += [
+        '', '- The worst motion found drifts '
+        f'{w["drift_rate_deg_h"] / fig8["drift_rate_deg_h"]:.3g}× as fast as regular '
+        'precession (figure 8) and '
+        f'{w["drift_rate_deg_h"] / fig7["drift_rate_deg_h"]:.3g}× as fast as figure 7, at the '
+        'same peak rate: regular precession is far from the worst case, and figure 7 is not '
+        'the worst either.' if w['drift_rate_deg_h'] > fig7['drift_rate_deg_h']
+        else '- No motion worse than figure 7 was found within these bounds.',
+        f'- Its peak rate is {w["max_rate_rad_s"]:.4g} rad/s'
+        + (' (on the bound)' if w['max_rate_rad_s'] >= 0.999 * report['max_rate'] else '')
+        + (f', and it lies on the edge of the box in {", ".join(edges)}: the box limits it, '
+           'so this is the worst motion within these bounds, not of the whole family.'
+           if edges else '.'),
+        *(f'- Figure {f}’s case has η < 0; the search’s η = +√(1 − ξ²) is the same motion seen '
+          'in body axes turned by π about z, with the same drift, so it counts as inside.'
+          for f, c in sorted(by_figure.items()) if c['eta'] < 0)]
+    return lines

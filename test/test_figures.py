@@ -33,6 +33,8 @@ def test_figures_command_writes_everything(tmp_path, capsys):
     assert 'Do figures 5–8 show what the paper claims?' in text
     assert 'Δt = 1 s, duration = 400 s' in text
     assert 'Figure 8 (regular precession) looks' in text
+    assert 'Is regular precession the worst case? A search of the family' in text
+    assert '`qref worst --dt 1 --duration 400 --max-rate 0.04' in text
 
 
 def _summary(rate: float, amplitude: float, duration: float = 100.0) -> DriftSummary:
