@@ -18,13 +18,16 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from qref_ros import cli
 from qref_ros.commands.ui import Progress
 from qref_ros.core.models import make_model
 from qref_ros.core.sweep import COLUMNS, parse_grid, peak_rate
-from qref_ros.figures import paper_cases
+from qref_ros.core.worst import DEFAULT_BOUNDS
+from qref_ros.figures import paper_cases, PAPER_MAX_RATE_RAD_S
+from qref_ros.worst_report import find_worst, WorstSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = ['--k1', '-0.02,-0.015', '--xi', '0:1:3', '--algorithm', 'third_order,two_sample',
@@ -78,6 +81,14 @@ def eval_row(capsys, row):
                     repr(row['duration']))
 
 
+def test_paper_rate_bound_is_the_peak_rate_of_figures_7_and_8():
+    for case in paper_cases()[2:]:
+        assert peak_rate(case.model(), 2000.0) == PAPER_MAX_RATE_RAD_S
+        t = np.linspace(0.0, 2000.0, 10001)
+        rate = np.linalg.norm(case.model().angular_velocity(t), axis=1)
+        assert rate.max() <= PAPER_MAX_RATE_RAD_S * (1 + 1e-12)
+
+
 def test_grid_values():
     assert parse_grid('--k1', '0:1:5') == (0.0, 0.25, 0.5, 0.75, 1.0)
     assert parse_grid('--k1', '-0.3:0.7:3')[-1] == 0.7  # STOP exactly
@@ -115,6 +126,8 @@ def test_worst_on_cluster_equals_local_and_eval(scheduler, capsys):
     local = run_json(capsys, *WORST, '--workers', 2, '--quiet')
     remote = run_json(capsys, *WORST, '--scheduler', scheduler, '--quiet')
     assert {k: local[k] for k in SAME_KEYS} == {k: remote[k] for k in SAME_KEYS}
+    serial = find_worst(WorstSettings('third_order', 1.0, 200.0, DEFAULT_BOUNDS, 0.05, 7, 200))
+    assert {k: local[k] for k in SAME_KEYS} == {k: serial[k] for k in SAME_KEYS}
     worst = local['worst']
     assert local['evaluations'] <= 200 and worst['admissible']
     assert worst['max_rate_rad_s'] <= 0.05 and worst['eta'] == math.sqrt(1 - worst['xi'] ** 2)
