@@ -167,6 +167,37 @@ def first_population(bounds: np.ndarray, population: int, seed: int,
     return points
 
 
+@dataclass(frozen=True)
+class Refinement:
+    """Nelder–Mead within a box from a start, run in one process: one task of an executor."""
+
+    objective: Objective
+    box: Tuple[Tuple[float, float], ...]
+    max_evaluations: int
+
+    def __call__(self, start: Sequence[float]) -> Tuple[Tuple[float, ...], float, int]:
+        """Return the best point, its objective and the evaluations made."""
+        from scipy.optimize import minimize
+
+        low, high = np.array(self.box).T
+        x0 = np.asarray(start, dtype=float)
+        width = high - low
+        steps = np.where(x0 + 0.05 * width <= high, 0.05, -0.05) * width  # inside the box
+        simplex = np.vstack([x0, x0 + np.diag(steps)])
+        used = 0
+
+        def one(point: np.ndarray) -> float:
+            nonlocal used
+            used += 1
+            return self.objective(np.clip(point, low, high))
+
+        result = minimize(one, x0, method='Nelder-Mead', bounds=self.box,
+                          options={'maxfev': self.max_evaluations, 'initial_simplex': simplex,
+                                   'xatol': 1e-9, 'fatol': 0.0})
+        return (tuple(float(x) for x in np.clip(result.x, low, high)), float(result.fun),
+                used)
+
+
 def search(objective: Objective, bounds: Mapping[str, Tuple[float, float]], seed: int,
            max_evaluations: int, map_fn: Map = map,
            starts: Sequence[Sequence[float]] = (), progress: Optional[Progress] = None
@@ -174,32 +205,28 @@ def search(objective: Objective, bounds: Mapping[str, Tuple[float, float]], seed
     """
     Minimise ``objective`` over its names' ``bounds``: differential evolution, then Nelder–Mead.
 
-    Every evaluation goes through ``map_fn``, at most ``max_evaluations`` - 1 of them (one is
-    left for the caller's final run of the answer); ``starts`` join the first population.
+    Each generation is one ``map_fn`` call; the refinement is one task of it (its evaluations
+    are serial, so they run where the task runs). At most ``max_evaluations`` - 1 evaluations
+    (one is left for the caller's final run of the answer); ``starts`` join the first
+    population.
     """
-    from scipy.optimize import differential_evolution, minimize
+    from scipy.optimize import differential_evolution
 
     box = np.array([bounds[name] for name in objective.names], dtype=float)
-    population, generations, refine = plan(len(objective.names), max_evaluations)
+    population, generations, _ = plan(len(objective.names), max_evaluations)
     counting = _CountingMap(map_fn, max_evaluations, progress)
     init = first_population(box, population, seed, starts)
     evolved = differential_evolution(
         objective, [tuple(b) for b in box], maxiter=generations, init=init, rng=seed,
         updating='deferred', workers=counting, polish=False, tol=1e-3)
-    best_point, best_value = np.asarray(evolved.x, dtype=float), float(evolved.fun)
-
-    def one(point: np.ndarray) -> float:
-        return counting(objective, [np.clip(point, box[:, 0], box[:, 1])])[0]
-
-    width = box[:, 1] - box[:, 0]
-    simplex = np.vstack([best_point] + [
-        best_point + np.where(best_point[k] + 0.05 * width[k] <= box[k, 1], 0.05, -0.05)
-        * width[k] * np.eye(len(width))[k] for k in range(len(width))])
+    best_point = tuple(float(x) for x in evolved.x)
+    best_value = float(evolved.fun)
     budget = max_evaluations - counting.count - 1  # the final evaluation of the answer
-    refined = minimize(one, best_point, method='Nelder-Mead', bounds=[tuple(b) for b in box],
-                       options={'maxfev': budget,
-                                'initial_simplex': simplex, 'xatol': 1e-9, 'fatol': 0.0})
-    if float(refined.fun) < best_value:
-        best_point, best_value = np.clip(refined.x, box[:, 0], box[:, 1]), float(refined.fun)
-    return Search(tuple(float(x) for x in best_point), best_value, counting.count,
-                  int(evolved.nit))
+    refine = Refinement(objective, tuple((float(lo), float(hi)) for lo, hi in box), budget)
+    point, value, used = list(map_fn(refine, [best_point]))[0]
+    counting.count += used
+    if progress is not None:
+        progress(counting.count, max_evaluations)
+    if value < best_value:
+        best_point, best_value = point, value
+    return Search(best_point, best_value, counting.count, int(evolved.nit))
