@@ -122,6 +122,19 @@ def test_sweep_on_cluster_equals_local_and_eval(scheduler, tmp_path, capsys):
         assert row['max_rate_rad_s'] <= model.harmonics.rate_bound()
 
 
+def test_cluster_with_other_code_is_refused(scheduler, tmp_path, capsys, monkeypatch):
+    from qref_ros.core import engine
+
+    other = tmp_path / 'other_qref_ros'
+    other.mkdir()
+    (other / 'core.py').write_text('"""Another version."""\n')
+    monkeypatch.setattr(engine, 'SOURCE_ROOT', other)  # this process only, not the cluster
+    code, out, err = run(capsys, 'sweep', '--out', tmp_path / 'out', '--duration', '100',
+                         '--scheduler', scheduler)
+    assert code == 2 and out == '' and not (tmp_path / 'out').exists()
+    assert len(err.strip().splitlines()) == 1 and 'other qref_ros code' in err, err
+
+
 def test_worst_on_cluster_equals_local_and_eval(scheduler, capsys):
     local = run_json(capsys, *WORST, '--workers', 2, '--quiet')
     remote = run_json(capsys, *WORST, '--scheduler', scheduler, '--quiet')

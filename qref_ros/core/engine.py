@@ -12,18 +12,22 @@ from __future__ import annotations
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
+import hashlib
 import multiprocessing
 import os
+from pathlib import Path
 import re
 import signal
 import socket
-from typing import Iterator, Optional, Tuple
+from typing import Any, Iterator, Optional, Tuple
 
 from qref_ros.core.checks import refuse
 
 CONNECT_TIMEOUT_S = 4.0
 """How long to wait for a scheduler to answer, and then for its first worker."""
 
+SOURCE_ROOT = Path(__file__).resolve().parents[1]
+"""The qref_ros package directory whose sources ``code_fingerprint`` hashes."""
 SCHEDULER_RULE = 'must be tcp://HOST:PORT of a running Dask scheduler (e.g. tcp://127.0.0.1:8786)'
 _ADDRESS = re.compile(r'^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})$')
 
@@ -35,6 +39,30 @@ def warm_kernels() -> None:
 
     entry = MODELS['precession']
     run_experiment(entry.factory(**entry.defaults()), 'third_order', 1.0, 4.0)
+
+
+def code_fingerprint() -> str:
+    """Return a SHA-256 of qref_ros's Python sources, to tell whether two processes agree."""
+    digest = hashlib.sha256()
+    for path in sorted(SOURCE_ROOT.rglob('*.py')):
+        digest.update(path.relative_to(SOURCE_ROOT).as_posix().encode() + b'\0')
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _check_same_code(client: Any, address: str) -> None:
+    """Refuse a cluster whose scheduler or workers run other qref_ros code than this one."""
+    mine = code_fingerprint()
+    try:
+        theirs = {'the scheduler': client.run_on_scheduler(code_fingerprint),
+                  **client.run(code_fingerprint)}
+    except Exception:  # noqa: B902 - an older qref_ros there cannot even load the check
+        theirs = {'the scheduler or a worker': None}
+    other = sorted(name for name, value in theirs.items() if value != mine)
+    if other:
+        raise refuse('scheduler', address, f'{other[0]} runs other qref_ros code than this '
+                     'command (results could differ); restart the scheduler and workers '
+                     'from this environment')
 
 
 def _start_local_worker() -> None:
@@ -126,9 +154,10 @@ def _dask(address: str, timeout_s: float) -> Iterator[Engine]:
             raise refuse('scheduler', address, f'the scheduler has no workers after '
                          f'{timeout_s:g} s; start some with `dask worker {address} '
                          '--nthreads 1`') from None
+        _check_same_code(client, address)
         client.run(warm_kernels)
         threads = sum(client.nthreads().values())
-        executor = client.get_executor()
+        executor = client.get_executor(pure=False)  # tasks run even when equal: no key races
         try:
             yield Engine(executor, threads, address)
         finally:
