@@ -13,7 +13,7 @@ from concurrent.futures import as_completed, Executor, Future
 from dataclasses import dataclass
 import itertools
 import math
-from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
@@ -173,8 +173,8 @@ def eta_of(xi: float) -> float:
 
 
 def check_run_length(algorithm: str, dt: float, duration: float) -> None:
-    """Refuse a Δt and span that run_experiment would refuse (before any case runs)."""
-    updates = steps_for(dt, duration) // ALGORITHMS[algorithm].samples_per_update
+    """Refuse an algorithm, Δt and span that run_experiment would refuse (before any run)."""
+    updates = steps_for(dt, duration) // make_algorithm(algorithm).samples_per_update
     if updates < 2:
         raise refuse('duration', duration, f'gives {updates} updates of {algorithm!r} at '
                      f'dt = {dt!r}; the drift fit needs at least 2')
@@ -203,9 +203,9 @@ def grid_cases(model: str, params: Mapping[str, float], axes: Mapping[str, Seque
             for value in values:
                 PARAMETERS[name].check(value)
     dts = tuple(axes.get('dt', (dt,)))
-    for dt in dts:
+    for step in dts:
         for algorithm in algorithms:
-            check_run_length(algorithm, dt, duration)
+            check_run_length(algorithm, step, duration)
     model_axes = [name for name in entry.parameter_names if name in axes]
     count = math.prod(len(axes[name]) for name in model_axes) * len(algorithms) * len(dts)
     if count > MAX_CASES:
@@ -250,8 +250,3 @@ def run_sweep(cases: Sequence[Case], executor: Executor, rows_done: RowsDone,
 def batch_size_for(cases: int, workers: int, per_worker: int = 8, largest: int = 16) -> int:
     """Cases per task: about ``per_worker`` tasks per worker, at most ``largest`` cases each."""
     return max(1, min(largest, cases // max(1, workers * per_worker)))
-
-
-def best_row(rows: Sequence[Tuple[Case, CaseResult]]) -> Optional[Tuple[Case, CaseResult]]:
-    """Return the row of the largest drift rate (first of equals), or None if there is none."""
-    return max(rows, key=lambda row: row[1].drift_rate_deg_h, default=None)
