@@ -230,6 +230,11 @@ def test_existing_results_refused_and_overwrite_keeps_other_files(tmp_path, caps
     assert run(capsys, *grid, '--overwrite')[0] == 0
     assert (out / 'notes.txt').read_text() == 'mine'
     assert (out / 'results.csv').read_bytes() == before
+    (tmp_path / 'theirs').mkdir()
+    (tmp_path / 'theirs' / 'results.csv').write_text('a,b\n1,2\n')
+    code, _, err = run(capsys, 'sweep', '--out', tmp_path / 'theirs', '--overwrite')
+    assert code == 2 and 'columns of a qref sweep' in err
+    assert (tmp_path / 'theirs' / 'results.csv').read_text() == 'a,b\n1,2\n'
     (tmp_path / 'a_file').write_text('x')
     code, _, err = run(capsys, 'sweep', '--out', tmp_path / 'a_file')
     assert code == 2 and 'directory' in err

@@ -134,15 +134,19 @@ def resolve_cases(args: argparse.Namespace) -> Tuple[List[Case], List[Tuple[str,
 
 
 def _check_out(out: Path, resume: bool, overwrite: bool) -> None:
-    from qref_ros.sweep_output import RESULTS_NAME
+    """Refuse an OUT holding results unless resumed or overwritten, and foreign files."""
+    from qref_ros.sweep_output import OUTPUT_NAMES, read_earlier
 
     if resume and overwrite:
         raise refuse('resume', True, 'cannot be combined with --overwrite (choose one)')
     if out.exists() and not out.is_dir():
         raise refuse('out', str(out), 'must be a directory (it is a file)')
-    if (out / RESULTS_NAME).exists() and not (resume or overwrite):
-        raise refuse('out', str(out), f'it holds {RESULTS_NAME} of a sweep; pass --resume to '
-                     'continue it or --overwrite to replace it')
+    held = [name for name in OUTPUT_NAMES if (out / name).exists()]
+    if held and not (resume or overwrite):
+        raise refuse('out', str(out), f'it holds {" and ".join(held)} of a sweep; pass '
+                     '--resume to continue it or --overwrite to replace it')
+    if overwrite:
+        read_earlier(out)  # refuses a results.csv that no sweep wrote
 
 
 def _engine_text(engine: Any) -> str:
