@@ -5,12 +5,16 @@ The sweep is the whole command run in this process (pool start and kernel warm-u
 case, results.csv written and flushed, the heat map), timed from outside. The baseline is a
 plain loop of ``run_experiment`` over the same cases in this process, kernels already loaded:
 no peak rate, no file. Each is repeated; medians of cases per second and their ratio are
-printed. Usage: ``python benchmarks/sweep_speed.py [--workers N] [--repeats N] [--dt S]
-[--duration S]`` (default 2·10⁵ steps a case, Δt = 0.1 s over 20,000 s).
+printed, beside the speed-up the machine itself offers at the time (the same loop in one and
+in N processes at once; on a shared machine it is often well below N).
+
+Usage: ``python benchmarks/sweep_speed.py [--workers N] [--repeats N] [--dt S] [--duration S]``
+(default 2·10⁵ steps a case, Δt = 0.1 s over 20,000 s).
 """
 from __future__ import annotations
 
 import argparse
+from concurrent.futures import ProcessPoolExecutor
 import contextlib
 import io
 import json
@@ -45,6 +49,25 @@ def serial_loop(grid: List[Case]) -> float:
     return time.perf_counter() - begin
 
 
+def _slice_rate(grid: List[Case]) -> float:
+    warm_kernels()
+    return len(grid) / serial_loop(grid)
+
+
+def capacity(grid: List[Case], workers: int) -> float:
+    """
+    Return how many times one process's throughput ``workers`` processes give right now.
+
+    The same serial loop over a slice of the grid, alone and then in ``workers`` processes at
+    once: the most any pool can gain on this machine under its current load.
+    """
+    one = _slice_rate(grid)
+    with ProcessPoolExecutor(workers) as pool:
+        pool.submit(warm_kernels).result()
+        together = sum(pool.map(_slice_rate, [grid] * workers))
+    return together / one
+
+
 def sweep(workers: int, dt: float, duration: float) -> float:
     """Run ``qref sweep`` of the grid on a fresh local pool; return elapsed seconds."""
     with tempfile.TemporaryDirectory() as out:
@@ -70,11 +93,12 @@ def main() -> None:
     args = parser.parse_args()
     grid = cases(args.dt, args.duration)
     warm_kernels()
-    serial, pooled = [], []
-    for _ in range(args.repeats):  # interleaved, so both see the same machine load
+    serial, pooled, rooms = [], [], []
+    for _ in range(args.repeats):  # interleaved, so all three see the same machine load
         serial.append(len(grid) / serial_loop(grid))
         pooled.append(len(grid) / sweep(args.workers, args.dt, args.duration))
-    s, p = statistics.median(serial), statistics.median(pooled)
+        rooms.append(capacity(grid[:100], args.workers))
+    s, p, room = (statistics.median(x) for x in (serial, pooled, rooms))
     print(f'cases                      {len(grid)} (k3 × xi, third_order, dt {args.dt:g} s, '
           f'{args.duration:g} s: {grid[0].duration / grid[0].dt:.0f} steps each)')
     print(f'serial run_experiment loop {s:8.1f} cases/s (median of {args.repeats}: '
@@ -82,6 +106,8 @@ def main() -> None:
     print(f'qref sweep, {args.workers} workers       {p:8.1f} cases/s (median of '
           f'{args.repeats}: ' + ', '.join(f'{x:.1f}' for x in pooled) + ')')
     print(f'ratio                      {p / s:.2f}x')
+    print(f'machine                    {args.workers} busy processes got {room:.2f}x the '
+          'throughput of one (median; ' + ', '.join(f'{x:.2f}' for x in rooms) + ')')
 
 
 if __name__ == '__main__':

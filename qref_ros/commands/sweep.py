@@ -78,9 +78,10 @@ def register(commands: Any) -> None:
     worst = commands.add_parser('worst', help='the precession motion of the largest drift')
     worst.add_argument('--algorithm', default=DEFAULT_ALGORITHM,
                        help=f'one of {", ".join(ALGORITHMS)} (default {DEFAULT_ALGORITHM})')
-    worst.add_argument('--dt', type=number, default=DEFAULT_DT_S, help='tact Δt, s')
+    worst.add_argument('--dt', type=number, default=DEFAULT_DT_S,
+                       help=f'tact Δt, s (default {DEFAULT_DT_S:g}, as qref table)')
     worst.add_argument('--duration', type=number, default=DEFAULT_DURATION_S,
-                       help='model time, s')
+                       help=f'model time, s (default {DEFAULT_DURATION_S:g})')
     worst.add_argument('--bounds', default=box, help='the box searched, NAME=LO:HI joined by '
                        f'commas (names left out keep the default; LO = HI holds one fixed); '
                        f'η = +√(1 − ξ²) (default {box})')
