@@ -1,5 +1,5 @@
 """
-The paper's figures 1–8 and the drift table of its four cases (Plaksiy 2013, MODEL.md).
+The paper's figures 1–8 and the drift table of its four cases (Plaksiy 2013, docs/model.md).
 
 Figures 1–4: body rates ω1..3(t), eq. (6). Figures 5–8: drift error φ(t) of the third-order
 algorithm (9), (10) on the same four cases, from run_experiment's decimated series.
@@ -251,7 +251,7 @@ def _write_markdown(path: Path, cases: Sequence[PaperCase],
     lines = [
         '# Paper figures 1–8 and drift summary', '',
         f'Δt = {dt:g} s, duration = {duration:g} s; figures 5–8 use third_order (9), (10) '
-        'without renormalisation, inertial-frame error vector φ (ARCHITECTURE.md), Λ_0 exact.',
+        'without renormalisation, inertial-frame error vector φ (docs/conventions.md), Λ_0 exact.',
         '', '## Why this Δt and duration', '',
         f'The paper states neither. The rates of the four cases have periods of '
         f'{min(periods):.0f}–{max(periods):.0f} s and |ω| ≤ {peak:.3g} rad/s; {duration:g} s '
