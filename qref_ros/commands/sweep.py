@@ -8,7 +8,7 @@ from pathlib import Path
 import re
 import sys
 import time
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Sequence, Tuple
 
 from qref_ros.commands.ui import Progress
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
@@ -26,33 +26,25 @@ NEGATIVE_GRID = re.compile(r'^-(\d|\.\d)[0-9eE.+\-:,]*$')
 """A value such as -0.02:-0.01:3 or -1,0: argparse must take it for a value, not an option."""
 
 
-def _whole(text: str) -> int:
-    """Parse an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: must be an integer >= 1')
-    return value
-
-
-def _seed(text: str) -> int:
-    """Parse an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: must be an integer >= 0')
-    return value
+def integer(low: int) -> Callable[[str], int]:
+    """Return an argparse type that parses an integer >= ``low``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f'{text!r} is not allowed: must be an integer '
+                                             f'>= {low}')
+        return value
+    return parse
 
 
 def _add_engine_options(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group('engine')
     g.add_argument('--scheduler', help='tcp://HOST:PORT of a running Dask scheduler (default: '
                    'a local process pool)')
-    g.add_argument('--workers', type=_whole, help='local pool size (default: the cores)')
+    g.add_argument('--workers', type=integer(1), help='local pool size (default: the cores)')
     g.add_argument('--json', action='store_true', help='one JSON object on stdout')
 
 
@@ -86,8 +78,8 @@ def register(commands: Any) -> None:
                        f'commas (names left out keep the default; LO = HI holds one fixed); '
                        f'η = +√(1 − ξ²) (default {box})')
     worst.add_argument('--max-rate', type=positive, help='bound on |ω| over the run, rad/s')
-    worst.add_argument('--seed', type=_seed, default=0, help='seed of the search (default 0)')
-    worst.add_argument('--max-evaluations', type=_whole, default=2000,
+    worst.add_argument('--seed', type=integer(0), default=0, help='seed of the search (default 0)')
+    worst.add_argument('--max-evaluations', type=integer(1), default=2000,
                        help='runs the search may make (default 2000)')
     worst.add_argument('--quiet', action='store_true', help='no progress bar')
     _add_engine_options(worst)
