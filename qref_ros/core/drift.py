@@ -24,6 +24,9 @@ FloatArray = NDArray[np.float64]
 RAD_S_TO_DEG_H = 180.0 / math.pi * 3600.0
 """1 rad/s = 206264.806 deg/h."""
 
+WRAP_WARNING_RAD = 0.9 * math.pi
+"""A max error above this is near the wrap of φ at π: the LS fit means nothing."""
+
 FRAMES: Tuple[str, ...] = ('inertial', 'body')
 FRAME_CODES: Dict[str, int] = {'inertial': 0, 'body': 1}
 """Error frame → its code in the compiled kernels."""
@@ -112,6 +115,13 @@ class DriftSummary:
         for key in ('drift_rate_rad_s', 'final_error_rad'):
             result[key] = list(result[key])
         return result
+
+
+def growth_ratio(summary: DriftSummary) -> float:
+    """|drift rate|·duration / harmonic amplitude: ≫ 1 growing, ≲ 1 harmonic."""
+    rate = math.hypot(*summary.drift_rate_rad_s)
+    amplitude = summary.harmonic_amplitude_rad
+    return rate * summary.duration / amplitude if amplitude > 0 else math.inf
 
 
 def _vec(x: ArrayLike) -> Tuple[float, float, float]:
