@@ -19,6 +19,7 @@ CLOCK = '/clock'
 PIPELINE_TOPICS: Dict[str, str] = {
     IMU_RAW: 'sensor_msgs/msg/Imu',
     DELTA_ANGLE: 'geometry_msgs/msg/Vector3Stamped',
+    MAGNETIC_FIELD: 'sensor_msgs/msg/MagneticField',
     TRUTH: 'geometry_msgs/msg/QuaternionStamped',
     ATTITUDE: 'geometry_msgs/msg/QuaternionStamped',
     IMU_DATA: 'sensor_msgs/msg/Imu',
@@ -36,7 +37,9 @@ EVALUATOR_OUTPUTS = (DRIFT_ERROR, DRIFT_STATUS)
 
 DEFAULT_BAG_TOPICS = (IMU_RAW, DELTA_ANGLE, TRUTH, ATTITUDE, IMU_DATA, DRIFT_ERROR,
                       DRIFT_STATUS)
-"""What a bag records unless told otherwise."""
+"""What a bag records unless told otherwise. Not ``imu/mag``: the emulator publishes it for
+9-axis consumers, and a bag holding it is one more message per tact for every run (name it in
+the evaluator's ``bag_topics`` or pass ``qref record --mag`` to record it)."""
 
 QOS_DEPTH = 1000
 """KEEP_LAST depth of the pipeline's publishers and subscriptions."""

@@ -218,6 +218,17 @@ def encode_imu(stamp_ns: ArrayLike, frame_id: str, orientation: ArrayLike,
                           linear_acceleration, linear_acceleration_covariance)
 
 
+def encode_magnetic_field(stamp_ns: ArrayLike, frame_id: str, field: ArrayLike,
+                          covariance: ArrayLike = UNKNOWN) -> List[bytes]:
+    """
+    sensor_msgs/MagneticField CDR; ``field`` (n, 3) in tesla, body axes.
+
+    ``covariance`` is (9,) shared by all messages or (n, 9), T², row-major; zeros: unknown.
+    """
+    layout = MESSAGES['sensor_msgs/msg/MagneticField']
+    return encode_stamped(StampedLayout(frame_id, layout.doubles), stamp_ns, field, covariance)
+
+
 def decode_trailing(messages: Sequence[bytes], doubles: int
                     ) -> Tuple[NDArray[np.int64], NDArray[np.float64]]:
     """
@@ -334,16 +345,22 @@ def encode_clock(stamp_ns: int) -> bytes:
 
 def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike,
                  increment: ArrayLike, truth: ArrayLike, sensor_frame: str,
-                 reference_frame: str) -> Tuple[List[bytes], List[bytes], List[bytes]]:
+                 reference_frame: str, rate_covariance: ArrayLike = UNKNOWN,
+                 force_covariance: ArrayLike = UNKNOWN
+                 ) -> Tuple[List[bytes], List[bytes], List[bytes]]:
     """
     Encode the gyro emulator's messages of a batch of tacts as CDR.
 
     Returns (imu/data_raw Imu, imu/delta_angle Vector3Stamped, truth/orientation
-    QuaternionStamped) lists; the Imu reports no orientation (REP-145: covariance[0] = −1).
+    QuaternionStamped) lists; the Imu reports no orientation (REP-145: covariance[0] = −1)
+    and carries ``rate_covariance`` and ``force_covariance`` (zeros: unknown, the ideal
+    sensor).
     """
     stamps = np.asarray(stamp_ns)
     identity = np.tile([1.0, 0.0, 0.0, 0.0], (stamps.size, 1))
     return (encode_imu(stamps, sensor_frame, identity, rate, specific_force,
-                       orientation_covariance=NOT_REPORTED),
+                       orientation_covariance=NOT_REPORTED,
+                       angular_velocity_covariance=rate_covariance,
+                       linear_acceleration_covariance=force_covariance),
             encode_vector3_stamped(stamps, sensor_frame, increment),
             encode_quaternion_stamped(stamps, reference_frame, truth))

@@ -1,4 +1,4 @@
-"""What an ideal strapdown IMU at the rotation point reads: mean rate and specific force."""
+"""What an ideal strapdown IMU at the rotation point reads: mean rate, specific force, field."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,6 +8,13 @@ from qref_ros.core import quaternion as quat
 
 STANDARD_GRAVITY = 9.80665
 """m/s², the default gravity magnitude."""
+
+DEFAULT_MAGNETIC_FIELD = (5.5645e-6, 22.8758e-6, -42.3884e-6)
+"""
+Reference-frame field (T), x east, y north, z up: SDFormat's default world <magnetic_field>.
+
+48.5 µT, dip 60.9° below the horizontal: a mid-latitude field (docs/imu-errors.md).
+"""
 
 
 def mean_rate(increments: ArrayLike, dt: float) -> NDArray[np.float64]:
@@ -24,3 +31,13 @@ def specific_force(q: ArrayLike, gravity: float = STANDARD_GRAVITY) -> NDArray[n
     """
     up = np.array([0.0, 0.0, float(gravity)])
     return quat.rotate(quat.conjugate(q), up)
+
+
+def magnetic_field(q: ArrayLike, field: ArrayLike = DEFAULT_MAGNETIC_FIELD
+                   ) -> NDArray[np.float64]:
+    """
+    Reference-frame field ``field`` (T) seen in the body: B_b = Λ̃ ∘ B ∘ Λ, exactly.
+
+    The specific force's rule; the same bytes as core.sensor_errors.body_magnetic_field.
+    """
+    return quat.rotate(quat.conjugate(q), np.asarray(field, dtype=float))

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from qref_ros.core import _sensor_kernels as kernels
 from qref_ros.core import quaternion as quat
+from qref_ros.core.imu import DEFAULT_MAGNETIC_FIELD
 
 FloatArray = NDArray[np.float64]
 
@@ -33,12 +34,6 @@ COMPILED_DRAW_TACTS = 256
 """From this many tacts a chunk's normals are drawn by numba (9 µs to hand it a Generator,
 then 4 ns a normal) rather than by numpy (11 ns a normal): the same numbers either way."""
 
-DEFAULT_MAGNETIC_FIELD = (5.5645e-6, 22.8758e-6, -42.3884e-6)
-"""
-Reference-frame field (T), x east, y north, z up: SDFormat's default world <magnetic_field>.
-
-48.5 µT, dip 60.9° below the horizontal: a mid-latitude field (docs/imu-errors.md).
-"""
 
 SCALAR_KEYS = ('noise_density', 'random_walk', 'bias_stability', 'bias_correlation_time',
                'turn_on_bias_sigma', 'rate_ramp', 'measurement_range', 'resolution')

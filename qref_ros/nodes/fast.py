@@ -89,8 +89,8 @@ class FastLoop:
 
     def _publish_next(self, count: int) -> None:
         batch = self.core.batch(self.next_index, count)
-        for k in range(len(batch.imu)):
-            self._publish((batch.imu[k], batch.delta[k], batch.truth[k]))
+        for messages in batch.messages():
+            self._publish(messages)
         if batch.imu:
             self._publish_clock(self.core.clock(int(batch.tacts.stamp_ns[-1])))
         self.next_index += len(batch.imu)

@@ -2,8 +2,9 @@
 gyro_emulator: a reference model published as a delta-angle IMU with exact truth.
 
 Topics: ``imu/data_raw`` (sensor_msgs/Imu, REP-145), ``imu/delta_angle`` (Vector3Stamped,
-θ*_n in rad), ``truth/orientation`` (QuaternionStamped, Λ(t_n)), ``emulator/description``
-(latched JSON, core.description), ``/clock`` in fast mode, ``emulator/status`` at 1 Hz.
+θ*_n in rad), ``imu/mag`` (MagneticField, T), ``truth/orientation`` (QuaternionStamped,
+Λ(t_n)), ``emulator/description`` (latched JSON, core.description), ``/clock`` in fast mode,
+``emulator/status`` at 1 Hz. IMU errors (nodes.emulator_support) corrupt the sensor topics only.
 ``realtime`` publishes tact n at start + n·Δt/rate_factor (nodes.realtime); ``fast`` as fast
 as the consumers take (nodes.fast). Tact 0 goes out as ``start_on`` says; the numbers and
 messages are EmulatorCore's (docs/architecture.md).
@@ -23,6 +24,7 @@ from qref_ros.core.status import EmulatorStatus
 from qref_ros.core.timegrid import stamp_ns_from_seconds
 from qref_ros.nodes.common import (message_class, qos_profile, run_node, subscribe_batches,
                                    write_report)
+from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status
 from qref_ros.nodes.fast import FAST_SPECS, FastLoop
 from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.nodes.parameters import Spec
@@ -32,7 +34,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import String
 
-SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH)
+SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """emulator/description: late subscribers (the evaluator, a recorder) still get it."""
 WAIT_LOG_PERIOD_S = 3.0
@@ -59,6 +61,7 @@ SPECS: List[Spec] = [
     *FAST_SPECS,
     *REALTIME_SPECS,
     Spec('report_file', '', 'write the closing report (JSON: counts, span, lateness) here'),
+    *imu_specs(),
 ]
 
 
@@ -73,15 +76,16 @@ class GyroEmulator(Node):
         self.policy = StartPolicy(v['start_on'], tuple(v['min_subscribers']))
         fixed = stamp_ns_from_seconds('start_time', v['start_time']) if v['start_time'] else None
         fast = v['clock'] == 'fast'
+        errors = imu_error_config(v, getattr(self, '_parameter_overrides', {}))
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
                                  sensor_frame=v['frame_id'],
-                                 reference_frame=v['reference_frame_id'],
+                                 reference_frame=v['reference_frame_id'], imu_errors=errors,
                                  start_ns=fixed if fixed is not None or not fast
                                  else time.time_ns())
         qos = qos_profile(v)
         self.description_pub = self._publisher(topics.EMULATOR_DESCRIPTION, LATCHED)
         self.sensor_pubs = [self._publisher(t, qos) for t in SENSOR_TOPICS]
-        self.imu_pub, self.delta_pub, self.truth_pub = self.sensor_pubs
+        self.truth_pub = self.sensor_pubs[2]
         self.clock_pub = self._publisher(topics.CLOCK, QoSProfile(depth=10)) if fast else None
         self.status_pub = self._publisher(topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
@@ -105,7 +109,8 @@ class GyroEmulator(Node):
                               v['flow_control_topic'], self._on_flow, qos)
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
-            'start_time', 'rate_factor', 'qos_reliability', 'qos_depth']))
+            'start_time', 'rate_factor', 'qos_reliability', 'qos_depth', 'imu_errors', 'seed'])
+            + f', sensor={"ideal" if errors is None else "with errors"}')
 
     def _publisher(self, topic: str, qos: Any) -> Any:
         return self.create_publisher(message_class(topics.PIPELINE_TOPICS[topic]), topic, qos)
@@ -143,7 +148,7 @@ class GyroEmulator(Node):
         """Tact 0 may go (start_on); log what is missing every few seconds until then."""
         topic = self.values['flow_control_topic']
         self.waiting_for = self.policy.waiting_for(
-            tuple(p.get_subscription_count() for p in self.sensor_pubs), topic,
+            tuple(p.get_subscription_count() for p in self.sensor_pubs[:3]), topic,
             self.count_publishers(topic) if topic else 1)
         now = time.monotonic()
         if self.waiting_for and now - self._waiting_logged >= WAIT_LOG_PERIOD_S:
@@ -161,14 +166,7 @@ class GyroEmulator(Node):
 
     def status(self) -> EmulatorStatus:
         """Return what emulator/status and the report file carry."""
-        started = self.loop.started_ns
-        truths = self.published_tacts() + 1 if started else 0
-        status = EmulatorStatus(self.values['clock'], self.published_tacts(), truths,
-                                self.finished, (time.monotonic_ns() - started) * 1e-9
-                                if started else 0.0, self.waiting_for)
-        status.lateness = self.loop.lateness.summary() if self.loop.lateness else {}
-        status.scheduling = self.loop.scheduling
-        return status
+        return loop_status(self.loop, self.values['clock'], self.finished, self.waiting_for)
 
     def _report(self) -> None:
         self.status_pub.publish(self.status().cdr(self.get_clock().now().nanoseconds))

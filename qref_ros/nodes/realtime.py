@@ -15,7 +15,7 @@ from qref_ros.nodes.parameters import Spec
 START_LEAD_NS = 3_000_000
 """Tact 0 goes out this long after the subscribers are ready: time to encode ahead."""
 Publish = Callable[[Sequence[bytes]], None]
-"""Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation)."""
+"""Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
 
 
 REALTIME_SPECS = [
@@ -98,10 +98,9 @@ class RealtimeLoop:
             self.warn(f'realtime_priority = {self.priority} refused by the system ({error}); '
                       'publishing at normal priority')
 
-    def _encoded(self, first: int) -> List[Tuple[bytes, bytes, bytes]]:
+    def _encoded(self, first: int) -> List[Tuple[bytes, bytes, bytes, bytes]]:
         """Messages of the ``batch`` tacts from ``first`` on, ready to publish (last first)."""
-        batch = self.core.batch(first, self.batch)
-        return list(zip(batch.imu, batch.delta, batch.truth))[::-1]
+        return self.core.batch(first, self.batch).messages()[::-1]
 
     def _schedule(self) -> None:
         """Sleep until ``spin_before`` ahead of each due time, spin, publish, compute ahead."""
