@@ -5,6 +5,8 @@ Precedence: the command's defaults < ``--config`` (a ROS 2 parameter file) < the
 given. The model options are generated from the model registry (core.models.MODELS), so a new
 model's parameters become options by its entry alone. Everything is checked here, before a
 command starts work: bad input is one ValueError naming the option, its value and the rule.
+The IMU error options (``add_imu_options``, ``resolve_imu``) are separate, so any command that
+drives an emulator (eval, record, run, a hardware-in-the-loop command) adds them in one call.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import argparse
 from dataclasses import dataclass
 import math
 import time
-from typing import Dict, Optional
+from typing import Any, Dict, Optional, TYPE_CHECKING
 
 from qref_ros.core.algorithms import (ALGORITHMS, CoefficientAlgorithm, DEFAULT_ALGORITHM,
                                       make_algorithm)
@@ -22,9 +24,16 @@ from qref_ros.core.models import make_model, MODELS, PARAMETERS, ReferenceModel
 from qref_ros.core.timegrid import stamp_ns_from_seconds, steps_for, tact_ns
 from qref_ros.params import load_parameter_file
 
+if TYPE_CHECKING:
+    from qref_ros.core.sensor_errors import ImuErrorConfig
+
 DEFAULT_MODEL = 'precession'
 RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
 """Run settings a --config file may set besides the model parameters."""
+SEED_MAX = 2 ** 63 - 1
+"""Largest seed: the emulator's ``seed`` is a ROS integer parameter (int64)."""
+IMU_SOURCE_KEY = 'imu_errors'
+"""The --config key (the emulator's parameter) naming an error file or preset."""
 
 
 def number(text: str) -> float:
@@ -130,3 +139,70 @@ def start_stamp_ns(text: Optional[str], name: str = 'start_time') -> int:
     """Stamp of tact 0 in ns from seconds since the epoch as text (0 or None: now)."""
     stamp = 0 if text is None else stamp_ns_from_seconds(name, text)
     return stamp if stamp > 0 else time.time_ns()
+
+
+def seed_number(text: str) -> int:
+    """Parse a seed: an integer in [0, 2⁶³ − 1]."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: must be an integer in '
+                                         f'[0, {SEED_MAX}]')
+    return value
+
+
+def add_imu_options(parser: argparse.ArgumentParser) -> None:
+    """--imu FILE|PRESET and --seed N: the IMU error model of a run (default: ideal)."""
+    from qref_ros.imu_config import PRESETS
+
+    g = parser.add_argument_group('IMU errors (docs/imu-errors.md)')
+    g.add_argument('--imu', metavar='FILE|PRESET',
+                   help='IMU error model: an error file, a Kalibr imu.yaml or a preset ('
+                   + ', '.join(PRESETS) + '); default: an ideal sensor')
+    g.add_argument('--seed', type=seed_number, metavar='N',
+                   help="seed of the error streams, an integer >= 0 (default: the file's)")
+
+
+def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
+    """
+    Return the IMU error model of ``--imu``/``--seed`` (and --config); None: an ideal sensor.
+
+    A --config file may name ``imu_errors`` (a file or preset) and set the emulator's nested
+    error parameters (``gyroscope: {noise_density: …}``, ``seed``, ``magnetic_field``), which
+    override that file's values; ``--imu`` replaces its ``imu_errors``, ``--seed`` every seed.
+    Raises ValueError naming the option or key, its value and what is allowed.
+    """
+    from qref_ros.imu_config import config_from_parameters, load_imu_errors
+
+    config = load_parameter_file(args.config) if getattr(args, 'config', None) else {}
+    source = getattr(args, 'imu', None)
+    if source is None and config.get(IMU_SOURCE_KEY):
+        source = config[IMU_SOURCE_KEY]
+        if not isinstance(source, str):
+            raise refuse(IMU_SOURCE_KEY, source, 'must be an error file or a preset name')
+    flat = _imu_parameters(config)
+    seed = getattr(args, 'seed', None)
+    if source is None and not flat:
+        if seed is not None:
+            raise refuse('seed', seed, 'needs --imu (an ideal sensor draws no random numbers)')
+        return None
+    base = load_imu_errors(source) if source is not None else None
+    errors = config_from_parameters(flat, base)
+    return errors if seed is None else errors.with_seed(seed)
+
+
+def _imu_parameters(config: Dict[str, Any]) -> Dict[str, Any]:
+    """Return the error parameters of a --config file, flat (``gyroscope.noise_density``)."""
+    from qref_ros.core.sensor_errors import SENSORS
+
+    flat: Dict[str, Any] = {k: config[k] for k in ('seed', 'magnetic_field') if k in config}
+    for sensor in SENSORS:
+        section = config.get(sensor)
+        if section is None:
+            continue
+        if not isinstance(section, dict):
+            raise refuse(sensor, section, 'must be a mapping of error keys (docs/imu-errors.md)')
+        flat.update({f'{sensor}.{key}': value for key, value in section.items()})
+    return flat

@@ -5,14 +5,16 @@ import argparse
 import json
 from pathlib import Path
 import sys
-from typing import Any
+from typing import Any, Dict
 
 import numpy as np
 
 from qref_ros.commands.ui import progress, summary_lines, warn_wrap
 from qref_ros.core.algorithms import algorithm_names, DEFAULT_ALGORITHM
 from qref_ros.core.checks import refuse
-from qref_ros.settings import add_run_options, number, positive, resolve_run
+from qref_ros.core.drift import RAD_S_TO_DEG_H
+from qref_ros.settings import (add_imu_options, add_run_options, number, positive,
+                               resolve_imu, resolve_run)
 
 PAPER_FIGURES = (1, 2, 3, 4)
 
@@ -28,6 +30,7 @@ def register(commands: Any) -> None:
 
     ev = commands.add_parser('eval', help='drift of one algorithm on one model (offline)')
     add_run_options(ev, dt=1.0, duration=20000.0)
+    add_imu_options(ev)
     ev.add_argument('--json', action='store_true', help='one JSON object on stdout')
     ev.set_defaults(handler=eval_command)
 
@@ -49,37 +52,76 @@ def register(commands: Any) -> None:
 
 
 def eval_command(args: argparse.Namespace) -> int:
-    """Run one offline experiment and print its drift summary."""
+    """
+    Run one offline experiment and print its drift summary.
+
+    With ``--imu`` the increments carry that sensor's errors, and the same algorithm also runs
+    on the ideal sensor, so the summary shows the drift with errors, the algorithm's own drift
+    and the sensor's part (their difference).
+    """
     from qref_ros.core.experiment import run_experiment
 
     run = resolve_run(args)
-    bar = progress(args, 'eval')
-    try:
-        result = run_experiment(run.model, run.algorithm, run.dt, run.duration,
-                                frame=run.frame, progress=bar)
-    finally:
-        if bar is not None:
-            bar.close()
+    errors = resolve_imu(args)
+    runs = [('with sensor errors', errors)] if errors is not None else []
+    results = []
+    for label, config in runs + [('ideal sensor', None)]:
+        bar = progress(args, 'eval' if config is None else 'eval (sensor errors)')
+        try:
+            results.append(run_experiment(run.model, run.algorithm, run.dt, run.duration,
+                                          frame=run.frame, progress=bar, imu_errors=config))
+        finally:
+            if bar is not None:
+                bar.close()
+    result, ideal = results[0], results[-1]
     s = result.summary
+    sensor = np.subtract(s.drift_rate_rad_s, ideal.summary.drift_rate_rad_s)
     if args.json:
-        print(json.dumps({
+        report = {
             'model': run.model_name, 'params': run.params, 'algorithm': run.algorithm.name,
             'dt': run.dt, 'duration': run.duration, 'steps': s.steps,
-            'drift_rate_rad_s': list(s.drift_rate_rad_s),
-            'drift_rate_deg_h': s.drift_rate_deg_h, 'max_error_rad': s.max_error_rad,
-            'final_error_rad': list(s.final_error_rad),
-            'harmonic_amplitude_rad': s.harmonic_amplitude_rad, 'elapsed_s': result.elapsed_s,
-            'steps_per_s': result.steps_per_s}))
+            **_drift_keys(result), 'elapsed_s': result.elapsed_s,
+            'steps_per_s': result.steps_per_s,
+            'imu_errors': None if errors is None else errors.to_mapping()}
+        if errors is not None:
+            report['ideal'] = {**_drift_keys(ideal), 'elapsed_s': ideal.elapsed_s,
+                               'steps_per_s': ideal.steps_per_s}
+            report['sensor_drift_rate_rad_s'] = sensor.tolist()
+            report['sensor_drift_rate_deg_h'] = float(np.linalg.norm(sensor)) * RAD_S_TO_DEG_H
+        print(json.dumps(report))
     else:
         params = ', '.join(f'{k} = {v:g}' for k, v in run.params.items())
         print(f'model             {run.model_name} ({params})')
         print(f'algorithm         {run.algorithm.name}'
               f'{" (normalised)" if run.algorithm.normalize else ""}, {run.frame} frame')
         print(f'dt, duration      {run.dt:g} s, {run.duration:g} s ({s.steps} steps)')
-        print('\n'.join(summary_lines(s)))
-        print(f'  speed             {result.steps_per_s:,.0f} steps/s ({result.elapsed_s:.3f} s)')
+        if errors is not None:
+            print(f'sensor            {args.imu or "--config"}, seed {errors.seed} '
+                  '(gyroscope errors; the error is taken against the exact truth)')
+        for (label, _), item in zip(runs + [('ideal sensor', None)], results):
+            if errors is not None:
+                suffix = ": the algorithm's own drift" if item is ideal else ''
+                print(f'{label}{suffix}')
+            print('\n'.join(summary_lines(item.summary)))
+            print(f'  speed             {item.steps_per_s:,.0f} steps/s '
+                  f'({item.elapsed_s:.3f} s)')
+        if errors is not None:
+            rate = ', '.join(f'{x:.6e}' for x in sensor)
+            print("the sensor's part (with errors − ideal)")
+            print(f'  drift rate        [{rate}] rad/s')
+            print(f'  |drift rate|      {float(np.linalg.norm(sensor)) * RAD_S_TO_DEG_H:.6e} '
+                  'deg/h')
     warn_wrap('eval', s)
     return 0
+
+
+def _drift_keys(result: Any) -> Dict[str, Any]:
+    """Return the drift keys of ``qref eval --json`` for one run."""
+    s = result.summary
+    return {'drift_rate_rad_s': list(s.drift_rate_rad_s),
+            'drift_rate_deg_h': s.drift_rate_deg_h, 'max_error_rad': s.max_error_rad,
+            'final_error_rad': list(s.final_error_rad),
+            'harmonic_amplitude_rad': s.harmonic_amplitude_rad}
 
 
 def rates_command(args: argparse.Namespace) -> int:
