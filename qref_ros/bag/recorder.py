@@ -3,11 +3,14 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 import os
-from typing import Callable, Dict, Iterator, Optional, Sequence
+from typing import Callable, Dict, Iterator, Optional, Sequence, TYPE_CHECKING
 
 from .errors import BagError
 from .qos import QosProfile
 from .writer import BagWriter
+
+if TYPE_CHECKING:
+    from qref_ros.core.description import RunDescription
 
 
 class Recorder:
@@ -79,6 +82,27 @@ class Recorder:
             return
         try:
             yield self.writer.write
+        except BagError as error:
+            self._fail(error)
+
+    def describe(self, description: RunDescription) -> None:
+        """
+        Store what produced this bag: metadata.yaml ``custom_data`` and an MCAP metadata record.
+
+        Both hold ``{core.description.KEY: description.to_json()}`` (the record is named KEY
+        too). Callable at any time before ``close``, e.g. when emulator/description arrives;
+        a later call replaces custom_data and adds another record (readers take the last). A
+        failure closes the bag and sets ``error`` as a failed write does; after ``close`` the
+        call does nothing.
+        """
+        from qref_ros.core.description import KEY
+
+        if self.writer is None:
+            return
+        data = {KEY: description.to_json()}
+        try:
+            self.writer.set_custom_data(data)
+            self.writer.add_metadata(KEY, data)
         except BagError as error:
             self._fail(error)
 

@@ -351,6 +351,12 @@ class BagWriter:
         self._sink.close(fsync=True)
         self._write_metadata(final=True)
 
+    def set_custom_data(self, data: dict[str, str]) -> None:
+        """Replace metadata.yaml's ``custom_data`` (string pairs) now and in the final one."""
+        self._check_open()
+        self._custom_data = dict(data)
+        self._write_metadata(final=False)
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a Metadata record (a name and string pairs) into the file."""
         self._check_open()

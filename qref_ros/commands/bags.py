@@ -4,12 +4,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
-from typing import Any, Dict
+from typing import Any, Dict, List
 
 from qref_ros.commands.ui import progress, summary_lines
-from qref_ros.settings import add_run_options, resolve_run, start_stamp_ns
+from qref_ros.settings import (add_imu_options, add_run_options, resolve_imu, resolve_run,
+                               start_stamp_ns)
 
 
 def add_bag_output(parser: argparse.ArgumentParser, required: bool) -> None:
@@ -23,10 +25,15 @@ def register(commands: Any) -> None:
     """Add the bag subcommands to the ``qref`` parser."""
     rec = commands.add_parser('record', help='write the pipeline bag without DDS')
     add_run_options(rec, dt=0.01, duration=60.0)
+    add_imu_options(rec)
     add_bag_output(rec, required=True)
     rec.add_argument('--compression', default='none', choices=('none', 'zstd', 'lz4'))
-    rec.add_argument('--start-time', default='0',
+    rec.add_argument('--start-time',
                      help='stamp of tact 0, s since the epoch (default 0 = now)')
+    rec.add_argument('--mag', action='store_true', help='also record /imu/mag')
+    rec.add_argument('--reproduce', metavar='SRC',
+                     help="write SRC's sensor and truth streams again, bit for bit, from its "
+                     'run description (model, dt, start stamp, duration, IMU errors, seed)')
     rec.add_argument('--json', action='store_true', help='one JSON object on stdout')
     rec.set_defaults(handler=record_command)
 
@@ -46,16 +53,25 @@ def record_command(args: argparse.Namespace) -> int:
     """Write the pipeline's bag directly, without DDS."""
     from qref_ros.record import record_bag
 
-    run = resolve_run(args, stamped=True)
-    start_ns = start_stamp_ns(args.start_time)
+    if args.reproduce is not None:
+        settings = reproduce_arguments(args)
+    else:
+        run = resolve_run(args, stamped=True)
+        settings = {'model': run.model, 'algorithm': run.algorithm, 'dt': run.dt,
+                    'duration': run.duration, 'frame': run.frame,
+                    'start_ns': start_stamp_ns(args.start_time),
+                    'imu_errors': resolve_imu(args), 'magnetometer': args.mag}
     if os.path.lexists(args.bag) and not args.overwrite:
         raise ValueError(f'bag = {args.bag!r} is not allowed: it exists; choose another '
                          'directory or pass --overwrite to replace a bag there')
     bar = progress(args, 'record')
     try:
-        result = record_bag(args.bag, run.model, run.algorithm, run.dt, run.duration,
-                            frame=run.frame, start_ns=start_ns, overwrite=args.overwrite,
-                            compression=args.compression, progress=bar)
+        model, algorithm = settings.pop('model'), settings.pop('algorithm')
+        dt, duration = settings.pop('dt'), settings.pop('duration')
+        result = record_bag(args.bag, model, algorithm, dt, duration,  # type: ignore[arg-type]
+                            overwrite=args.overwrite, compression=args.compression,
+                            progress=bar, command_line=shlex.join(['qref', *sys.argv[1:]]),
+                            **settings)  # type: ignore[arg-type]
     finally:
         if bar is not None:
             bar.close()
@@ -77,9 +93,31 @@ def record_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def bag_report(info: Any, drift: Any) -> Dict[str, Any]:
-    """Return what bag-info reports, as a JSON-able dict."""
-    return {'path': str(info.path), 'complete': info.complete, 'state': info.state,
+REPRODUCE_FIXED = ('model', 'dt', 'duration', 'frame', 'normalize', 'algorithm', 'config',
+                   'imu', 'seed', 'start_time')
+"""Settings that ``--reproduce`` takes from the source bag's description."""
+
+
+def reproduce_arguments(args: argparse.Namespace) -> Dict[str, object]:
+    """Return record_bag's settings from the description of ``--reproduce``'s bag."""
+    from qref_ros.core.models import PARAMETERS
+    from qref_ros.record import reproduce_settings
+
+    given = [k for k in (*REPRODUCE_FIXED, *PARAMETERS) if getattr(args, k, None) is not None]
+    if given:
+        raise ValueError(f'--{given[0].replace("_", "-")} is not allowed with --reproduce: the '
+                         "source bag's run description fixes it")
+    if os.path.abspath(args.reproduce) == os.path.abspath(args.bag):
+        raise ValueError(f'bag = {args.bag!r} is not allowed: it is the --reproduce source')
+    settings = reproduce_settings(args.reproduce)
+    settings['magnetometer'] = bool(settings['magnetometer'] or args.mag)
+    return settings
+
+
+def bag_report(info: Any, drift: Any, description: Any = None) -> Dict[str, Any]:
+    """Return what bag-info reports, as a JSON-able dict (``description``: decoded JSON)."""
+    return {'description': description, 'path': str(info.path), 'complete': info.complete,
+            'state': info.state,
             'files': info.files,
             'start_ns': info.start_ns, 'duration_ns': info.duration_ns,
             'message_count': info.message_count,
@@ -108,6 +146,8 @@ def print_bag(report: Dict[str, Any]) -> None:
         print(f'  {name:<24} {topic["type"]:<38} {topic["count"]}')
     for problem in report['problems']:
         print(f'problem           {problem}')
+    for line in description_lines(report.get('description')):
+        print(line)
     drift = report['drift']
     if drift is None:
         print('drift             no /drift/error series (fewer than 2 messages)')
@@ -121,12 +161,49 @@ def print_bag(report: Dict[str, Any]) -> None:
     print('\n'.join(summary_lines(summary)))
 
 
+def _description(path: str) -> Any:
+    """Return the bag's run description as decoded JSON; None when it has none or is bad."""
+    from qref_ros.bag.description import description_mapping
+
+    try:
+        return description_mapping(path)
+    except (ValueError, OSError):
+        return None
+
+
+def description_lines(description: Any) -> List[str]:
+    """Return what produced the bag, for people (its run description)."""
+    if not isinstance(description, dict):
+        return ['produced by       (no run description in this bag)']
+    d = description
+    params = ', '.join(f'{k} = {v:g}' for k, v in (d.get('params') or {}).items())
+    lines = [f'produced by       qref_ros {d.get("package_version", "?")}: model '
+             f'{d.get("model")} ({params})',
+             f'  dt, duration      {d.get("dt")!r} s, {d.get("duration")!r} s, tact 0 at '
+             f'{d.get("start_ns")} ns',
+             f'  algorithm         {d.get("algorithm") or "(not named)"}, '
+             f'{d.get("frame")} frame']
+    errors = d.get('imu_errors')
+    if errors is None:
+        lines.append('  IMU               ideal (no sensor errors)')
+    else:
+        terms = [f'{sensor}.{key} = {value!r}' for sensor in
+                 ('gyroscope', 'accelerometer', 'magnetometer')
+                 for key, value in (errors.get(sensor) or {}).items()
+                 if value not in (0.0, [0.0] * 3, [0.0] * 9)]
+        lines.append(f'  IMU errors        seed {errors.get("seed")}: '
+                     + ('; '.join(terms) if terms else 'every term zero'))
+    if d.get('command_line'):
+        lines.append(f'  command line      {d["command_line"]}')
+    return lines
+
+
 def bag_info_command(args: argparse.Namespace) -> int:
     """Print topics, counts, span and the drift summary of a bag."""
     from qref_ros.bag import read_bag_info
     from qref_ros.bag.series import bag_drift
 
-    report = bag_report(read_bag_info(args.bag), bag_drift(args.bag))
+    report = bag_report(read_bag_info(args.bag), bag_drift(args.bag), _description(args.bag))
     if args.json:
         print(json.dumps(report))
     else:
@@ -140,7 +217,7 @@ def bag_repair_command(args: argparse.Namespace) -> int:
     from qref_ros.bag.series import bag_drift
 
     info = repair_bag(args.bag, keep_original=not args.discard_original)
-    report = bag_report(info, bag_drift(args.bag))
+    report = bag_report(info, bag_drift(args.bag), _description(args.bag))
     report['recovered_messages'] = info.message_count
     report['original'] = None if info.original is None else str(info.original)
     if args.json:

@@ -1,0 +1,56 @@
+"""The run description a bag carries (core.description): read from metadata.yaml or the MCAP."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Optional
+
+from . import metadata as meta
+from .errors import BagError, shown
+from .reader import bag_files
+from ..core.description import KEY, RunDescription
+
+
+def description_text(path: str | os.PathLike[str]) -> Optional[str]:
+    """
+    Return the JSON text of a bag's run description, None when it has none.
+
+    metadata.yaml's ``custom_data`` first; when that is missing (a bag cut before its
+    metadata.yaml was rewritten, or copied without it), the last MCAP metadata record named
+    ``core.description.KEY``.
+    """
+    found = bag_files(path)
+    custom = (found.metadata or {}).get('custom_data') if found.metadata else None
+    if isinstance(custom, dict) and isinstance(custom.get(KEY), str):
+        return str(custom[KEY])
+    from mcap.reader import make_reader
+
+    text = None
+    for file in found.files:
+        try:
+            with open(file, 'rb') as stream:
+                for record in make_reader(stream).iter_metadata():
+                    if record.name == KEY and isinstance(record.metadata.get(KEY), str):
+                        text = record.metadata[KEY]
+        except Exception:  # noqa: B902 - a damaged file: no description from it
+            continue
+    return text
+
+
+def bag_description(path: str | os.PathLike[str]) -> Optional[RunDescription]:
+    """Return a bag's run description, None when it has none; BagError when it is invalid."""
+    text = description_text(path)
+    if text is None:
+        return None
+    try:
+        return RunDescription.from_json(text)
+    except (ValueError, TypeError) as error:
+        raise BagError(f'bag {shown(Path(path))}: its run description ({meta.FILE_NAME} '
+                       f'custom_data {KEY}) is not valid: {error}') from None
+
+
+def description_mapping(path: str | os.PathLike[str]) -> Optional[Any]:
+    """Return the description as decoded JSON (what ``qref bag-info --json`` shows)."""
+    text = description_text(path)
+    return None if text is None else json.loads(text)
