@@ -5,9 +5,9 @@ import argparse
 import sys
 from typing import Callable, Optional, Sequence
 
-from qref_ros.commands import bags, live, offline
+from qref_ros.commands import allan, bags, live, offline
 
-COMMAND_GROUPS = (offline, bags, live)
+COMMAND_GROUPS = (offline, bags, live, allan)
 """Modules whose ``register`` adds their subcommands, in help order."""
 
 
