@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the ``qref`` command; bad input gives one line on stderr and exit code 2."""
     args, extra = build_parser().parse_known_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the run description
     if extra:
         print(f'qref {args.command}: error: unrecognized arguments: {" ".join(extra)}',
               file=sys.stderr)

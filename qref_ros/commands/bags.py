@@ -70,7 +70,7 @@ def record_command(args: argparse.Namespace) -> int:
         dt, duration = settings.pop('dt'), settings.pop('duration')
         result = record_bag(args.bag, model, algorithm, dt, duration,  # type: ignore[arg-type]
                             overwrite=args.overwrite, compression=args.compression,
-                            progress=bar, command_line=shlex.join(['qref', *sys.argv[1:]]),
+                            progress=bar, command_line=shlex.join(['qref', *args.argv]),
                             **settings)  # type: ignore[arg-type]
     finally:
         if bar is not None:
