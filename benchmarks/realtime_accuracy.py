@@ -15,8 +15,12 @@ topic) and is judged on
   over the run), which also catches consumers falling behind;
 * CPU seconds of each node (psutil).
 
+Each rate runs with the ideal sensor and then, in the same invocation, with the IMU error model
+``--imu`` (default benchmarks/imu_full.yaml: every term of every sensor on; ``none`` skips it),
+so the lateness with errors stands beside its baseline.
+
     .venv/bin/python benchmarks/realtime_accuracy.py [--rates 200,1000,2000] [--seconds 60]
-        [--priority 20] [--spin-before 0.0002] [--keep DIR]
+        [--priority 20] [--spin-before 0.0002] [--imu FILE|PRESET|none] [--keep DIR]
 """
 from __future__ import annotations
 
@@ -135,16 +139,20 @@ def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[
     }
 
 
+FULL_MODEL = Path(__file__).resolve().parent / 'imu_full.yaml'
+
+
 def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_before: float,
-             domain: int) -> Dict[str, object]:
-    """Run the pipeline at ``rate_hz`` for ``seconds`` and analyse it."""
+             domain: int, imu: Optional[str] = None) -> Dict[str, object]:
+    """Run the pipeline at ``rate_hz`` for ``seconds`` (IMU errors ``imu``) and analyse it."""
     dt = round(1.0 / rate_hz, 9)
-    bag = root / f'rt_{rate_hz:g}hz'
-    lateness_file = root / f'rt_{rate_hz:g}hz_lateness.bin'
+    name = f'rt_{rate_hz:g}hz' + ('_errors' if imu else '')
+    bag = root / name
+    lateness_file = root / f'{name}_lateness.bin'
     argv = ['run', '--config', str(Path(__file__).resolve().parents[1] / 'config'
                                    / 'paper_fig3.yaml'),
             '--dt', repr(dt), '--duration', repr(float(seconds)), '--clock', 'realtime',
-            '--bag', str(bag), '--overwrite', '--quiet']
+            '--bag', str(bag), '--overwrite', '--quiet'] + (['--imu', imu] if imu else [])
     settings, options = live.resolve(cli.build_parser().parse_args(argv), {
         'lateness_file': str(lateness_file), 'realtime_priority': priority,
         'spin_before': spin_before})
@@ -158,6 +166,7 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
     sampler.join()
     result = analyse(bag, lateness_file, dt, seconds)
     result.update({'rate': rate_hz, 'dt': dt, 'seconds': seconds, 'exit_code': code,
+                   'imu': imu or 'ideal',
                    'cpu_s': dict(sampler.cpu_s), 'output': output.getvalue()})
     log = bag.parent / f'{bag.name}_logs' / 'gyro_emulator.log'
     result['emulator_line'] = next((line for line in log.read_text().splitlines()
@@ -173,8 +182,8 @@ def print_result(r: Dict[str, object]) -> None:
     lost = {t: n - r['counts'].get(t, 0) for t, n in expected.items()
             if r['counts'].get(t, 0) != n}
     late, lag = r['lateness'], r['recorder_lag']
-    print(f'--- {r["rate"]:g} Hz (dt {r["dt"]:g} s) for {r["seconds"]:g} s: {r["steps"]} tacts, '
-          f'qref run exit {r["exit_code"]}')
+    print(f'--- {r["rate"]:g} Hz (dt {r["dt"]:g} s) for {r["seconds"]:g} s, sensor '
+          f'{r["imu"]}: {r["steps"]} tacts, qref run exit {r["exit_code"]}')
     print(f'  counts            {"all topics complete" if not lost else f"short: {lost}"}')
     print(f'  stamps            {r["gaps"]} gaps, '
           f'{"every stamp = start + n*dt" if r["stamps_exact"] else "NOT exact"}')
@@ -202,6 +211,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='SCHED_FIFO priority of the emulator thread (0 = normal)')
     parser.add_argument('--spin-before', type=float, default=0.0002,
                         help='busy-wait before each due time, s')
+    parser.add_argument('--imu', default=str(FULL_MODEL),
+                        help='IMU error model run beside the ideal sensor (none: ideal only)')
     parser.add_argument('--keep', help='keep bags and lateness files in this directory')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -211,11 +222,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     print(f'load average before: {os.getloadavg()}, cpus {os.cpu_count()}, priority '
           f'{args.priority}, spin_before {args.spin_before:g} s')
     try:
+        models = [None] + ([args.imu] if args.imu != 'none' else [])
         for k, rate in enumerate(float(x) for x in args.rates.split(',')):
-            result = run_rate(rate, args.seconds, root, args.priority, args.spin_before,
-                              (base_domain + k) % 100 + 100 * (base_domain >= 100))
-            print_result(result)
-            sys.stdout.flush()
+            for j, imu in enumerate(models):
+                result = run_rate(rate, args.seconds, root, args.priority, args.spin_before,
+                                  (base_domain + 2 * k + j) % 100 + 100 * (base_domain >= 100),
+                                  imu)
+                print_result(result)
+                sys.stdout.flush()
     finally:
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)

@@ -213,7 +213,7 @@ def test_eval_shows_the_ideal_drift_beside_the_noisy_one(capsys):
     assert cli.main(args + ['--imu', 'adis16448', '--seed', '2']) == 0
     noisy = json.loads(capsys.readouterr().out)
     assert noisy['ideal']['drift_rate_rad_s'] == ideal['drift_rate_rad_s']
-    assert noisy['imu_errors']['seed'] == 2 and ideal['imu_errors'] is None
+    assert noisy['imu_errors']['seed'] == 2 and 'imu_errors' not in ideal
     sensor = np.subtract(noisy['drift_rate_rad_s'], ideal['drift_rate_rad_s'])
     assert noisy['sensor_drift_rate_rad_s'] == sensor.tolist()
 

@@ -81,9 +81,9 @@ def eval_command(args: argparse.Namespace) -> int:
             'model': run.model_name, 'params': run.params, 'algorithm': run.algorithm.name,
             'dt': run.dt, 'duration': run.duration, 'steps': s.steps,
             **_drift_keys(result), 'elapsed_s': result.elapsed_s,
-            'steps_per_s': result.steps_per_s,
-            'imu_errors': None if errors is None else errors.to_mapping()}
-        if errors is not None:
+            'steps_per_s': result.steps_per_s}
+        if errors is not None:  # an ideal run keeps the keys it always had
+            report['imu_errors'] = errors.to_mapping()
             report['ideal'] = {**_drift_keys(ideal), 'elapsed_s': ideal.elapsed_s,
                                'steps_per_s': ideal.steps_per_s}
             report['sensor_drift_rate_rad_s'] = sensor.tolist()

@@ -85,7 +85,7 @@ class GyroEmulator(Node):
         qos = qos_profile(v)
         self.description_pub = self._publisher(topics.EMULATOR_DESCRIPTION, LATCHED)
         self.sensor_pubs = [self._publisher(t, qos) for t in SENSOR_TOPICS]
-        self.truth_pub = self.sensor_pubs[2]
+        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub = self.sensor_pubs
         self.clock_pub = self._publisher(topics.CLOCK, QoSProfile(depth=10)) if fast else None
         self.status_pub = self._publisher(topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
