@@ -7,13 +7,18 @@ third-order update (9), (10) in plain Python floats, once per increment; everyth
 is vectorised numpy per chunk (model sampling, error vectors, LS sums), so the ratio measures
 the per-step loop only. A second,
 fully per-step baseline also samples the model and the error one step at a time. Prints the
-median of several repeats and the ratio. Usage: ``python benchmarks/offline_speed.py
-[--steps N] [--baseline-steps N] [--repeats N]``.
+median of several repeats and the ratio. Beside the ideal chain, in the same run and on the
+same grid (Δt = ``--errors-dt``, 1 ms by default: over 4·10⁶ steps at Δt = 1 s any real gyro
+bias wraps φ past π), the chain with every gyro error term on (benchmarks/imu_full.yaml's
+gyroscope: the compiled sampler's increments corrupted chunk by chunk, then the compiled
+recursion). Usage: ``python benchmarks/offline_speed.py [--steps N] [--baseline-steps N]
+[--repeats N] [--errors-dt S]``.
 """
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import statistics
 import time
 
@@ -22,6 +27,8 @@ import numpy as np
 from qref_ros.core.drift import DriftAccumulator, error_vector
 from qref_ros.core.experiment import run_experiment, STORED_UPDATES_LIMIT
 from qref_ros.core.models import make_model
+from qref_ros.core.sensor_errors import ImuErrorConfig
+from qref_ros.imu_config import load_imu_errors
 
 PARAMS = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 DT = 1.0
@@ -82,10 +89,16 @@ def per_step_chain(steps: int) -> float:
     return time.perf_counter() - begin
 
 
-def compiled_chain(steps: int) -> float:
-    """Run the chain with run_experiment; return elapsed seconds."""
+GYRO_ERRORS = ImuErrorConfig(
+    seed=1, gyroscope=load_imu_errors(Path(__file__).with_name('imu_full.yaml')).gyroscope)
+"""Every gyro term on: turn-on bias, I + M, g-sensitivity, white noise, random walk,
+Gauss–Markov, ramp, saturation, quantisation with carry."""
+
+
+def compiled_chain(steps: int, errors: ImuErrorConfig | None = None, dt: float = DT) -> float:
+    """Run the chain with run_experiment (with gyro ``errors``); return elapsed seconds."""
     model = make_model('precession', **PARAMS)
-    return run_experiment(model, 'third_order', DT, steps * DT).elapsed_s
+    return run_experiment(model, 'third_order', dt, steps * dt, imu_errors=errors).elapsed_s
 
 
 def main() -> None:
@@ -94,10 +107,17 @@ def main() -> None:
     parser.add_argument('--steps', type=int, default=4_000_000)
     parser.add_argument('--baseline-steps', type=int, default=100_000)
     parser.add_argument('--repeats', type=int, default=5)
+    parser.add_argument('--errors-dt', type=float, default=0.001)
     args = parser.parse_args()
     compiled_chain(10_000)  # load or compile the kernels outside the timing
+    compiled_chain(10_000, GYRO_ERRORS, args.errors_dt)
     fast = statistics.median(args.steps / compiled_chain(args.steps)
                              for _ in range(args.repeats))
+    ideal_runs, error_runs = [], []
+    for _ in range(args.repeats):  # interleaved: both see the same machine load
+        ideal_runs.append(args.steps / compiled_chain(args.steps, None, args.errors_dt))
+        error_runs.append(args.steps / compiled_chain(args.steps, GYRO_ERRORS, args.errors_dt))
+    ideal, noisy = statistics.median(ideal_runs), statistics.median(error_runs)
     slow = statistics.median(args.baseline_steps / python_chain(args.baseline_steps)
                              for _ in range(args.repeats))
     cpu = time.process_time()
@@ -110,6 +130,11 @@ def main() -> None:
     print(f'compiled chain, third_order, {args.steps} steps ({passes} pass(es)): '
           f'median {fast / 1e6:.2f} M steps/s over {args.repeats} repeats '
           f'(one more run: {cpu / 1e6:.2f} M steps per CPU-second)')
+    print(f'at dt = {args.errors_dt:g} s, {args.steps} steps: ideal chain median '
+          f'{ideal / 1e6:.2f} M steps/s, every gyro error term on median {noisy / 1e6:.2f} '
+          f'M steps/s ({100 * (noisy / ideal - 1):+.0f} %; runs with errors '
+          + ', '.join(f'{x / 1e6:.2f}' for x in error_runs) + '; ideal '
+          + ', '.join(f'{x / 1e6:.2f}' for x in ideal_runs) + ')')
     print(f'per-step Python update chain, {args.baseline_steps} steps: '
           f'median {slow / 1e3:.1f} k steps/s')
     print(f'ratio: {fast / slow:.0f}x')

@@ -20,12 +20,12 @@ from qref_ros import cli
 from qref_ros.bag import iter_messages
 from qref_ros.bag.description import bag_description, description_text
 from qref_ros.core import cdr, experiment
+from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.models import make_model
 from qref_ros.core.processors import EmulatorCore
 from qref_ros.core.sensor_errors import ImuErrorConfig, SensorTermConfig
 from qref_ros.imu_config import load_imu_errors, parameters_from_config
 from qref_ros.record import record_bag
-from qref_ros.core.algorithms import make_algorithm
 from test_faults_support import bag_stamps, FIG3, recorded as recorded_count, run_qref
 
 PARAMS = {k: v for k, v in FIG3.items() if k != 'model'}
@@ -155,8 +155,8 @@ def test_offline_chain_integrates_the_emulators_gyro_bytes():
     config = ImuErrorConfig(seed=3, gyroscope=EVERY_GYRO_TERM)
     chain = experiment.run_experiment(model, 'third_order', dt, steps * dt, imu_errors=config,
                                       compiled=False, series_points=steps)
-    batch = EmulatorCore(model, dt, steps * dt, start_ns=START, imu_errors=config).batch(1,
-                                                                                        steps)
+    core = EmulatorCore(model, dt, steps * dt, start_ns=START, imu_errors=config)
+    batch = core.batch(1, steps)
     alg = make_algorithm('third_order')
     estimate = alg.integrate(batch.increment, model.quaternion(0.0))
     from qref_ros.core import _kernels  # the chain's own error formula (its numpy twin

@@ -244,12 +244,16 @@ class _GyroErrors:
     """
 
     def __init__(self, config: ImuErrorConfig, dt: float, gravity: float) -> None:
-        from qref_ros.core.sensor_errors import SensorErrorModel
+        from qref_ros.core.sensor_errors import COMPILED_DRAW_TACTS, SensorErrorModel
 
         self.model = SensorErrorModel.from_config(config)
         self.dt = dt
         self.up = np.array([0.0, 0.0, float(gravity)])
         self.needs_force = any(v != 0.0 for v in config.gyroscope.g_sensitivity)
+        # Load the compiled error kernels (numba's cache) before the run is timed: a chunk
+        # this long draws through them too.
+        rows = np.zeros((COMPILED_DRAW_TACTS, 3))
+        self.model.apply_gyro(self.model.start(), 1, dt, rows, rows)
         self.state: Any = None
         self.every = 0
         self.chunk = 1
