@@ -118,6 +118,11 @@ def main() -> None:
         ideal_runs.append(args.steps / compiled_chain(args.steps, None, args.errors_dt))
         error_runs.append(args.steps / compiled_chain(args.steps, GYRO_ERRORS, args.errors_dt))
     ideal, noisy = statistics.median(ideal_runs), statistics.median(error_runs)
+    cpu_rates = []
+    for errors in (None, GYRO_ERRORS):  # CPU time: what a shared machine's load leaves alone
+        used = time.process_time()
+        compiled_chain(args.steps, errors, args.errors_dt)
+        cpu_rates.append(args.steps / (time.process_time() - used))
     slow = statistics.median(args.baseline_steps / python_chain(args.baseline_steps)
                              for _ in range(args.repeats))
     cpu = time.process_time()
@@ -134,7 +139,8 @@ def main() -> None:
           f'{ideal / 1e6:.2f} M steps/s, every gyro error term on median {noisy / 1e6:.2f} '
           f'M steps/s ({100 * (noisy / ideal - 1):+.0f} %; runs with errors '
           + ', '.join(f'{x / 1e6:.2f}' for x in error_runs) + '; ideal '
-          + ', '.join(f'{x / 1e6:.2f}' for x in ideal_runs) + ')')
+          + ', '.join(f'{x / 1e6:.2f}' for x in ideal_runs) + f'); one more run each: '
+          f'{cpu_rates[0] / 1e6:.2f} and {cpu_rates[1] / 1e6:.2f} M steps per CPU-second')
     print(f'per-step Python update chain, {args.baseline_steps} steps: '
           f'median {slow / 1e3:.1f} k steps/s')
     print(f'ratio: {fast / slow:.0f}x')
