@@ -183,6 +183,15 @@ def test_recorder_describes_the_bag_and_reproduce_gives_the_same_messages(tmp_pa
     original, again = _messages(source), _messages(copy)
     assert set(original) == set(again) and '/imu/mag' in original
     assert original == again
+    other = tmp_path / 'other_algorithm'  # the evaluation side may change, the streams not
+    assert cli.main(['record', '--reproduce', str(source), '--bag', str(other),
+                     '--algorithm', 'two_sample', '--quiet']) == 0
+    evaluated = _messages(other)
+    for topic in SENSOR_TOPICS + ('/imu/mag',):
+        assert evaluated[topic] == original[topic], topic
+    assert evaluated['/attitude/orientation'] != original['/attitude/orientation']
+    assert cli.main(['record', '--reproduce', str(source), '--bag', str(tmp_path / 'x'),
+                     '--dt', '0.1', '--quiet']) == 2
     ideal = tmp_path / 'ideal'
     assert cli.main(['record', '--bag', str(ideal), '--dt', '0.01', '--duration', '3',
                      '--start-time', '1700000000.5', '--quiet']) == 0

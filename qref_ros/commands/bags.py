@@ -93,9 +93,10 @@ def record_command(args: argparse.Namespace) -> int:
     return 0
 
 
-REPRODUCE_FIXED = ('model', 'dt', 'duration', 'frame', 'normalize', 'algorithm', 'config',
-                   'imu', 'seed', 'start_time')
-"""Settings that ``--reproduce`` takes from the source bag's description."""
+REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'start_time')
+"""Settings that ``--reproduce`` takes from the source bag's description. The evaluation side
+(--algorithm, --normalize, --frame) may be given: it changes no sensor or truth message, and a
+live bag's description names no algorithm (the default is taken then)."""
 
 
 def reproduce_arguments(args: argparse.Namespace) -> Dict[str, object]:
@@ -111,6 +112,17 @@ def reproduce_arguments(args: argparse.Namespace) -> Dict[str, object]:
         raise ValueError(f'bag = {args.bag!r} is not allowed: it is the --reproduce source')
     settings = reproduce_settings(args.reproduce)
     settings['magnetometer'] = bool(settings['magnetometer'] or args.mag)
+    if args.algorithm is not None or args.normalize is not None:
+        from qref_ros.core.algorithms import make_algorithm
+
+        described = settings['algorithm']
+        settings['algorithm'] = make_algorithm(
+            args.algorithm or described.name,  # type: ignore[attr-defined]
+            normalize=bool(args.normalize or described.normalize))  # type: ignore[attr-defined]
+    if args.frame is not None:
+        from qref_ros.core.drift import check_frame
+
+        settings['frame'] = check_frame(args.frame)
     return settings
 
 
