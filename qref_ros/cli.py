@@ -5,9 +5,9 @@ import argparse
 import sys
 from typing import Callable, Optional, Sequence
 
-from qref_ros.commands import bags, live, offline, sweep
+from qref_ros.commands import allan, bags, live, offline, sweep
 
-COMMAND_GROUPS = (offline, sweep, bags, live)
+COMMAND_GROUPS = (offline, sweep, bags, live, allan)
 """Modules whose ``register`` adds their subcommands, in help order."""
 
 
@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the ``qref`` command; bad input gives one line on stderr and exit code 2."""
     args, extra = build_parser().parse_known_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for the run description
     if extra:
         print(f'qref {args.command}: error: unrecognized arguments: {" ".join(extra)}',
               file=sys.stderr)

@@ -12,6 +12,7 @@ exit code 1 and a bag finalised up to what fit.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import time
 from typing import Any, Callable, Dict, List, Optional
 
@@ -132,6 +133,9 @@ class DriftEvaluator(Node):
             self.get_logger().warn(f'{topics.EMULATOR_DESCRIPTION}: {error}; ignored')
             return
         self.core.set_model(ModelTruth(self.description))
+        if self.recorder is not None:  # the bag says what produced it (record --reproduce)
+            self.recorder.describe(replace(self.description, frame=self.values['frame']))
+            self._check_recorder()
         self.get_logger().info(f'model from {topics.EMULATOR_DESCRIPTION}: '
                                f'{self.description.model} {self.description.params}')
 
