@@ -9,18 +9,20 @@ command starts work: bad input is one ValueError naming the option, its value an
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
+import sys
 import time
-from typing import Dict, Optional
+from typing import Any, Dict, Optional
 
 from qref_ros.core.algorithms import (ALGORITHMS, CoefficientAlgorithm, DEFAULT_ALGORITHM,
                                       make_algorithm)
-from qref_ros.core.checks import refuse
+from qref_ros.core.checks import refuse, relabel, show
 from qref_ros.core.drift import check_frame, FRAMES
 from qref_ros.core.models import make_model, MODELS, PARAMETERS, ReferenceModel
-from qref_ros.core.timegrid import stamp_ns_from_seconds, steps_for, tact_ns
-from qref_ros.params import load_parameter_file
+from qref_ros.core.timegrid import (check_end, check_stamps, stamp_ns_from_seconds, steps_for,
+                                    tact_ns)
+from qref_ros.params import load_parameter_file, ros_scalar
 
 DEFAULT_MODEL = 'precession'
 RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
@@ -28,11 +30,24 @@ RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
 
 
 def number(text: str) -> float:
-    """Parse a float; NaN and inf pass, so the check that refuses them names the option."""
+    """
+    Parse a number as a ROS parameter file types one (params.ros_scalar: strtol, strtod).
+
+    NaN and inf pass, so the check that refuses them names the option; ``1_000`` and
+    ``0.5s`` are not numbers, and ``1e400`` or ``1e-400`` are beyond a double's range.
+    """
+    value = ros_scalar(text)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
     try:
-        return float(text)
+        python = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        python = None
+    if python is not None and '_' not in text and text.strip() == text:
+        raise argparse.ArgumentTypeError(
+            f'{text!r} is not allowed: beyond the range of a double (±{sys.float_info.max:.3g}, '
+            f'normal numbers from {sys.float_info.min:.3g})')
+    raise argparse.ArgumentTypeError(f'{text!r} is not a number')
 
 
 def positive(text: str) -> float:
@@ -81,6 +96,31 @@ def add_run_options(parser: argparse.ArgumentParser, dt: float, duration: float)
 
 
 @dataclass(frozen=True)
+class Spelling:
+    """How the user gave each run setting: an option, a --config file, or not at all."""
+
+    options: Dict[str, str] = field(default_factory=dict)
+    """Setting → its option (``dt`` → ``--dt``), for every setting not from the file."""
+    config: Optional[str] = None
+    """The --config file, when one was given."""
+    from_config: frozenset = frozenset()
+    """Settings taken from the --config file."""
+
+    def label(self, name: str) -> str:
+        """Return how the user gives ``name``: ``--dt``, or ``dt`` when it came from the file."""
+        return self.options.get(name, name)
+
+    def error(self, error: ValueError) -> ValueError:
+        """Return ``error`` naming each setting as the user gave it (options, the file)."""
+        spelled = relabel(error, self.options)
+        text = str(spelled)
+        lead = text.split(' = ', 1)[0]
+        if self.config is not None and lead in self.from_config:
+            return ValueError(f'--config {self.config!r}: {text}')
+        return spelled
+
+
+@dataclass(frozen=True)
 class RunSettings:
     """Resolved and validated run options."""
 
@@ -92,6 +132,8 @@ class RunSettings:
     duration: float
     frame: str
     steps: int
+    spelling: Spelling = field(default_factory=Spelling)
+    """How each setting was given, to name it so in a later refusal (qref run's nodes)."""
 
 
 def resolve_run(args: argparse.Namespace, stamped: bool = False) -> RunSettings:
@@ -99,34 +141,73 @@ def resolve_run(args: argparse.Namespace, stamped: bool = False) -> RunSettings:
     Resolve the run options (defaults < --config < command line); ValueError if bad.
 
     ``stamped``: the run publishes or records stamps, so Δt must be whole nanoseconds.
+    A refusal names the option as given (``--dt``), or the --config file and its key.
     """
-    given = {k: v for k, v in vars(args).items() if v is not None}
-    config = load_parameter_file(args.config) if getattr(args, 'config', None) else {}
-    settings = {**args.run_defaults, **{k: config[k] for k in RUN_KEYS if k in config},
+    given = {k: v for k, v in vars(args).items()
+             if v is not None and (k in RUN_KEYS or k in PARAMETERS)}
+    path = getattr(args, 'config', None)
+    config = load_parameter_file(path) if path else {}
+    from_config = frozenset(k for k in config
+                            if k not in given and (k in RUN_KEYS or k in PARAMETERS))
+    spelling = Spelling({k: option(k) for k in (*RUN_KEYS, *PARAMETERS)
+                         if k not in from_config}, path, from_config)
+    try:
+        return _resolve(args.run_defaults, config, given, stamped, spelling)
+    except ValueError as error:
+        raise spelling.error(error) from None
+
+
+def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, Any],
+             stamped: bool, spelling: Spelling) -> RunSettings:
+    settings = {**defaults, **{k: config[k] for k in RUN_KEYS if k in config},
                 **{k: given[k] for k in RUN_KEYS if k in given}}
     name = settings['model']
-    if name not in MODELS:
+    if not isinstance(name, str) or name not in MODELS:
         raise refuse('model', name, f'must be one of {", ".join(MODELS)}')
     entry = MODELS[name]
     foreign = sorted(k for k in PARAMETERS if k in given and k not in entry.parameter_names)
     if foreign:
-        raise ValueError(f'{foreign[0]} = {given[foreign[0]]!r} is not allowed for model '
+        raise ValueError(f'{foreign[0]} = {show(given[foreign[0]])} is not allowed for model '
                          f'{name!r}: its parameters are {", ".join(entry.parameter_names)}')
     params = {**entry.defaults(), **{k: config[k] for k in entry.parameter_names if k in config},
               **{k: given[k] for k in entry.parameter_names if k in given}}
     model = make_model(name, **params)
     if not isinstance(settings['normalize'], bool):
         raise refuse('normalize', settings['normalize'], 'must be true or false')
+    if not isinstance(settings['algorithm'], str):
+        raise refuse('algorithm', settings['algorithm'],
+                     f'must be one of {", ".join(ALGORITHMS)}')
     algorithm = make_algorithm(settings['algorithm'], normalize=settings['normalize'])
     dt, duration = settings['dt'], settings['duration']
     if stamped:
         tact_ns(dt)
     steps = steps_for(dt, duration)
+    frame = settings['frame']
+    if not isinstance(frame, str):
+        raise refuse('frame', frame, f'must be one of {", ".join(FRAMES)}')
     return RunSettings(str(name), dict(model.params), model, algorithm, float(dt),
-                       float(duration), check_frame(str(settings['frame'])), steps)
+                       float(duration), check_frame(frame), steps, spelling)
 
 
-def start_stamp_ns(text: Optional[str], name: str = 'start_time') -> int:
+def start_stamp_ns(text: Optional[str], name: str = '--start-time') -> int:
     """Stamp of tact 0 in ns from seconds since the epoch as text (0 or None: now)."""
     stamp = 0 if text is None else stamp_ns_from_seconds(name, text)
     return stamp if stamp > 0 else time.time_ns()
+
+
+def run_start_ns(run: RunSettings, text: Optional[str] = None,
+                 name: str = '--start-time') -> int:
+    """
+    Return the stamp of tact 0 (``text`` in s since the epoch; 0 or None: now), checked.
+
+    Every stamp of the run, start + n·Δt up to the last tact, must fit builtin_interfaces/Time;
+    when the start is now, the refusal names the duration as the user gave it.
+    """
+    given = 0 if text is None else stamp_ns_from_seconds(name, text)
+    start = given if given > 0 else time.time_ns()
+    last = start + run.steps * tact_ns(run.dt)
+    if given > 0:
+        check_stamps(name, start, last)
+    else:
+        check_end(run.spelling.label('duration'), run.duration, start, last)
+    return start

@@ -66,7 +66,7 @@ CLI_CASES: List[Tuple[List[str], List[str]]] = [
     (['eval', '--algorithm', 'rk99'], ['algorithm', "'rk99'", 'third_order']),
     (['eval', '--frame', 'sideways'], ['frame', "'sideways'", 'inertial']),
     (['eval', '--model', 'coning', '--half-angle', '0'],
-     ['half_angle = 0.0', '(0, 3.14159) rad']),
+     ['--half-angle = 0.0', '(0, 3.14159) rad']),
     (['eval', '--config', '{missing}'], ['config', 'no_such.yaml', 'cannot be read']),
     (['eval', '--config', '{bad_yaml}'], ['config', 'bad_yaml.yaml', 'not valid YAML']),
     (['eval', '--config', '{not_params}'], ['config', 'not_params.yaml', 'ros__parameters']),
@@ -76,7 +76,7 @@ CLI_CASES: List[Tuple[List[str], List[str]]] = [
     (['record', '--bag', '{existing}'], ['bag', 'existing_bag', 'exists', '--overwrite']),
     (['record', '--bag', '{unwritable}', '--duration', '1'], ['a_file', 'bag', 'cannot']),
     (['record', '--bag', '{new_bag}', '--start-time', 'yesterday'],
-     ['start_time', "'yesterday'", '>= 0']),
+     ['--start-time', "'yesterday'", '>= 0']),
     (['run', '--bag', '{existing}'], ['bag', 'existing_bag', 'exists', '--overwrite']),
     (['run', '--rate-factor', '0'], ['rate-factor', "'0'", '> 0']),
     (['run', '--clock', 'sundial'], ['--clock', "'sundial'", 'realtime']),
@@ -111,7 +111,7 @@ def test_the_console_script_gives_the_same_one_line(files):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
-        'qref eval: error: dt = nan is not allowed: must be a finite real number']
+        'qref eval: error: --dt = nan is not allowed: must be a finite real number']
 
 
 EMULATOR_REALTIME = {'min_subscribers': [0, 0, 0]}

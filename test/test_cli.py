@@ -106,8 +106,8 @@ BAD = [
     (['eval', '--model', 'nope'], "model = 'nope' is not allowed: must be one of "
      + ', '.join(MODELS)),
     (['eval', '--algorithm', 'nope'], 'must be one of ' + ', '.join(algorithm_names())),
-    (['eval', '--dt', 'nan'], 'dt = nan is not allowed'),
-    (['eval', '--dt', 'inf'], 'dt = inf is not allowed'),
+    (['eval', '--dt', 'nan'], '--dt = nan is not allowed'),
+    (['eval', '--dt', 'inf'], '--dt = inf is not allowed'),
     (['eval', '--dt=-inf'], 'dt = -inf is not allowed'),
     (['eval', '--dt', 'abc'], "argument --dt: 'abc' is not a number"),
     (['eval', '--dt', '-1'], 'dt = -1.0 is not allowed: must be > 0'),
@@ -126,8 +126,8 @@ BAD = [
     (['figures', '--out', '/tmp/unused-qref', '--duration', '10.5', '--dt', '1'],
      'must be a whole number of dt'),
     (['record', '--bag', '/tmp/unused-qref-bag', '--dt', '1e-10'], 'dt = 1e-10 is not allowed'),
-    (['record', '--bag', '/tmp/unused-qref-bag', '--start-time=-1'], "start_time = '-1'"),
-    (['record', '--bag', '/tmp/unused-qref-bag', '--start-time', 'x'], "start_time = 'x'"),
+    (['record', '--bag', '/tmp/unused-qref-bag', '--start-time=-1'], '--start-time = -1 is not'),
+    (['record', '--bag', '/tmp/unused-qref-bag', '--start-time', 'x'], "--start-time = 'x'"),
     (['bag-info', '/nonexistent/bag'], 'no bag at'),
 ]
 
