@@ -21,6 +21,7 @@ from .msgdef import message_definition, normalize_type, type_hash
 from .qos import qos_yaml, QosProfile
 from .scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
 from .. import __version__
+from ..core.checks import directory_problem
 
 COMPRESSION = {
     'none': CompressionType.NONE,
@@ -175,12 +176,11 @@ def _clear(path: Path, entries: list[os.DirEntry]) -> None:
                        f'({err.filename})') from None
 
 
-def prepare_directory(path: Path, overwrite: bool) -> None:
+def check_directory(path: Path, overwrite: bool) -> list[os.DirEntry]:
     """
-    Create an empty bag directory; with ``overwrite``, reuse an empty one or clear a bag.
+    Raise BagError when ``prepare_directory`` would refuse ``path``; create or delete nothing.
 
-    Only a rosbag2 bag is ever cleared (see _bag_contents); anything else is refused with a
-    BagError that names what is in the way.
+    Return the entries an overwrite would delete (none for a new directory).
     """
     if path.exists() or path.is_symlink():
         if not overwrite:
@@ -192,7 +192,54 @@ def prepare_directory(path: Path, overwrite: bool) -> None:
         if not path.is_dir():
             raise BagError(f'{shown(path)} exists and is a file, not a bag directory; not '
                            'deleting it')
-        _clear(path, _bag_contents(path))
+        entries = _bag_contents(path)
+        problem = directory_problem(path)
+        if problem:
+            raise BagError(f'cannot replace bag directory {shown(path)}: {problem}')
+        return entries
+    problem = directory_problem(path)
+    if problem:
+        reason = problem.removeprefix('it cannot be created: ')
+        raise BagError(f'cannot create bag directory {shown(path)}: {reason}')
+    return []
+
+
+def refusal(option: str, path: str | os.PathLike[str], overwrite: bool,
+            overwrite_hint: str) -> str | None:
+    """
+    Return the one line refusing a bag directory at ``path``, or None when one can be written.
+
+    For a command-line user: ``option = 'path' is not allowed: it …``, naming the option as
+    given (``--bag``, ``bag``) and how to allow replacing a bag (``--overwrite``,
+    ``-p overwrite:=true``). Nothing is created or deleted.
+    """
+    path = Path(path)
+    named = shown(path)
+    value = repr(os.fspath(path)) + (named[len(str(path)):] if named != str(path) else '')
+    if os.path.lexists(path) and not overwrite:
+        return (f'{option} = {value} is not allowed: it exists; choose another directory or '
+                f'pass {overwrite_hint} to replace a bag there')
+    try:
+        check_directory(path, overwrite)
+    except BagError as error:
+        text = str(error).replace(f'bag directory {named}', 'it')
+        if text.startswith(named + ' '):
+            text = 'it' + text[len(named):]
+        return f'{option} = {value} is not allowed: {text}'
+    return None
+
+
+def prepare_directory(path: Path, overwrite: bool) -> None:
+    """
+    Create an empty bag directory; with ``overwrite``, reuse an empty one or clear a bag.
+
+    Only a rosbag2 bag is ever cleared (see _bag_contents); anything else is refused with a
+    BagError that names what is in the way. Everything is checked (check_directory) before
+    anything is deleted or created.
+    """
+    entries = check_directory(path, overwrite)
+    if entries:
+        _clear(path, entries)
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / '.write_probe'
