@@ -7,6 +7,7 @@ from pathlib import Path
 import re
 import signal
 import sys
+import tempfile
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -15,7 +16,7 @@ from qref_ros.conversions import ns_from_time, payload
 from qref_ros.core import cdr
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -96,6 +97,35 @@ def write_report(path: str, report: Dict[str, Any]) -> None:
     os.replace(tmp, target)
 
 
+def _init(args: List[str]) -> Optional[str]:
+    """
+    rclpy.init with ``args``; return why rcl refused them, or None.
+
+    rcl also logs its own "[ERROR] … Failed to parse global arguments" line on stderr: that is
+    kept back when the arguments are refused (the caller says it in one line), and passed on
+    otherwise.
+    """
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as held:
+        saved = os.dup(2)
+        os.dup2(held.fileno(), 2)
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            refused = None
+        except RCLError as error:
+            refused = str(error)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if refused is None:
+            held.seek(0)
+            logged = held.read()
+            if logged:
+                sys.stderr.buffer.write(logged)
+                sys.stderr.flush()
+    return refused
+
+
 def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] = None,
              finished: Callable[[Node], bool] = lambda node: False) -> int:
     """
@@ -110,11 +140,9 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
     acknowledge the last messages and finalise a bag; the context is shut down after it.
     """
     stop: List[int] = []
-    try:
-        rclpy.init(args=args if args is not None else sys.argv,
-                   signal_handler_options=SignalHandlerOptions.NO)
-    except RCLError as error:  # e.g. a malformed --params-file or -p rule
-        reason = re.sub(r', at /\S+:\d+', '', str(error))
+    refused = _init(args if args is not None else sys.argv)
+    if refused is not None:  # e.g. a malformed --params-file or -p rule
+        reason = re.sub(r', at /\S+:\d+', '', refused)
         reason = reason.replace('failed to initialize rcl: ', '')
         print(f'{name}: error: the ROS arguments are not allowed: {reason} (--params-file '
               'must be a ROS 2 parameter YAML file, -p must be name:=value)', file=sys.stderr)
@@ -131,8 +159,8 @@ def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] 
         return getattr(node, 'exit_code', 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         return getattr(node, 'exit_code', 0)
-    except (ValueError, ParameterException) as error:
-        print(f'{name}: error: {error}', file=sys.stderr)
+    except (ValueError, ParameterException, NameValidationException) as error:
+        print(f'{name}: error: {str(error).splitlines()[0].rstrip(":")}', file=sys.stderr)
         if node is None:
             # Refused at start: nothing was written, so leave at once. Tearing down a node
             # whose constructor failed hung in DDS shutdown in about 1 of 20 loaded starts.

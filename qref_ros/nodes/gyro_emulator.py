@@ -21,7 +21,7 @@ from qref_ros.core.models import make_model, model_parameter_names
 from qref_ros.core.processors import EmulatorCore
 from qref_ros.core.processors.emulator import REFERENCE_FRAME, SENSOR_FRAME
 from qref_ros.core.status import EmulatorStatus
-from qref_ros.core.timegrid import stamp_ns_from_seconds
+from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.nodes.common import (FLOW_CONTROL_TYPES, message_class, qos_profile, run_node,
                                    subscribe_batches, write_report)
 from qref_ros.nodes.fast import FastLoop
@@ -81,9 +81,13 @@ class GyroEmulator(Node):
         fast = v['clock'] == 'fast'
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
                                  sensor_frame=v['frame_id'],
-                                 reference_frame=v['reference_frame_id'],
-                                 start_ns=fixed if fixed is not None or not fast
-                                 else time.time_ns())
+                                 reference_frame=v['reference_frame_id'], start_ns=fixed)
+        if fixed is None:  # stamps from the wall clock: now (fast) or at tact 0 (realtime)
+            now = time.time_ns()
+            last = now + (self.core.steps or 0) * self.core.dt_ns
+            check_end('duration', v['duration'], now, last)
+            if fast:
+                self.core.start(now)
         qos = qos_profile(v)
         self.sensor_pubs = [self.create_publisher(message_class(topics.PIPELINE_TOPICS[t]), t,
                                                   qos) for t in SENSOR_TOPICS]

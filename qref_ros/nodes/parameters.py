@@ -3,6 +3,12 @@ Declared ROS parameters from one table per node: descriptor, range, choices, val
 
 A bad value is refused with one line naming the parameter, the value and what is allowed:
 at start (the node exits with code 2) and at run time (the set is refused, the node stays up).
+
+Besides type and range, a parameter's name says what its text must be, checked at start
+before anything is created (``start_checks``): ``*_topic`` a valid ROS topic name (``*_topics``
+a list of them), ``*_file`` a file that can be written (its directory exists and is
+writable), and ``bag`` (with ``overwrite``) a bag directory that can be created, or replaced
+when it is a bag and ``overwrite`` is true.
 """
 from __future__ import annotations
 
@@ -12,11 +18,18 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from qref_ros import topics
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, OPTIONS
+from qref_ros.core.checks import output_file, show
 from qref_ros.core.models import MODELS, PARAMETERS
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import NameValidationException
+from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.validate_full_topic_name import validate_full_topic_name
+from rclpy.validate_topic_name import validate_topic_name
+
+EMPTY_LIST = 'ROS reads an empty list as no value'
 
 
 class StartupError(ValueError):
@@ -54,25 +67,28 @@ class Spec:
 
     def check(self, value: Any) -> Optional[str]:
         """Return why ``value`` is refused, or None when it is allowed."""
+        if value is None:  # Type.NOT_SET: what rcl makes of `-p name:=[]`
+            return f'{self.name} = [] is not allowed: {self.allowed()} ({EMPTY_LIST})'
+        refused = f'{self.name} = {show(value)} is not allowed: {self.allowed()}'
         expected = type(self.default)
         if isinstance(self.default, list):
             element = type(self.default[0])
             if not isinstance(value, list) or not all(
                     isinstance(x, element) and not isinstance(x, bool) for x in value):
-                return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+                return refused
             return None
         if isinstance(value, bool) != (expected is bool) or not isinstance(value, expected):
             if not (expected is float and isinstance(value, int) and not isinstance(value, bool)):
-                return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+                return refused
         if expected is float and not math.isfinite(float(value)):
-            return f'{self.name} = {value!r} is not allowed: {self.allowed()} (finite)'
+            return f'{refused} (finite)'
         if self.choices and value not in self.choices:
-            return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+            return refused
         if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
-            return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+            return refused
         if self.high is not None and (value > self.high
                                       or (self.high_open and value == self.high)):
-            return f'{self.name} = {value!r} is not allowed: {self.allowed()}'
+            return refused
         return None
 
     def descriptor(self) -> ParameterDescriptor:
@@ -106,14 +122,54 @@ def _article(word: str) -> str:
     return 'an' if word[0] in 'aeiou' else 'a'
 
 
+def topic_problem(name: str, node_name: str = 'node', namespace: str = '/') -> Optional[str]:
+    """Tell why ``name`` is no valid ROS topic name (as the node would expand it), or None."""
+    try:
+        validate_topic_name(name)
+        validate_full_topic_name(expand_topic_name(name, node_name, namespace))
+    except NameValidationException as error:
+        reason = str(error).splitlines()[0].split(': ', 1)[-1].rstrip(':')
+        return f'not a valid ROS topic name: {reason}'
+    except ValueError as error:  # e.g. an unknown substitution such as {foo}
+        return 'not a valid ROS topic name: ' + str(error).split(', at ')[0].split(': ', 1)[-1]
+    return None
+
+
+def start_checks(values: Dict[str, Any], node_name: str = 'node',
+                 namespace: str = '/') -> Optional[str]:
+    """Return why the declared ``values`` cannot start a node (names, paths), or None."""
+    for name, value in values.items():
+        if name.endswith('_topic') and value:
+            problem = topic_problem(value, node_name, namespace)
+            if problem:
+                return f'{name} = {show(value)} is not allowed: {problem}'
+        if name.endswith('_topics') and isinstance(value, list):
+            for item in value:
+                problem = topic_problem(item, node_name, namespace)
+                if problem:
+                    return f'{name} = {show(value)} is not allowed: {show(item)} is {problem}'
+        if name.endswith('_file') and value:
+            try:
+                output_file(name, value)
+            except ValueError as error:
+                return str(error)
+    if values.get('bag'):
+        from qref_ros.bag.writer import refusal
+
+        return refusal('bag', values['bag'], bool(values.get('overwrite')),
+                       '-p overwrite:=true')
+    return None
+
+
 def declare(node: Node, specs: Sequence[Spec],
             on_change: Optional[Callable[[Dict[str, Any]], None]] = None) -> Dict[str, Any]:
     """
     Declare every parameter of ``specs`` and return their values.
 
     Overrides are checked before declaration so that a bad one gives our one-line reason
-    (StartupError); afterwards a set at run time is refused with the same reason. Accepted
-    changes of writable parameters are passed to ``on_change``.
+    (StartupError); then the values together (``start_checks``: topic names, output files,
+    the bag directory); afterwards a set at run time is refused with the same reason.
+    Accepted changes of writable parameters are passed to ``on_change``.
     """
     table = {spec.name: spec for spec in specs}
     overrides = getattr(node, '_parameter_overrides', {})
@@ -139,6 +195,9 @@ def declare(node: Node, specs: Sequence[Spec],
         declared = node.declare_parameter(spec.name, spec.default, spec.descriptor())
         value = declared.value
         values[spec.name] = float(value) if isinstance(spec.default, float) else value
+    reason = start_checks(values, node.get_name(), node.get_namespace())
+    if reason:
+        raise StartupError(reason)
     if on_change is not None:
         def changed(parameters: List[Parameter]) -> None:
             updates = {p.name: p.value for p in parameters if p.name in table}
