@@ -47,6 +47,17 @@ class RecordResult:
     messages_per_s: float
     status: Dict[str, object]
     """The last drift/status values."""
+    tacts: int = 0
+    """Increments written (all ``steps`` unless stopped)."""
+    steps: int = 0
+    """Increments of the whole run."""
+    dt_ns: int = 0
+    """Δt, ns."""
+
+    @property
+    def stopped(self) -> bool:
+        """Whether the run was stopped before its last tact (``record_bag``'s ``stop``)."""
+        return self.tacts < self.steps
 
 
 def _pieces(first: int, last: int, dt_ns: int, chunk: int) -> List[int]:
@@ -76,12 +87,17 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
                dt: float, duration: float, *, frame: str = 'inertial', start_ns: int,
                overwrite: bool = False, compression: str = 'none',
                chunk_tacts: int = CHUNK_TACTS,
-               progress: Optional[Progress] = None) -> RecordResult:
+               progress: Optional[Progress] = None,
+               stop: Optional[Callable[[], bool]] = None) -> RecordResult:
     """
     Write the pipeline's bag for ``model`` and ``algorithm`` over ``duration`` s at ``dt``.
 
     Raises ValueError (BagError included) naming what is wrong; an existing bag is refused
-    unless ``overwrite``.
+    unless ``overwrite``. ``stop`` is asked after each piece of tacts (at most
+    ``chunk_tacts``, or one model second): when it returns true, the bag is finalised with
+    the tacts written so far (each with its status, updates and error) and the result says
+    how many (``tacts``, ``stopped``). A signal handler that only notes the signal and a
+    ``stop`` that reads the note end a run without cutting the bag.
     """
     emulator = EmulatorCore(model, dt, duration, start_ns=start_ns)
     steps = int(emulator.steps or 0)
@@ -96,6 +112,7 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     recorder = Recorder(path, recorded, QOS, resolve=t.absolute, overwrite=overwrite,
                         compression=compression, flush_period_s=3600.0)
     status = evaluator.status()
+    written = 0
     try:
         stamp0 = emulator.stamp_ns(0)
         q0 = emulator.stream.initial_truth()[None]
@@ -115,15 +132,19 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
             _write_tacts(recorder, stamps.tolist(), batch.imu, batch.delta, batch.truth,
                          np.searchsorted(stamps, out.stamps).tolist(), out.attitude, out.imu,
                          errors)
-            if _due(last, emulator.dt_ns, steps):
+            stopping = stop is not None and last < steps and stop()
+            if stopping or _due(last, emulator.dt_ns, steps):
                 status = evaluator.status(recorded=recorder.counts)
                 recorder.write(t.DRIFT_STATUS, int(stamps[-1]),
                                status.cdr(int(stamps[-1])))
             if recorder.error:
                 raise ValueError(recorder.error)
+            written = last
             if progress is not None:
                 progress(last, steps)
             first = last + 1
+            if stopping:
+                break
     finally:
         recorder.close()
     if recorder.error:
@@ -131,7 +152,8 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     elapsed = time.perf_counter() - begin
     counts = recorder.counts
     total = sum(counts.values())
-    return RecordResult(Path(path), counts, total, elapsed, total / elapsed, status.values())
+    return RecordResult(Path(path), counts, total, elapsed, total / elapsed, status.values(),
+                        written, steps, emulator.dt_ns)
 
 
 def _write_tacts(recorder: Recorder, stamps: List[int], raw: List[bytes], delta: List[bytes],

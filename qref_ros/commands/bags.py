@@ -6,10 +6,11 @@ import json
 import os
 import sys
 import time
-from typing import Any, Dict
+from typing import Any, Dict, List, Tuple
 
+from qref_ros.commands.signals import Interrupted, keeping, noted
 from qref_ros.commands.ui import progress, summary_lines
-from qref_ros.settings import add_run_options, resolve_run, start_stamp_ns
+from qref_ros.settings import add_run_options, resolve_run, run_start_ns
 
 
 def add_bag_output(parser: argparse.ArgumentParser, required: bool) -> None:
@@ -42,28 +43,57 @@ def register(commands: Any) -> None:
         help='replace the damaged MCAP instead of keeping it as <file>.damaged')
 
 
+def check_bag_option(bag: str, overwrite: bool) -> None:
+    """Refuse ``--bag`` before anything is created: what is there, and that it can be written."""
+    from qref_ros.bag.writer import refusal
+
+    refused = refusal('--bag', bag, overwrite, '--overwrite')
+    if refused:
+        raise ValueError(refused)
+
+
 def record_command(args: argparse.Namespace) -> int:
-    """Write the pipeline's bag directly, without DDS."""
+    """Write the pipeline's bag directly, without DDS; SIGINT/SIGTERM finalise it early."""
     from qref_ros.record import record_bag
 
     run = resolve_run(args, stamped=True)
-    start_ns = start_stamp_ns(args.start_time)
-    if os.path.lexists(args.bag) and not args.overwrite:
-        raise ValueError(f'bag = {args.bag!r} is not allowed: it exists; choose another '
-                         'directory or pass --overwrite to replace a bag there')
+    start_ns = run_start_ns(run, args.start_time)
+    check_bag_option(args.bag, args.overwrite)
     bar = progress(args, 'record')
-    try:
-        result = record_bag(args.bag, run.model, run.algorithm, run.dt, run.duration,
-                            frame=run.frame, start_ns=start_ns, overwrite=args.overwrite,
-                            compression=args.compression, progress=bar)
-    finally:
-        if bar is not None:
-            bar.close()
+    with noted() as signals:
+        try:
+            result = record_bag(args.bag, run.model, run.algorithm, run.dt, run.duration,
+                                frame=run.frame, start_ns=start_ns, overwrite=args.overwrite,
+                                compression=args.compression, progress=bar,
+                                stop=lambda: bool(signals))
+        except ValueError as error:
+            raise run.spelling.error(error) from None
+        finally:
+            if bar is not None:
+                bar.close()
+        if not signals:
+            _print_record(args, result)
+    if signals:
+        raise Interrupted(signals[0], _kept(result))
+    return 0
+
+
+def _kept(result: Any) -> str:
+    """Say what an interrupted ``qref record`` kept."""
+    span = result.tacts * result.dt_ns / 1e9
+    which = (f'the first {result.tacts} of {result.steps}' if result.stopped
+             else f'all {result.steps}')
+    return (f'the bag {result.path} is complete with {which} tacts ({span:g} s of model time, '
+            f'{result.messages} messages)')
+
+
+def _print_record(args: argparse.Namespace, result: Any) -> None:
+    """Print what ``qref record`` wrote."""
     if args.json:
         print(json.dumps({'bag': str(result.path), 'counts': result.counts,
                           'messages': result.messages, 'elapsed_s': result.elapsed_s,
                           'messages_per_s': result.messages_per_s, 'status': result.status}))
-        return 0
+        return
     print(f'bag               {result.path}')
     for topic, count in result.counts.items():
         print(f'  {topic:<24} {count}')
@@ -74,7 +104,6 @@ def record_command(args: argparse.Namespace) -> int:
         print(f'drift (live fit)  {status["drift_rate_deg_h"]:.6e} deg/h, max error '
               f'{status["max_error_rad"]:.6e} rad; `qref bag-info {result.path}` for the '
               'full summary')
-    return 0
 
 
 def bag_report(info: Any, drift: Any) -> Dict[str, Any]:
@@ -134,23 +163,43 @@ def bag_info_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _listing(bag: str) -> List[Tuple[str, int, int, int]]:
+    """Name, inode, size and mtime of each entry of a directory (empty when unreadable)."""
+    try:
+        with os.scandir(bag) as entries:
+            stats = [(e.name, e.stat(follow_symlinks=False)) for e in entries]
+    except OSError:
+        return []
+    return sorted((name, st.st_ino, st.st_size, st.st_mtime_ns) for name, st in stats)
+
+
 def bag_repair_command(args: argparse.Namespace) -> int:
     """Repair a cut or damaged bag, then print what bag-info prints; 1 when data was lost."""
     from qref_ros.bag import repair_bag
     from qref_ros.bag.series import bag_drift
 
-    info = repair_bag(args.bag, keep_original=not args.discard_original)
-    report = bag_report(info, bag_drift(args.bag))
-    report['recovered_messages'] = info.message_count
-    report['original'] = None if info.original is None else str(info.original)
-    if args.json:
-        print(json.dumps(report))
-    elif not info.changed:
-        print(f'nothing to repair: {info.path} is complete; nothing changed')
-        print_bag(report)
-    else:
-        print(f'recovered         {info.message_count} messages')
-        print_bag(report)
+    before = _listing(args.bag)
+    try:
+        info = repair_bag(args.bag, keep_original=not args.discard_original)
+    except Interrupted as stop:
+        kept = (f'bag {args.bag} is unchanged (the repair under way was discarded)'
+                if _listing(args.bag) == before else
+                f'bag {args.bag} was being replaced by its repair when stopped; run qref '
+                'bag-repair on it again')
+        raise Interrupted(stop.signum, kept) from None
+    with keeping(f'bag {args.bag} was repaired before it'
+                 + ('' if not info.data_lost else f' ({info.loss_line()})')):
+        report = bag_report(info, bag_drift(args.bag))
+        report['recovered_messages'] = info.message_count
+        report['original'] = None if info.original is None else str(info.original)
+        if args.json:
+            print(json.dumps(report))
+        elif not info.changed:
+            print(f'nothing to repair: {info.path} is complete; nothing changed')
+            print_bag(report)
+        else:
+            print(f'recovered         {info.message_count} messages')
+            print_bag(report)
     if info.data_lost:
         print(f'qref bag-repair: {info.loss_line()}', file=sys.stderr)
         return 1
