@@ -59,8 +59,8 @@ def test_record_overwrite_refuses_a_folder_of_yaml_files(tmp_path, capsys):
                                       '--duration', '1', '--quiet'])
     assert code == 2 and out == ''
     assert assert_one_line(err, code) == (
-        f'qref record: error: {folder} exists and is not a bag directory (it holds a.yaml, '
-        'b.yaml, which are not part of a bag); not deleting it')
+        f"qref record: error: --bag = '{folder}' is not allowed: it exists and is not a bag "
+        'directory (it holds a.yaml, b.yaml, which are not part of a bag); not deleting it')
     assert tree_hashes(tmp_path) == before
 
 
@@ -189,8 +189,8 @@ def test_overwrite_of_the_current_directory(tmp_path, monkeypatch, capsys):
     code, out, err = run_cli(capsys, ['record', '--bag', '.', '--overwrite', '--dt', '0.1',
                                       '--duration', '1', '--quiet'])
     line = assert_one_line(err, code)
-    assert code == 2 and f'. ({other}) exists and is not a bag directory (it holds todo.txt' \
-        in line and 'PosixPath' not in line
+    assert code == 2 and f"--bag = '.' ({other}) is not allowed: it exists and is not a bag " \
+        'directory (it holds todo.txt' in line and 'PosixPath' not in line
     assert (other / 'todo.txt').read_text() == 'x'
 
 

@@ -3,18 +3,26 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
+import shutil
 import sys
-from typing import Any
+import tempfile
+from typing import Any, List, Optional
 
 import numpy as np
 
+from qref_ros.commands.signals import Interrupted, noted
 from qref_ros.commands.ui import progress, summary_lines, warn_wrap
 from qref_ros.core.algorithms import algorithm_names, DEFAULT_ALGORITHM
-from qref_ros.core.checks import refuse
+from qref_ros.core.checks import output_directory, refuse, relabel
 from qref_ros.settings import add_run_options, number, positive, resolve_run
 
 PAPER_FIGURES = (1, 2, 3, 4)
+MAX_RATE_ROWS = 10 ** 6
+"""Most rows ``qref rates`` prints per figure."""
+STAGING_PREFIX = '.qref-figures-'
+"""``qref figures`` writes into a hidden directory of this name in --out, then moves."""
 
 
 def register(commands: Any) -> None:
@@ -82,11 +90,34 @@ def eval_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _span(args: argparse.Namespace) -> int:
+    """Check --dt and --duration of table and figures; return the steps of one run."""
+    from qref_ros.core.timegrid import steps_for
+
+    try:
+        return steps_for(args.dt, args.duration)
+    except ValueError as error:
+        raise relabel(error, {'dt': '--dt', 'duration': '--duration'}) from None
+
+
+def _rate_times(duration: float, step: float) -> Any:
+    """Return the table times 0, step, … ≤ duration, after checking the row count."""
+    from qref_ros.core.timegrid import MAX_DURATION_S
+
+    if duration > MAX_DURATION_S:
+        raise refuse('--duration', duration, f'must be at most {MAX_DURATION_S:.0f} s')
+    rows = duration / step + 1
+    if rows > MAX_RATE_ROWS:
+        raise refuse('--step', step, f'gives {rows:.3g} rows over --duration = {duration:g} s;'
+                     f' at most {MAX_RATE_ROWS} are allowed')
+    return np.arange(0.0, duration + 0.5 * step, step)
+
+
 def rates_command(args: argparse.Namespace) -> int:
     """Print the body rates of the paper's figures 1–4 as tables."""
     from qref_ros.figures import paper_case
 
-    times = np.arange(0.0, args.duration + 0.5 * args.step, args.step)
+    times = _rate_times(args.duration, args.step)
     for figure in PAPER_FIGURES:
         case = paper_case(figure)
         model = case.model()
@@ -104,11 +135,11 @@ def rates_command(args: argparse.Namespace) -> int:
 def table_command(args: argparse.Namespace) -> int:
     """Print the drift table of the four paper cases for one algorithm."""
     from qref_ros import figures
-    from qref_ros.core.timegrid import steps_for
 
     if args.algorithm not in algorithm_names():
-        raise refuse('algorithm', args.algorithm, f'must be one of {", ".join(algorithm_names())}')
-    steps_for(args.dt, args.duration)
+        raise refuse('--algorithm', args.algorithm,
+                     f'must be one of {", ".join(algorithm_names())}')
+    _span(args)
     rows = figures.drift_table([args.algorithm], args.dt, args.duration)
     if args.json:
         print(json.dumps([{'figure': r.case.figure + 4, 'model': r.case.model_name,
@@ -134,19 +165,68 @@ def table_command(args: argparse.Namespace) -> int:
 
 
 def figures_command(args: argparse.Namespace) -> int:
-    """Write the paper's figures 1–8 and the summary files."""
+    """
+    Write the paper's figures 1–8 and the summary files.
+
+    Everything is written into a hidden directory in --out first and moved into place at
+    the end, so a failure or a signal leaves --out as it was (SIGINT/SIGTERM during the move
+    let it finish).
+    """
     from qref_ros import figures
-    from qref_ros.core.timegrid import steps_for
 
-    out = Path(args.out)
-    steps_for(args.dt, args.duration)
-    if out.exists() and not out.is_dir():
-        raise refuse('--out', str(out), 'must be a directory (it is a file)')
-
-    def report(name: str) -> None:
+    _span(args)
+    out = output_directory('--out', args.out)
+    created = _first_missing(out)
+    out.mkdir(parents=True, exist_ok=True)
+    staging: Optional[Path] = None
+    moved: List[Path] = []
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+        written = figures.write_figures(staging, args.dt, args.duration)
+        in_the_way = [p.name for p in written
+                      if os.path.lexists(out / p.name) and not (out / p.name).is_file()]
+        if in_the_way:
+            raise refuse('--out', args.out, f'{", ".join(in_the_way)} there '
+                         f'{"is" if len(in_the_way) == 1 else "are"} not a regular file; not '
+                         'replacing it')
+        with noted() as signals:
+            for path in written:
+                os.replace(path, out / path.name)
+                moved.append(out / path.name)
+        if signals:
+            raise Interrupted(signals[0], f'the {len(moved)} files in {out} are complete')
+    except OSError as error:
+        raise refuse('--out', args.out, f'cannot write there: {error.strerror}') from None
+    finally:
+        with noted():
+            _clean_up(staging, out if not moved else None, created)
+    for path in moved:
         if not args.quiet:
-            print(f'wrote {out / name}', file=sys.stderr)
-
-    for path in figures.write_figures(out, args.dt, args.duration, progress=report):
+            print(f'wrote {path}', file=sys.stderr)
         print(path)
     return 0
+
+
+def _first_missing(path: Path) -> Optional[Path]:
+    """Return the highest level of ``path`` that does not exist yet (None if it exists)."""
+    missing = None
+    for level in (path, *path.parents):
+        if os.path.lexists(level):
+            break
+        missing = level
+    return missing
+
+
+def _clean_up(staging: Optional[Path], out: Optional[Path], created: Optional[Path]) -> None:
+    """Remove the staging directory and, when nothing was moved, the levels created."""
+    if staging is not None:
+        shutil.rmtree(staging, ignore_errors=True)
+    if out is None or created is None:
+        return
+    for level in (out, *out.parents):
+        try:
+            level.rmdir()
+        except OSError:
+            return
+        if level == created:
+            return
