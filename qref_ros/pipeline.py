@@ -182,19 +182,112 @@ class PipelineOptions:
     """More gyro_emulator parameters (benchmarks: lateness_file, realtime_priority, …)."""
 
 
+OPTIONS_OF = {'rate_factor': '--rate-factor', 'clock': '--clock', 'bag': '--bag',
+              'overwrite': '--overwrite'}
+"""The ``qref run`` option behind a node parameter that is not a run setting."""
+
+
+@dataclass(frozen=True)
+class RunPaths:
+    """Where ``qref run`` writes: the bag, the node logs and the plot beside it."""
+
+    bag: Path
+    logs: Path
+    plot: Path
+
+    @classmethod
+    def of(cls, bag: Path) -> RunPaths:
+        """Return the paths of a run recording ``bag`` ('.' and '..' resolved to a name)."""
+        if bag.name in ('', '.', '..'):
+            bag = Path(os.path.abspath(bag))
+        return cls(bag, bag.parent / f'{bag.name}_logs', bag.parent / f'{bag.name}_drift.png')
+
+    @property
+    def report(self) -> Path:
+        """Return where the emulator writes its closing report."""
+        return self.logs / 'gyro_emulator.json'
+
+
+def node_parameters(run: RunSettings, options: PipelineOptions,
+                    paths: RunPaths) -> Dict[str, Dict[str, object]]:
+    """Return the parameters ``qref run`` gives each node, by node."""
+    fast = options.clock == 'fast'
+    return {
+        'drift_evaluator': {'bag': str(paths.bag), 'overwrite': bool(options.overwrite),
+                            'frame': run.frame},
+        'attitude_integrator': {'algorithm': run.algorithm.name,
+                                'normalize': run.algorithm.normalize},
+        'gyro_emulator': {
+            'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,
+            'clock': options.clock, 'rate_factor': options.rate_factor,
+            **({'flow_control_topic': topics.DRIFT_ERROR} if fast
+               else {'realtime_priority': REALTIME_PRIORITY}),
+            'min_subscribers': [1, 2, 2], 'report_file': str(paths.report),
+            **options.emulator_extra}}
+
+
+def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
+    """
+    Refuse, before anything is started or created, what a node would refuse at its start.
+
+    Every node parameter is checked by that node's own Spec table (generated from the same
+    registries as the options), then the stamps (now + the duration must fit ROS Time), the
+    names and files the nodes would check, and the bag: creatable and writable, not something
+    that is not a bag, and its logs folder and plot free to be written. ValueError names the
+    option as the user gave it.
+    """
+    from qref_ros.bag.writer import refusal
+    from qref_ros.core.checks import directory_problem, refuse, relabel
+    from qref_ros.core.timegrid import check_end, tact_ns
+    from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
+    from qref_ros.nodes.parameters import start_checks
+
+    paths = RunPaths.of(options.bag)
+    labels = {**OPTIONS_OF, **run.spelling.options}
+    specs = {'drift_evaluator': drift_evaluator.SPECS, 'gyro_emulator': gyro_emulator.SPECS,
+             'attitude_integrator': attitude_integrator.SPECS}
+    for node, values in node_parameters(run, options, paths).items():
+        table = {spec.name: spec for spec in specs[node]}
+        for name, value in values.items():
+            if name not in table:
+                raise ValueError(f'{name} = {value!r} is not a {node} parameter')
+            reason = table[name].check(value)
+            if reason:
+                raise run.spelling.error(relabel(ValueError(reason), labels))
+        reason = start_checks({k: v for k, v in values.items()
+                               if k not in ('bag', 'report_file')})
+        if reason:
+            raise ValueError(f'{node}: {reason}')
+    now = time.time_ns()
+    check_end(run.spelling.label('duration'), run.duration, now,
+              now + run.steps * tact_ns(run.dt))
+    shown = str(options.bag)
+    refused = refusal('--bag', options.bag, options.overwrite, '--overwrite')
+    if refused:
+        raise ValueError(refused)
+    if os.path.lexists(paths.logs) and not paths.logs.is_dir():
+        raise refuse('--bag', shown, f'the node logs go to {paths.logs}, which exists and is '
+                     'not a directory')
+    if paths.plot.is_dir() or (os.path.lexists(paths.plot) and not paths.plot.is_file()):
+        raise refuse('--bag', shown, f'the drift plot goes to {paths.plot}, which exists and '
+                     'is not a file')
+    problem = directory_problem(paths.logs)
+    if problem:
+        raise refuse('--bag', shown, f'the node logs go to {paths.logs}: {problem}')
+    return paths
+
+
 def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
     """Run the pipeline as ``qref run`` describes; return the exit code."""
     steps = run.steps
-    bag = options.bag
-    if bag.exists() and not options.overwrite:
-        raise ValueError(f'bag = {str(bag)!r} is not allowed: it exists (use --overwrite)')
+    paths = preflight(run, options)
+    bag, logs, report = paths.bag, paths.logs, paths.report
+    SIGNALS.clear()
     bag.parent.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    logs = bag.parent / f'{bag.name}_logs'
     logs.mkdir(exist_ok=True)
-    report = logs / 'gyro_emulator.json'
     report.unlink(missing_ok=True)
-    fast = options.clock == 'fast'
+    params = node_parameters(run, options, paths)
 
     def interrupt(signum, frame) -> None:
         # Only note it: raising here could land inside an rclpy (pybind11) call, which turns
@@ -205,14 +298,12 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
     probe = StatusProbe()
     procs: List[subprocess.Popen] = []
     emulator: Optional[subprocess.Popen] = None
-    interrupted = False
+    interrupted = 0
     try:
-        procs.append(_node('drift_evaluator', {
-            'bag': str(bag), 'overwrite': bool(options.overwrite), 'frame': run.frame},
-            logs / 'drift_evaluator.log'))
-        procs.append(_node('attitude_integrator', {
-            'algorithm': run.algorithm.name, 'normalize': run.algorithm.normalize},
-            logs / 'attitude_integrator.log'))
+        procs.append(_node('drift_evaluator', params['drift_evaluator'],
+                           logs / 'drift_evaluator.log'))
+        procs.append(_node('attitude_integrator', params['attitude_integrator'],
+                           logs / 'attitude_integrator.log'))
         linked = _wait(probe, lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
             topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs)
         if not linked:
@@ -220,13 +311,7 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
                   f'{NODE_START_TIMEOUT_S:g} s (logs in {logs})', file=sys.stderr)
             _stop(procs)
             return 1
-        emulator = _node('gyro_emulator', {
-            'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,
-            'clock': options.clock, 'rate_factor': options.rate_factor,
-            **({'flow_control_topic': topics.DRIFT_ERROR} if fast
-               else {'realtime_priority': REALTIME_PRIORITY}),
-            'min_subscribers': [1, 2, 2], 'report_file': str(report), **options.emulator_extra},
-            logs / 'gyro_emulator.log')
+        emulator = _node('gyro_emulator', params['gyro_emulator'], logs / 'gyro_emulator.log')
         started = time.monotonic()
         consumer_died = False
         while emulator.poll() is None:
@@ -243,7 +328,7 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
         complete = _wait(probe, lambda: probe.has_recorded(expected_records(steps, steps + 1)),
                          DRAIN_TIMEOUT_S, procs)
     except _Interrupted:
-        interrupted, complete, wall_s = True, False, 0.0
+        interrupted, complete, wall_s = SIGNALS[0], False, 0.0
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
@@ -284,7 +369,7 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
 
 
 def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
-            interrupted: bool, wall_s: float, logs: Path) -> int:
+            interrupted: int, wall_s: float, logs: Path) -> int:
     from qref_ros.bag import read_bag_info
 
     info = read_bag_info(bag)
@@ -306,11 +391,11 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
               f'{codes}, logs in {logs})', file=sys.stderr)
         return 1
     if interrupted:
-        print('qref run: interrupted; the bag holds '
+        print(f'qref run: interrupted by {signal.Signals(interrupted).name}; the bag {bag} holds '
               + ('every message published until then' if complete else
                  'what was recorded (the recorder had not taken everything published)'),
               file=sys.stderr)
-        return 0
+        return 128 + interrupted
     if not complete:
         print(f'qref run: error: the bag does not hold every published message of the {steps} '
               f'tacts (logs in {logs})', file=sys.stderr)

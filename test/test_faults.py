@@ -121,7 +121,8 @@ def test_sigint_and_sigterm_to_each_node_give_exit_0_and_a_complete_bag(graph, t
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_qref_run_interrupted_exits_0_with_every_published_message(graph, tmp_path, signum):
+def test_qref_run_interrupted_exits_128_plus_signal_with_every_published_message(
+        graph, tmp_path, signum):
     domain, probe, _ = graph
     bag = tmp_path / 'run'
     proc = subprocess.Popen([PYTHON, '-m', 'qref_ros', 'run', '--dt', repr(DT), '--duration',
@@ -137,8 +138,9 @@ def test_qref_run_interrupted_exits_0_with_every_published_message(graph, tmp_pa
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, err
-    assert 'interrupted; the bag holds every message published until then' in err, err
+    assert proc.returncode == 128 + signum, err
+    assert (f'qref run: interrupted by {signal.Signals(signum).name}; the bag {bag} holds every '
+            'message published until then') in err, err
     assert 'Traceback' not in out + err
     log = (tmp_path / 'run_logs' / 'gyro_emulator.log').read_text()
     counts = published(log)
