@@ -199,7 +199,11 @@ def test_steps_round_duration_over_dt() -> None:
     with pytest.raises(ValueError, match=r'^duration = 10000000.001 is not allowed: gives '
                        r'10000000001 steps of dt = 0.001 s; at most 1e\+10 are allowed$'):
         steps_for(1e-3, 1e7 + 1e-3)
-    with pytest.raises(ValueError, match='^duration = 1e\\+300 is not allowed: gives 1e\\+303 '):
+    with pytest.raises(ValueError, match=r'^duration = 1000000000.0 is not allowed: gives '
+                       r'1e\+21 steps'):
+        steps_for(1e-12, 1e9)
+    with pytest.raises(ValueError, match='^duration = 1e\\+300 is not allowed: must be at most '
+                       '2147483647 s'):
         steps_for(1e-3, 1e300)
 
 
