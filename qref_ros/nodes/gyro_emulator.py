@@ -21,7 +21,7 @@ from qref_ros.core.pacing import START_POLICIES, StartPolicy
 from qref_ros.core.processors import EmulatorCore
 from qref_ros.core.processors.emulator import REFERENCE_FRAME, SENSOR_FRAME
 from qref_ros.core.status import EmulatorStatus
-from qref_ros.core.timegrid import stamp_ns_from_seconds
+from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                    subscribe_batches, write_report)
 from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status
@@ -78,8 +78,13 @@ class GyroEmulator(Node):
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
                                  sensor_frame=v['frame_id'],
                                  reference_frame=v['reference_frame_id'], imu_errors=errors,
-                                 start_ns=fixed if fixed is not None or not fast
-                                 else time.time_ns())
+                                 start_ns=fixed)
+        if fixed is None:  # stamps from the wall clock: now (fast) or at tact 0 (realtime)
+            now = time.time_ns()
+            last = now + (self.core.steps or 0) * self.core.dt_ns
+            check_end('duration', v['duration'], now, last)
+            if fast:
+                self.core.start(now)
         qos = qos_profile(v)
         self.description_pub = publisher(self, topics.EMULATOR_DESCRIPTION, LATCHED)
         self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS]
