@@ -22,8 +22,9 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- Python packages with a rosdep key (rosdistro rosdep/python.yaml). mcap, zstandard, lz4
-       and allantools have none: a ROS install takes them with pip (README, "ROS install"). -->
+  <!-- Python packages with a rosdep key (rosdistro rosdep/python.yaml). mcap, zstandard,
+       lz4, allantools, dask and distributed have none: a ROS install takes them with pip
+       (README, "ROS install"). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -10,7 +10,7 @@ ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'PyYAML': 'py
                'matplotlib': 'python3-matplotlib', 'psutil': 'python3-psutil',
                'scipy': 'python3-scipy'}
 """Requirement → its rosdep key (each key checked in ros/rosdistro rosdep/python.yaml)."""
-PIP_ONLY = {'mcap', 'zstandard', 'lz4', 'allantools'}
+PIP_ONLY = {'mcap', 'zstandard', 'lz4', 'allantools', 'dask', 'distributed'}
 """Runtime requirements without a rosdep key: the README's ROS-install lines pip-install them."""
 ROS = {'ros-jazzy-rclpy[fastrtps]': 'rclpy', 'ros-jazzy-common-interfaces': 'sensor_msgs'}
 """The PyPI ROS packages and the package.xml dependency that stands for them."""

@@ -1,4 +1,4 @@
-"""The live commands over DDS: ``qref run``."""
+"""The live commands over DDS: ``qref run`` and ``qref hil``."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +10,8 @@ from typing import Any, Dict, Optional, Tuple, TYPE_CHECKING
 from qref_ros.commands.bags import add_bag_output
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.hil import THRESHOLDS
-from qref_ros.settings import add_run_options, number, positive, resolve_run, RunSettings
+from qref_ros.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
+                               resolve_run, RunSettings)
 
 if TYPE_CHECKING:
     from qref_ros.pipeline import PipelineOptions
@@ -20,6 +21,7 @@ def register(commands: Any) -> None:
     """Add the live subcommands to the ``qref`` parser."""
     run = commands.add_parser('run', help='the live ROS 2 pipeline over DDS')
     add_run_options(run, dt=0.01, duration=60.0)
+    add_imu_options(run)
     run.add_argument('--clock', default='fast', choices=('realtime', 'fast'))
     run.add_argument('--rate-factor', type=positive, default=1.0,
                      help='realtime: model seconds per wall second')
@@ -30,6 +32,7 @@ def register(commands: Any) -> None:
 
     hil = commands.add_parser('hil', help='judge an outside attitude stack against the truth')
     add_run_options(hil, dt=0.005, duration=30.0)
+    add_imu_options(hil)
     g = hil.add_argument_group('stack under test')
     g.add_argument('--estimate-topic', default='imu/data', help='its estimate (default imu/data)')
     g.add_argument('--estimate-type', default='Imu',
@@ -65,6 +68,7 @@ def hil_command(args: argparse.Namespace) -> int:
 
     settings = resolve_run(args, stamped=True)
     options = HilOptions(
+        emulator_extra=_imu_parameters(args),
         estimate_topic=args.estimate_topic, estimate_type=args.estimate_type,
         alignment=args.alignment, wait_s=args.wait, clock=args.clock,
         rate_factor=args.rate_factor, bag=Path(args.bag or 'out/qref_hil'),
@@ -98,10 +102,26 @@ def hil_command(args: argparse.Namespace) -> int:
 
 def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]] = None
             ) -> Tuple[RunSettings, 'PipelineOptions']:
-    """Return the run settings and pipeline options of parsed ``qref run`` arguments."""
+    """
+    Return the run settings and pipeline options of parsed ``qref run`` arguments.
+
+    The IMU error model (--imu, --seed) reaches the emulator as its nested parameters
+    (imu_config.parameters_from_config: every key, so the node builds the same model).
+    """
     from qref_ros.pipeline import PipelineOptions
 
-    return resolve_run(args, stamped=True), PipelineOptions(
+    run = resolve_run(args, stamped=True)
+    imu = _imu_parameters(args)
+    return run, PipelineOptions(
         clock=args.clock, rate_factor=args.rate_factor, bag=Path(args.bag or 'out/qref_run'),
-        overwrite=args.overwrite, quiet=args.quiet, emulator_extra=dict(emulator_extra or {}),
+        overwrite=args.overwrite, quiet=args.quiet,
+        emulator_extra={**imu, **(emulator_extra or {})},
         compose=not getattr(args, 'separate_processes', False))
+
+
+def _imu_parameters(args: argparse.Namespace) -> Dict[str, object]:
+    """The emulator's nested parameters of --imu/--seed (none for the ideal sensor)."""
+    from qref_ros.imu_config import parameters_from_config
+
+    errors = resolve_imu(args)
+    return {} if errors is None else parameters_from_config(errors)

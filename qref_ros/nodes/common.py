@@ -8,6 +8,7 @@ from pathlib import Path
 import re
 import signal
 import sys
+import tempfile
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
@@ -18,7 +19,7 @@ from qref_ros.core import cdr
 from qref_ros.params import find_config
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -109,7 +110,7 @@ class _PolledReaders(Node):
     """
 
     def __init__(self, node: Node, period_s: float) -> None:
-        super().__init__(f'{node.get_name()}_polled', context=node.context,
+        super().__init__(f'_{node.get_name()}_polled', context=node.context,
                          enable_rosout=False, start_parameter_services=False)
         self.drains: List[Tuple[Node, Callable[[], None]]] = []
         self.timer = node.create_timer(period_s, self.drain)
@@ -223,6 +224,35 @@ def use_dds_profile() -> None:
             os.environ[name] = str(profile.resolve())
 
 
+def _init(args: List[str]) -> Optional[str]:
+    """
+    rclpy.init with ``args``; return why rcl refused them, or None.
+
+    rcl also logs its own "[ERROR] … Failed to parse global arguments" line on stderr: that is
+    kept back when the arguments are refused (the caller says it in one line), and passed on
+    otherwise.
+    """
+    sys.stderr.flush()
+    with tempfile.TemporaryFile() as held:
+        saved = os.dup(2)
+        os.dup2(held.fileno(), 2)
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+            refused = None
+        except RCLError as error:
+            refused = str(error)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if refused is None:
+            held.seek(0)
+            logged = held.read()
+            if logged:
+                sys.stderr.buffer.write(logged)
+                sys.stderr.flush()
+    return refused
+
+
 def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] = None,
              finished: Callable[[Node], bool] = lambda node: False) -> int:
     """Run one node to completion (``run_nodes`` with one factory)."""
@@ -247,12 +277,10 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
     after its polled readers were drained; the context is shut down after them.
     """
     stop: List[int] = []
-    try:
-        use_dds_profile()
-        rclpy.init(args=args if args is not None else sys.argv,
-                   signal_handler_options=SignalHandlerOptions.NO)
-    except RCLError as error:  # e.g. a malformed --params-file or -p rule
-        reason = re.sub(r', at /\S+:\d+', '', str(error))
+    use_dds_profile()
+    refused = _init(args if args is not None else sys.argv)
+    if refused is not None:  # e.g. a malformed --params-file or -p rule
+        reason = re.sub(r', at /\S+:\d+', '', refused)
         reason = reason.replace('failed to initialize rcl: ', '')
         print(f'{name}: error: the ROS arguments are not allowed: {reason} (--params-file '
               'must be a ROS 2 parameter YAML file, -p must be name:=value)', file=sys.stderr)
@@ -277,8 +305,8 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
         return code()
     except (KeyboardInterrupt, ExternalShutdownException):
         return code()
-    except (ValueError, ParameterException) as error:
-        print(f'{name}: error: {error}', file=sys.stderr)
+    except (ValueError, ParameterException, NameValidationException) as error:
+        print(f'{name}: error: {str(error).splitlines()[0].rstrip(":")}', file=sys.stderr)
         if len(nodes) < len(factories):
             # Refused at start: leave at once (what was built wrote nothing yet that a close
             # must finish). Tearing down a node whose constructor failed hung in DDS shutdown
