@@ -26,7 +26,6 @@ SHARE_CONFIG_DIR = Path(sys.prefix) / 'share' / 'qref_ros' / 'config'
 """Where an install (and `make venv`) puts them."""
 
 
-
 def find_config(name: str | Path) -> Path:
     """
     Find the parameter file ``name``: a path, or the name of an installed one (paper_fig3).
@@ -130,17 +129,11 @@ class RosYamlLoader(yaml.SafeLoader):
         return super().resolve(kind, value, implicit)
 
     def construct_mapping(self, node: Any, deep: bool = False) -> Dict[Hashable, Any]:
-        """Build a mapping whose keys are the text written (rcl's names are strings), once."""
+        """Build a mapping whose keys are the text written (rcl's names are strings)."""
         if isinstance(node, yaml.MappingNode):
-            seen = set()
             for key_node, _ in node.value:
                 if isinstance(key_node, yaml.ScalarNode):
                     key_node.tag = 'tag:yaml.org,2002:str'
-                    if key_node.value in seen:
-                        raise yaml.constructor.ConstructorError(
-                            None, None, f'duplicate key {key_node.value!r}',
-                            key_node.start_mark)
-                    seen.add(key_node.value)
         return super().construct_mapping(node, deep=deep)
 
 
@@ -164,10 +157,32 @@ def _decode(data: bytes) -> str:
     return data.decode('utf-8-sig')
 
 
+class _DataLoader(RosYamlLoader):
+    """The same scalars for data files of our own (IMU error files): empty is null, no twins."""
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Dict[Hashable, Any]:
+        """Build the mapping; a key given twice is refused (a parameter file keeps the last)."""
+        if isinstance(node, yaml.MappingNode):
+            keys = [k.value for k, _ in node.value if isinstance(k, yaml.ScalarNode)]
+            twice = next((k for i, k in enumerate(keys) if k in keys[:i]), None)
+            if twice is not None:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f'duplicate key {twice!r}', node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
+_DataLoader.add_constructor('!ros/empty', lambda loader, node: None)
+
+
 def parse_yaml(text: str, source: str) -> Any:
-    """Parse ``text`` by the same rule; raise ValueError naming ``source``."""
+    """
+    Parse a data file's ``text`` by the same scalar rule; raise ValueError naming ``source``.
+
+    Unlike a parameter file, an empty value is allowed there and means null (``accelerometer:``
+    in an IMU error file: no errors for that sensor), and a key given twice is refused.
+    """
     try:
-        return yaml.load(text, Loader=RosYamlLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_DataLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as error:
         reason = ' '.join(str(error).split())
         raise ValueError(f'{source} is not valid YAML: {reason}') from None

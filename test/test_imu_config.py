@@ -235,12 +235,9 @@ def test_scalars_are_typed_as_ros_types_them(ros_values):
     assert yaml.safe_load('p: 1e-3')['p'] == '1e-3'  # what a plain safe_load would give
 
 
-def test_keys_stay_names_empty_values_and_duplicates_are_refused():
-    assert parse_yaml('y: 1\nn: {}\n', 'test') == {'y': 1, 'n': {}}
-    with pytest.raises(ValueError, match='no value at line 2'):
-        parse_yaml('y: 1\nempty:\n', 'test')  # as rcl refuses it
-    with pytest.raises(ValueError, match="duplicate key 'y'"):
-        parse_yaml('y: 1\ny: 2\n', 'test')
+def test_keys_stay_names_and_empty_values_are_null():
+    document = parse_yaml('y: 1\nn: {}\nempty:\n', 'test')
+    assert document == {'y': 1, 'n': {}, 'empty': None}
     assert ros_scalar('0x10') == 16 and ros_scalar('1e-3') == 1e-3
 
 

@@ -120,7 +120,7 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
 
 
 def _imu_parameters(args: argparse.Namespace) -> Dict[str, object]:
-    """The emulator's nested parameters of --imu/--seed (none for the ideal sensor)."""
+    """Return the emulator's nested parameters of --imu/--seed (none: the ideal sensor)."""
     from qref_ros.imu_config import parameters_from_config
 
     errors = resolve_imu(args)
