@@ -1,8 +1,8 @@
 """
 Real-time accuracy of ``qref run --clock realtime``: rate, stamps, lag and lateness.
 
-For each rate the whole pipeline runs (three node processes, the evaluator recording every
-topic) and is judged on
+For each rate the whole pipeline runs (the emulator and the composed consumers, the evaluator
+recording every topic) and is judged on
 
 * stamps, from the bag: consecutive differences of ``/imu/delta_angle`` log times (= header
   stamps), gaps (a difference that is not Δt), and every stamp equal to start + n·Δt;
@@ -13,14 +13,17 @@ topic) and is judged on
 * rate: tacts per wall second at the recorder (bag receive times, first to last) against
   1/Δt, and the recorder's end-to-end lag (receive time of tact n − n·Δt, less its minimum
   over the run), which also catches consumers falling behind;
-* CPU seconds of each node (psutil).
+* CPU seconds of each node (psutil);
+* what an outside stack sees: a separate rclpy process subscribed to ``imu/data_raw``
+  (best effort, as imu_tools subscribes) records each message's age, its rmw reception time
+  minus its header stamp; the delivery jitter is p99 − p50 of the age.
 
 Each rate runs with the ideal sensor and then, in the same invocation, with the IMU error model
 ``--imu`` (default benchmarks/imu_full.yaml: every term of every sensor on; ``none`` skips it),
 so the lateness with errors stands beside its baseline.
 
     .venv/bin/python benchmarks/realtime_accuracy.py [--rates 200,1000,2000] [--seconds 60]
-        [--priority 20] [--spin-before 0.0002] [--imu FILE|PRESET|none] [--keep DIR]
+        [--priority 20] [--spin-before 0.0001] [--imu FILE|PRESET|none] [--keep DIR]
 """
 from __future__ import annotations
 
@@ -30,8 +33,11 @@ import io
 import os
 from pathlib import Path
 import shutil
+import signal
+import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 from typing import Dict, List, Optional
 
@@ -42,6 +48,7 @@ from qref_ros.bag.reader import mcap_files
 from qref_ros.bag.scan import FileScan
 from qref_ros.commands import live
 from qref_ros.core.timegrid import steps_for
+from qref_ros.nodes.realtime import REALTIME_SPECS
 
 NODES = ('gyro_emulator', 'consumers', 'attitude_integrator', 'drift_evaluator')
 """Node processes: the emulator, and the composed consumers or the two apart."""
@@ -141,6 +148,24 @@ def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[
 
 
 FULL_MODEL = Path(__file__).resolve().parent / 'imu_full.yaml'
+SPIN_BEFORE_S = next(s.default for s in REALTIME_SPECS if s.name == 'spin_before')
+OUTSIDE_SUBSCRIBER = textwrap.dedent("""
+    import signal, sys, numpy as np, rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu
+    rclpy.init()
+    node = rclpy.create_node('outside_stack')
+    got = []
+    node.create_subscription(
+        Imu, 'imu/data_raw', lambda m, info: got.append(
+            (m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, info['received_timestamp'])),
+        qos_profile_sensor_data)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
+    while not stop:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    np.save(sys.argv[1], np.array(got, dtype=np.int64).reshape(-1, 2))
+""")
 
 
 def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_before: float,
@@ -158,6 +183,8 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
         'lateness_file': str(lateness_file), 'realtime_priority': priority,
         'spin_before': spin_before})
     os.environ['ROS_DOMAIN_ID'] = str(domain)
+    ages_file = root / f'{name}_outside.npy'
+    outside = subprocess.Popen([sys.executable, '-c', OUTSIDE_SUBSCRIBER, str(ages_file)])
     sampler = CpuSampler()
     sampler.start()
     output = io.StringIO()
@@ -165,7 +192,10 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
         code = pipeline.run_pipeline(settings, options)
     sampler.stop.set()
     sampler.join()
+    outside.send_signal(signal.SIGINT)
+    outside.wait(timeout=30)
     result = analyse(bag, lateness_file, dt, seconds)
+    result['outside'] = outside_ages(ages_file)
     result.update({'rate': rate_hz, 'dt': dt, 'seconds': seconds, 'exit_code': code,
                    'imu': imu or 'ideal',
                    'cpu_s': dict(sampler.cpu_s), 'output': output.getvalue()})
@@ -173,6 +203,16 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
     result['emulator_line'] = next((line for line in log.read_text().splitlines()
                                     if 'lateness over' in line or 'refused' in line), '')
     return result
+
+
+def outside_ages(path: Path) -> Dict[str, float]:
+    """Age percentiles (ms) and count of what the outside subscriber received."""
+    data = np.load(path) if path.exists() else np.zeros((0, 2), dtype=np.int64)
+    if len(data) == 0:
+        return {'count': 0, 'p50': float('nan'), 'p99': float('nan'), 'max': float('nan')}
+    age_ms = (data[:, 1] - data[:, 0]) * 1e-6
+    return {'count': int(len(data)), 'p50': float(np.median(age_ms)),
+            'p99': float(np.percentile(age_ms, 99)), 'max': float(age_ms.max())}
 
 
 def print_result(r: Dict[str, object]) -> None:
@@ -200,6 +240,10 @@ def print_result(r: Dict[str, object]) -> None:
           f'trend {r["recorder_lag_trend_us_s"]:+.3f} us/s')
     print('  cpu               ' + ', '.join(f'{name} {r["cpu_s"].get(name, 0):.1f} s'
                                              for name in NODES if name in r['cpu_s']))
+    out = r['outside']
+    print(f'  outside subscriber {out["count"]} messages (best effort): age p50 '
+          f'{out["p50"]:.3f} ms, p99 {out["p99"]:.3f} ms, max {out["max"]:.3f} ms; jitter '
+          f'p99 - p50 {out["p99"] - out["p50"]:.3f} ms')
     print(f'  emulator          {r["emulator_line"]}')
 
 
@@ -210,7 +254,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--seconds', type=float, default=60.0, help='model time per rate')
     parser.add_argument('--priority', type=int, default=pipeline.REALTIME_PRIORITY,
                         help='SCHED_FIFO priority of the emulator thread (0 = normal)')
-    parser.add_argument('--spin-before', type=float, default=0.0002,
+    parser.add_argument('--spin-before', type=float, default=SPIN_BEFORE_S,
                         help='busy-wait before each due time, s')
     parser.add_argument('--imu', default=str(FULL_MODEL),
                         help='IMU error model run beside the ideal sensor (none: ideal only)')

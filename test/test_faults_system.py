@@ -167,7 +167,9 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
     domain, probe, start = graph
     bag = tmp_path / 'lossy'
     qos = {'qos_reliability': 'best_effort', 'qos_depth': 5}
-    ev = start('drift_evaluator', {'bag': str(bag), **qos})
+    # reference=stamp: every match is a truth message that arrived (auto would also judge
+    # estimates by the model once emulator/description is in, which breaks the count below).
+    ev = start('drift_evaluator', {'bag': str(bag), 'reference': 'stamp', **qos})
     it = start('attitude_integrator', qos)
     probe.wait_for(lambda: probe.number('drift_evaluator', 'publishers attitude/orientation')
                    >= 1, what='evaluator matched', nodes=[ev, it])

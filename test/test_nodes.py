@@ -178,7 +178,7 @@ def test_emulator_alone_publishes_the_core_stream(graph):
     assert len(got['imu/data_raw']) == steps
     assert len(got['imu/delta_angle']) == steps
     assert len(got['truth/orientation']) == steps + 1
-    assert emulator.published_tacts() == steps
+    assert emulator.status().published_tacts == steps
 
     stamps = START_NS + np.arange(steps + 1) * 10_000_000
     assert [_stamp(m) for m in got['truth/orientation']] == stamps.tolist()

@@ -53,7 +53,7 @@ def test_1khz_realtime_exact_stamps_counts_and_no_cumulative_lag(tmp_path, monke
     bench = _benchmark('realtime_accuracy')
     monkeypatch.setenv('ROS_DOMAIN_ID', '0')  # restored after the test; run_rate sets its own
     seconds = 4.0
-    r = bench.run_rate(1000.0, seconds, tmp_path, priority=20, spin_before=0.0002,
+    r = bench.run_rate(1000.0, seconds, tmp_path, priority=20, spin_before=bench.SPIN_BEFORE_S,
                        domain=new_domain())
     bench.print_result(r)
     steps = 4000
@@ -74,6 +74,8 @@ def test_1khz_realtime_exact_stamps_counts_and_no_cumulative_lag(tmp_path, monke
     assert last < first + 50_000.0
     assert abs(r['rate_error_pct']) < 1.0
     assert r['lateness']['p50'] < 1000.0
+    # An outside best-effort subscriber got the stream, each message after its stamp.
+    assert r['outside']['count'] > steps // 2 and 0.0 < r['outside']['p50'] < 1000.0
 
 
 def test_short_soak_loses_nothing(tmp_path, monkeypatch):

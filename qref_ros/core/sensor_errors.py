@@ -16,7 +16,6 @@ from typing import Any, Callable, Dict, Mapping, Optional, Tuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from qref_ros.core import _sensor_kernels as kernels
 from qref_ros.core import quaternion as quat
 from qref_ros.core.imu import DEFAULT_MAGNETIC_FIELD
 
@@ -350,6 +349,18 @@ class CorruptedImu:
     """B̃_n, T in body axes, (k, 3)."""
 
 
+def _kernels() -> Any:
+    """
+    Return the compiled kernels module, imported when first needed.
+
+    numba loads only when an error model runs: the ideal emulator node, which declares the
+    error parameters from this module, stays free of it.
+    """
+    from qref_ros.core import _sensor_kernels
+
+    return _sensor_kernels
+
+
 def body_magnetic_field(truth: ArrayLike, field_reference: ArrayLike) -> FloatArray:
     """
     Reference-frame field seen in the body: Λ̃ ∘ B ∘ Λ (Λ maps body to reference).
@@ -357,6 +368,7 @@ def body_magnetic_field(truth: ArrayLike, field_reference: ArrayLike) -> FloatAr
     The same bytes as ``quat.rotate(quat.conjugate(truth), B)``, the specific force's rule
     (qref_ros/core/imu.py), computed in one compiled loop.
     """
+    kernels = _kernels()
     q = np.ascontiguousarray(truth, dtype=float)
     field_reference = np.ascontiguousarray(field_reference, dtype=float)
     if q.ndim != 2 or q.shape[1] != 4 or field_reference.shape != (3,):
@@ -411,6 +423,7 @@ class _Channel:
 
     def inputs(self, dt: float) -> Tuple[FloatArray, NDArray[np.int64], FloatArray, FloatArray]:
         """Coefficients, flags, M and G for the kernels of _sensor_kernels."""
+        kernels = _kernels()
         term = self.term
         scale = 1.0 if self.samples else dt
         c = np.zeros(kernels.COEFFICIENTS)
@@ -477,6 +490,7 @@ class SensorErrorModel:
             raise ValueError(f'config = {config!r} is not allowed: must be an ImuErrorConfig')
         self.config = config
         self._compiled = bool(compiled)
+        kernels = _kernels()
         self._corrupt_rows: Callable[..., FloatArray] = (
             kernels.corrupt_compiled if compiled else kernels.corrupt_numpy)
         self._channels = {
@@ -600,6 +614,7 @@ class SensorErrorModel:
 
     def _corrupt(self, state: SensorErrorState, sensor: str, first_index: int, dt: float,
                  rows: FloatArray, force: FloatArray) -> FloatArray:
+        kernels = _kernels()
         channel_state: ChannelState = getattr(state, sensor)
         channel = self._channels[sensor]
         if self._ideal[sensor] or len(rows) == 0:

@@ -7,6 +7,8 @@ Alignment is the truth Λ(t_0) (the latest ``truth/orientation`` before the firs
 a given quaternion. Publishes ``attitude/orientation`` (QuaternionStamped) and ``imu/data``
 (the input Imu with orientation filled, as imu_filter_madgwick does) at every update, and
 ``attitude/status`` (DiagnosticArray: gaps, duplicates, reordering, restarts) once a second.
+Stamp steps are judged by Δt of ``emulator/description`` when an emulator publishes one,
+else by the smallest step seen.
 """
 from __future__ import annotations
 
@@ -16,15 +18,19 @@ import numpy as np
 from qref_ros import topics
 from qref_ros.core import cdr
 from qref_ros.core.algorithms import make_algorithm
+from qref_ros.core.description import RunDescription
 from qref_ros.core.processors import IntegratorCore, IntegratorOutput
 from qref_ros.core.processors.emulator import REFERENCE_FRAME
 from qref_ros.core.processors.integrator import ALIGNMENTS, INPUTS
-from qref_ros.nodes.common import decode, message_class, publisher, qos_profile, run_node
+from qref_ros.core.timegrid import tact_ns
+from qref_ros.nodes.common import decode, LATCHED, message_class, publisher, qos_profile
+from qref_ros.nodes.common import run_node
 from qref_ros.nodes.common import subscribe_batches, write_report
 from qref_ros.nodes.parameters import algorithm_specs, configuration_line, declare, qos_specs
 from qref_ros.nodes.parameters import Spec
 from rclpy.duration import Duration
 from rclpy.node import Node
+from std_msgs.msg import String
 
 CLOSE_ACK_TIMEOUT_S = 2.0
 """At close, how long reliable subscribers may take to acknowledge the last estimates."""
@@ -68,6 +74,8 @@ class AttitudeIntegrator(Node):
             self._subscribe(topics.DELTA_ANGLE, self._on_delta, qos)
         else:
             self._subscribe(topics.IMU_RAW, self._on_imu, qos)
+        self.create_subscription(String, topics.EMULATOR_DESCRIPTION, self._on_description,
+                                 LATCHED)
         self.create_timer(1.0, self._report)
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'algorithm', 'normalize', 'input', 'alignment', 'frame_id', 'qos_reliability']))
@@ -75,6 +83,12 @@ class AttitudeIntegrator(Node):
     def _subscribe(self, topic: str, handle: Any, qos: Any) -> None:
         subscribe_batches(self, message_class(topics.PIPELINE_TOPICS[topic]), topic, handle,
                           qos, poll_period_s=self.values['poll_period'])
+
+    def _on_description(self, msg: String) -> None:
+        try:
+            self.core.set_tact(tact_ns(RunDescription.from_json(msg.data).dt))
+        except ValueError as error:
+            self.get_logger().warn(f'{topics.EMULATOR_DESCRIPTION}: {error}; ignored')
 
     def _on_truth(self, batch: List[bytes]) -> None:
         stamps, quaternions, _ = decode(batch, topics.PIPELINE_TOPICS[topics.TRUTH])

@@ -6,9 +6,8 @@ Odometry) against ``truth/orientation`` at the same stamp, or the model of
 ``emulator/description`` at the estimate's own stamp (EvaluatorCore: ``reference``,
 ``alignment``); publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status``
 (DiagnosticArray: drift, tilt, heading, latency, counts) once a second; records ``bag_topics``
-and its outputs to a rosbag2 MCAP bag (bag.Recorder) at their header stamps; the publish
-time is the receive time. SIGINT or SIGTERM finalise the bag; a full disk ends the node with
-exit code 1 and a bag finalised up to what fit.
+and its outputs to a rosbag2 MCAP bag (bag.Recorder) at their header stamps, received at the
+publish time. SIGINT/SIGTERM finalise the bag; a full disk: exit 1, the bag finalised.
 """
 from __future__ import annotations
 
@@ -137,7 +136,6 @@ class DriftEvaluator(Node):
         self.core.set_model(ModelTruth(self.description))
         if self.recorder is not None:  # the bag says what produced it (record --reproduce)
             self.recorder.describe(replace(self.description, frame=self.values['frame']))
-            self._check_recorder()
         self.get_logger().info(f'model from {topics.EMULATOR_DESCRIPTION}: '
                                f'{self.description.model} {self.description.params}')
 

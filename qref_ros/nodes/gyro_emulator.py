@@ -125,10 +125,6 @@ class GyroEmulator(Node):
             self.exit_code = 1
         return self.loop.finished
 
-    def published_tacts(self) -> int:
-        """Increments published so far."""
-        return max(0, self.loop.next_index - 1)
-
     def _on_change(self, updates: Dict[str, Any]) -> None:
         self.values.update(updates)
         if isinstance(self.loop, RealtimeLoop) and 'rate_factor' in updates:

@@ -119,6 +119,16 @@ class IntegratorCore:
         # a live stream must not wait for it while its messages pile up.
         self.algorithm.advance(self.algorithm.start(self.given_q0), np.zeros((1, 3)))
 
+    def set_tact(self, tact_ns: int) -> None:
+        """
+        Judge stamp steps by the source's tact (emulator/description) instead of learning it.
+
+        A learnt tact is the smallest step seen so far: a stream that loses messages from its
+        start (best effort) can teach 2Δt or more, and a step of that size is then taken for
+        the next tact and integrated across.
+        """
+        self.tracker.tact_ns, self.tracker.learn_tact = tact_ns, False
+
     def take_truth(self, stamps_ns: ArrayLike, quaternions: ArrayLike) -> IntegratorOutput:
         """Keep Λ_ref by stamp for alignment; integrate what waited for it."""
         stamps = np.asarray(stamps_ns, dtype=np.int64).tolist()
