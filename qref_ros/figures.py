@@ -180,6 +180,12 @@ def drift_figure(case: PaperCase, result: ExperimentResult, dt: float) -> Any:
         f'harmonic amplitude {s.harmonic_amplitude_rad:.3g} rad → {verdict(s)}')
 
 
+def output_names(cases: Sequence[PaperCase]) -> List[str]:
+    """Return the names ``write_figures`` writes for ``cases``, in the order it writes them."""
+    return ([f'fig{case.figure}.png' for case in cases]
+            + [f'fig{case.figure + 4}.png' for case in cases] + ['summary.csv', 'summary.md'])
+
+
 def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT_DURATION_S,
                   progress: Optional[Progress] = None) -> List[Path]:
     """Write fig1.png … fig8.png, summary.csv and summary.md into ``out``; return the paths."""
@@ -189,18 +195,18 @@ def write_figures(out: Path, dt: float = DEFAULT_DT_S, duration: float = DEFAULT
     rows = drift_table(algorithm_names(), dt, duration, cases)
     worst = find_worst(worst_settings(dt, duration))
     out.mkdir(parents=True, exist_ok=True)
+    names = iter(output_names(cases))
     paths = []
     for case in cases:
-        paths.append(save(rate_figure(case, dt, duration), out / f'fig{case.figure}.png'))
+        paths.append(save(rate_figure(case, dt, duration), out / next(names)))
         if progress:
             progress(paths[-1].name)
     for case in cases:
-        paths.append(save(drift_figure(case, paper[case.figure], dt),
-                          out / f'fig{case.figure + 4}.png'))
+        paths.append(save(drift_figure(case, paper[case.figure], dt), out / next(names)))
         if progress:
             progress(paths[-1].name)
-    paths.append(_write_csv(out / 'summary.csv', rows))
-    paths.append(_write_markdown(out / 'summary.md', cases, paper, rows, dt, duration, worst))
+    paths.append(_write_csv(out / next(names), rows))
+    paths.append(_write_markdown(out / next(names), cases, paper, rows, dt, duration, worst))
     return paths
 
 

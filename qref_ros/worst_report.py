@@ -13,7 +13,8 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from qref_ros.core.algorithms import ALGORITHMS
 from qref_ros.core.checks import refuse
-from qref_ros.core.sweep import Case, CaseResult, check_run_length, run_case
+from qref_ros.core.experiment import check_run_length
+from qref_ros.core.sweep import Case, CaseResult, run_case
 from qref_ros.core.worst import (Map, MODEL, Objective, plan, Progress, Search, search,
                                  SEARCH_NAMES)
 

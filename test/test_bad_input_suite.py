@@ -5,8 +5,9 @@ Each case runs in a sandbox directory of its own (the working directory of the c
 checks the exit code; stderr: nothing on success, otherwise exactly one line without a
 traceback, holding the row's words (the option as the user gave it, the value, the rule);
 that nothing in the sandbox changed but the command's own output (content, mode, size and
-modification time of every entry, the directories' too); and that the case took less than
-``CASE_LIMIT_S`` (a signal case: from the signal to the exit).
+modification time of every entry, the directories' too); that a refused ``qref`` case
+started no work (the entry points of the work raise ``WorkStarted`` while it runs); and that
+a signal case exits within ``CASE_LIMIT_S`` of the signal.
 
 ``qref`` cases call ``cli.main`` in this process. Node cases, and the signal cases (where the
 process's exit is the point), run processes: node cases several at a time. A row that needs
@@ -484,21 +485,50 @@ def prepare(case: Case, box: Path) -> None:
     _lock(box)
 
 
-def run_case(case: Case, capsys) -> Tuple[int, str, str, float]:
-    """Run a row's command; return (exit code, stdout, stderr, seconds)."""
+class WorkStarted(BaseException):
+    """Raised by a work entry point during a case that must be refused before any work."""
+
+
+WORK_ENTRY_POINTS = (
+    ('qref_ros.core.experiment', 'run_experiment'),  # eval, table
+    ('qref_ros.figures', 'drift_table'),  # table, figures
+    ('qref_ros.figures', 'write_figures'),
+    ('qref_ros.record', 'Recorder'),  # record: the bag writer
+    ('qref_ros.pipeline', 'start_node'),  # run: a node process
+    ('qref_ros.core.engine', 'open_engine'),  # sweeps
+)
+
+
+@contextmanager
+def no_work(refused: bool) -> Iterator[None]:
+    """While a refused case runs, make every work entry point raise ``WorkStarted``."""
+    if not refused:
+        yield
+        return
+    import importlib
+
+    def started(*args, **kwargs):
+        raise WorkStarted('the command started its work before refusing')
+
+    with pytest.MonkeyPatch.context() as patch:
+        for module, name in WORK_ENTRY_POINTS:
+            patch.setattr(importlib.import_module(module), name, started)
+        yield
+
+
+def run_case(case: Case, capsys) -> Tuple[int, str, str]:
+    """Run a row's command; return (exit code, stdout, stderr)."""
     argv = list(case.argv)
     if argv[0] in QUIET_COMMANDS:
         argv.append('--quiet')
     capsys.readouterr()
-    begin = time.monotonic()
-    with without_write_permission(case.locked):
+    with without_write_permission(case.locked), no_work(case.code != 0):
         try:
             code = cli.main(argv)
         except SystemExit as stop:  # argparse's usage errors
             code = int(stop.code or 0)
-    elapsed = time.monotonic() - begin
     out, err = capsys.readouterr()
-    return code, out, err, elapsed
+    return code, out, err
 
 
 @pytest.fixture(scope='module', autouse=True)
@@ -519,13 +549,12 @@ def loaded():
 def test_qref_refuses_in_one_line_and_touches_nothing_else(case, sandbox, capsys):
     prepare(case, sandbox)
     before = snapshot(sandbox)
-    code, out, err, elapsed = run_case(case, capsys)
+    code, out, err = run_case(case, capsys)
     assert code == case.code, out + err
     line = one_line(err, code)
     for word in case.words:
         assert word in (line if code != 0 else out), (word, line or out)
     assert not touched(before, snapshot(sandbox), case.outputs)
-    assert elapsed < CASE_LIMIT_S
 
 
 def _can_switch_user() -> bool:
@@ -906,7 +935,7 @@ def test_a_damaged_bag_is_read_and_repaired_in_one_line(damage, command, recorde
     damaged, repair_code = DAMAGE[damage](data, lay)
     damaged_copy(source, sandbox / 'rec', damaged)
     before = snapshot(sandbox)
-    code, out, err, elapsed = run_case(c(command, 'rec'), capsys)
+    code, out, err = run_case(c(command, 'rec', code=0), capsys)
     expected = 0 if command == 'bag-info' else repair_code
     assert code == expected, out + err
     line = one_line(err, code)
@@ -920,7 +949,6 @@ def test_a_damaged_bag_is_read_and_repaired_in_one_line(damage, command, recorde
         assert info.complete and not list((sandbox / 'rec').glob('.repair-*'))
         assert len(rosbags_messages(sandbox / 'rec')) == info.message_count
         assert not touched(before, snapshot(sandbox), ('rec',))
-    assert elapsed < CASE_LIMIT_S
 
 
 # --- encodings of what is printed ---------------------------------------------------------------

@@ -8,7 +8,7 @@ from pathlib import Path
 import shutil
 import sys
 import tempfile
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -67,10 +67,14 @@ def eval_command(args: argparse.Namespace) -> int:
     on the ideal sensor, so the summary shows the drift with errors, the algorithm's own drift
     and the sensor's part (their difference).
     """
-    from qref_ros.core.experiment import run_experiment
+    from qref_ros.core.experiment import check_run_length, run_experiment
 
     run = resolve_run(args)
     errors = resolve_imu(args)
+    try:
+        check_run_length(run.algorithm, run.dt, run.duration)
+    except ValueError as error:
+        raise run.spelling.error(error) from None
     runs = [('with sensor errors', errors)] if errors is not None else []
     results = []
     for label, config in runs + [('ideal sensor', None)]:
@@ -218,6 +222,7 @@ def figures_command(args: argparse.Namespace) -> int:
 
     _span(args)
     out = output_directory('--out', args.out)
+    _refuse_in_the_way(args.out, out, figures.output_names(figures.paper_cases()))
     created = _first_missing(out)
     out.mkdir(parents=True, exist_ok=True)
     staging: Optional[Path] = None
@@ -225,12 +230,7 @@ def figures_command(args: argparse.Namespace) -> int:
     try:
         staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
         written = figures.write_figures(staging, args.dt, args.duration)
-        in_the_way = [p.name for p in written
-                      if os.path.lexists(out / p.name) and not (out / p.name).is_file()]
-        if in_the_way:
-            raise refuse('--out', args.out, f'{", ".join(in_the_way)} there '
-                         f'{"is" if len(in_the_way) == 1 else "are"} not a regular file; not '
-                         'replacing it')
+        _refuse_in_the_way(args.out, out, [p.name for p in written])  # again: time has passed
         with noted() as signals:
             for path in written:
                 os.replace(path, out / path.name)
@@ -247,6 +247,16 @@ def figures_command(args: argparse.Namespace) -> int:
             print(f'wrote {path}', file=sys.stderr)
         print(path)
     return 0
+
+
+def _refuse_in_the_way(given: str, out: Path, names: Sequence[str]) -> None:
+    """Refuse ``--out`` when one of ``names`` there is not a regular file (a directory…)."""
+    in_the_way = [name for name in names
+                  if os.path.lexists(out / name) and not (out / name).is_file()]
+    if in_the_way:
+        raise refuse('--out', given, f'{", ".join(in_the_way)} there '
+                     f'{"is" if len(in_the_way) == 1 else "are"} not a regular file; not '
+                     'replacing it')
 
 
 def _first_missing(path: Path) -> Optional[Path]:

@@ -101,6 +101,17 @@ def kernel_model(packed: PackedModel, dt: float) -> KernelModel:
     return (packed.code, k, packed.params, table, half, np.empty((k.shape[0], 2)))
 
 
+def check_run_length(algorithm: Union[str, CoefficientAlgorithm], dt: float,
+                     duration: float) -> int:
+    """Return the updates of ``algorithm`` over ``duration`` s at ``dt``; refuse fewer than 2."""
+    alg = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
+    updates = steps_for(dt, duration) // alg.samples_per_update
+    if updates < 2:
+        raise ValueError(f'duration = {duration!r} is not allowed: gives {updates} updates of '
+                         f'{alg.name!r} at dt = {dt!r}; the drift fit needs at least 2')
+    return updates
+
+
 def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorithm], dt: float,
                    duration: float, frame: str = 'inertial',
                    chunk_steps: int = DEFAULT_CHUNK_STEPS, series_points: Optional[int] = None,
@@ -123,15 +134,12 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     if not isinstance(alg, CoefficientAlgorithm):
         raise ValueError(f'algorithm = {algorithm!r} is not allowed: must be a registry name '
                          'or an object from make_algorithm')
+    updates = check_run_length(alg, dt, duration)
     steps = steps_for(dt, duration)
     dt = float(dt)
     frame_code = FRAME_CODES[check_frame(frame)]
     n_window = alg.samples_per_update
     chunk = _check_chunk(chunk_steps, n_window)
-    updates = steps // n_window
-    if updates < 2:
-        raise ValueError(f'duration = {duration!r} is not allowed: gives {updates} updates of '
-                         f'{alg.name!r} at dt = {dt!r}; the drift fit needs at least 2')
     if series_points is not None and (isinstance(series_points, bool) or not isinstance(
             series_points, numbers.Integral) or series_points < 1):
         raise ValueError(f'series_points = {series_points!r} is not allowed: must be an '

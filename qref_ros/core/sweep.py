@@ -20,9 +20,8 @@ import numpy as np
 from qref_ros.core.algorithms import ALGORITHMS, make_algorithm
 from qref_ros.core.checks import refuse
 from qref_ros.core.drift import check_frame, growth_ratio
-from qref_ros.core.experiment import run_experiment
+from qref_ros.core.experiment import check_run_length, run_experiment
 from qref_ros.core.models import make_model, model_entry, PARAMETERS, ReferenceModel
-from qref_ros.core.timegrid import steps_for
 
 GRID_NAMES: Tuple[str, ...] = (*(name for name in PARAMETERS if name != 'eta'), 'dt')
 """Settings a sweep may vary; η follows ξ as +√(1 − ξ²)."""
@@ -170,14 +169,6 @@ def parse_algorithms(text: str) -> Tuple[str, ...]:
 def eta_of(xi: float) -> float:
     """η = +√(1 − ξ²) of a swept ξ."""
     return math.sqrt(max(0.0, 1.0 - xi * xi))
-
-
-def check_run_length(algorithm: str, dt: float, duration: float) -> None:
-    """Refuse an algorithm, Δt and span that run_experiment would refuse (before any run)."""
-    updates = steps_for(dt, duration) // make_algorithm(algorithm).samples_per_update
-    if updates < 2:
-        raise refuse('duration', duration, f'gives {updates} updates of {algorithm!r} at '
-                     f'dt = {dt!r}; the drift fit needs at least 2')
 
 
 def grid_cases(model: str, params: Mapping[str, float], axes: Mapping[str, Sequence[float]],
