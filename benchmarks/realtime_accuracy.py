@@ -20,16 +20,19 @@ recording every topic) and is judged on
 
 Each rate runs with the ideal sensor and then, in the same invocation, with the IMU error model
 ``--imu`` (default benchmarks/imu_full.yaml: every term of every sensor on; ``none`` skips it),
-so the lateness with errors stands beside its baseline.
+so the lateness with errors stands beside its baseline; with ``--recorder-idle`` each of those
+runs again with ``qref run --recorder-idle`` (the consumers at SCHED_IDLE), right after it.
 
     .venv/bin/python benchmarks/realtime_accuracy.py [--rates 200,1000,2000] [--seconds 60]
-        [--priority 20] [--spin-before 0.0001] [--imu FILE|PRESET|none] [--keep DIR]
+        [--priority 20] [--spin-before 0.00005] [--imu FILE|PRESET|none] [--recorder-idle]
+        [--keep DIR]
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
 import io
+import itertools
 import os
 from pathlib import Path
 import shutil
@@ -169,7 +172,7 @@ OUTSIDE_SUBSCRIBER = textwrap.dedent("""
 
 
 def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_before: float,
-             domain: int, imu: Optional[str] = None) -> Dict[str, object]:
+             domain: int, imu: Optional[str] = None, idle: bool = False) -> Dict[str, object]:
     """Run the pipeline at ``rate_hz`` for ``seconds`` (IMU errors ``imu``) and analyse it."""
     dt = round(1.0 / rate_hz, 9)
     name = f'rt_{rate_hz:g}hz' + ('_errors' if imu else '')
@@ -178,7 +181,8 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
     argv = ['run', '--config', str(Path(__file__).resolve().parents[1] / 'config'
                                    / 'paper_fig3.yaml'),
             '--dt', repr(dt), '--duration', repr(float(seconds)), '--clock', 'realtime',
-            '--bag', str(bag), '--overwrite', '--quiet'] + (['--imu', imu] if imu else [])
+            '--bag', str(bag), '--overwrite', '--quiet'] + (['--imu', imu] if imu else []) + (
+                ['--recorder-idle'] if idle else [])
     settings, options = live.resolve(cli.build_parser().parse_args(argv), {
         'lateness_file': str(lateness_file), 'realtime_priority': priority,
         'spin_before': spin_before})
@@ -197,7 +201,7 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
     result = analyse(bag, lateness_file, dt, seconds)
     result['outside'] = outside_ages(ages_file)
     result.update({'rate': rate_hz, 'dt': dt, 'seconds': seconds, 'exit_code': code,
-                   'imu': imu or 'ideal',
+                   'imu': imu or 'ideal', 'idle': idle,
                    'cpu_s': dict(sampler.cpu_s), 'output': output.getvalue()})
     log = bag.parent / f'{bag.name}_logs' / 'gyro_emulator.log'
     result['emulator_line'] = next((line for line in log.read_text().splitlines()
@@ -224,7 +228,8 @@ def print_result(r: Dict[str, object]) -> None:
             if r['counts'].get(t, 0) != n}
     late, lag = r['lateness'], r['recorder_lag']
     print(f'--- {r["rate"]:g} Hz (dt {r["dt"]:g} s) for {r["seconds"]:g} s, sensor '
-          f'{r["imu"]}: {r["steps"]} tacts, qref run exit {r["exit_code"]}')
+          f'{r["imu"]}{", --recorder-idle" if r["idle"] else ""}: {r["steps"]} tacts, '
+          f'qref run exit {r["exit_code"]}')
     print(f'  counts            {"all topics complete" if not lost else f"short: {lost}"}')
     print(f'  stamps            {r["gaps"]} gaps, '
           f'{"every stamp = start + n*dt" if r["stamps_exact"] else "NOT exact"}')
@@ -258,6 +263,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='busy-wait before each due time, s')
     parser.add_argument('--imu', default=str(FULL_MODEL),
                         help='IMU error model run beside the ideal sensor (none: ideal only)')
+    parser.add_argument('--recorder-idle', action='store_true',
+                        help="also run each rate and sensor with qref run's --recorder-idle "
+                        '(the consumers at SCHED_IDLE), right after the default run')
     parser.add_argument('--keep', help='keep bags and lateness files in this directory')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -268,11 +276,12 @@ def main(argv: Optional[List[str]] = None) -> int:
           f'{args.priority}, spin_before {args.spin_before:g} s')
     try:
         models = [None] + ([args.imu] if args.imu != 'none' else [])
+        ways = [False] + ([True] if args.recorder_idle else [])
         for k, rate in enumerate(float(x) for x in args.rates.split(',')):
-            for j, imu in enumerate(models):
+            for j, (imu, idle) in enumerate(itertools.product(models, ways)):
                 result = run_rate(rate, args.seconds, root, args.priority, args.spin_before,
-                                  (base_domain + 2 * k + j) % 100 + 100 * (base_domain >= 100),
-                                  imu)
+                                  (base_domain + 4 * k + j) % 100 + 100 * (base_domain >= 100),
+                                  imu, idle)
                 print_result(result)
                 sys.stdout.flush()
     finally:

@@ -14,6 +14,8 @@ from qref_ros.nodes.parameters import Spec
 
 START_LEAD_NS = 3_000_000
 """Tact 0 goes out this long after the subscribers are ready: time to encode ahead."""
+LONGEST_SLEEP_S = 0.05
+"""The thread sleeps at most this long at a time, so a stop is seen within it."""
 Publish = Callable[[Sequence[bytes]], None]
 """Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
 
@@ -21,7 +23,7 @@ Publish = Callable[[Sequence[bytes]], None]
 REALTIME_SPECS = [
     Spec('rate_factor', 1.0, 'realtime only: model seconds per wall second', read_only=False,
          low=1e-3, high=1e3),
-    Spec('spin_before', 0.0001, 'realtime only: busy-wait this long before a tact is due '
+    Spec('spin_before', 0.00005, 'realtime only: busy-wait this long before a tact is due '
          'instead of sleeping, s (0 = sleep only)', low=0.0, high=0.01),
     Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread '
          '(0 = normal; refused by the system: a warning, normal priority)', low=0, high=99),
@@ -122,7 +124,8 @@ class RealtimeLoop:
             due_ns = schedule.due_ns(self.next_index)
             wait_ns = due_ns - clock()
             if wait_ns > self.spin_ns:
-                stop.wait((wait_ns - self.spin_ns) * 1e-9)
+                # time.sleep is clock_nanosleep: cheaper and earlier than Event.wait's lock
+                time.sleep(min((wait_ns - self.spin_ns) * 1e-9, LONGEST_SLEEP_S))
                 continue
             now = clock()
             while now < due_ns:
