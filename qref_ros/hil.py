@@ -57,6 +57,8 @@ class HilOptions:
     thresholds: Dict[str, float] = field(default_factory=dict)
     """THRESHOLDS keys → limit; a figure above its limit fails the run."""
     emulator_extra: Dict[str, object] = field(default_factory=dict)
+    recorder_idle: bool = False
+    """The evaluator at SCHED_IDLE (pipeline.RECORDER_IDLE_HELP)."""
 
     def __post_init__(self) -> None:
         if self.estimate_type not in topics.ESTIMATE_TYPES:
@@ -173,7 +175,8 @@ class HilSession:
             'bag': str(self.bag), 'overwrite': o.overwrite,
             'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, o.estimate_topic,
                            topics.DRIFT_ERROR, topics.DRIFT_STATUS],
-            'report_file': str(self.evaluator_report)}, self.logs / 'drift_evaluator.log')
+            'report_file': str(self.evaluator_report)}, self.logs / 'drift_evaluator.log',
+            idle=o.recorder_idle)
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -46,6 +46,13 @@ FAST_FLOW_WINDOW = 400
 (topics.QOS_DEPTH), so a slow consumer never makes a writer drop what it has not taken."""
 CONSUMERS = ('attitude_integrator', 'drift_evaluator')
 """The nodes nodes.consumers composes (upstream first), by their parameter sections."""
+RECORDER_IDLE_HELP = (
+    'run the recording nodes at SCHED_IDLE: any other process preempts them at once, so an '
+    'outside stack on this machine gets its messages with less delay (measured at 1 kHz: '
+    'delivery jitter 1.0 instead of 2.1 ms); they work when a core is free and catch up from '
+    f'their queue ({topics.QOS_DEPTH} messages a topic); if the machine stays busy longer, '
+    'messages are lost and the run says so')
+"""What ``--recorder-idle`` does (qref run, qref hil)."""
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority asked for the emulator's publishing thread in realtime mode; without
 the privilege the emulator warns in its log and runs at normal priority."""
@@ -72,10 +79,18 @@ def _die_with_parent() -> None:
         pass
 
 
+def _idle_scheduling() -> None:
+    """In the child: SCHED_IDLE, which its threads inherit (lowering needs no privilege)."""
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+
+
 def start_node(name: str, params: Dict[str, object], log: Path,
-               params_file: Optional[Path] = None) -> subprocess.Popen:
+               params_file: Optional[Path] = None, idle: bool = False) -> subprocess.Popen:
     """
     Start one node process in a process group of its own (same session).
+
+    ``idle``: at SCHED_IDLE, so any other process that wakes up preempts it at once (see
+    ``RECORDER_IDLE_HELP``).
 
     Its own process group: a Ctrl-C in the terminal reaches ``qref run`` alone, which then
     stops the nodes in order (emulator first, the recorder after it has drained); the nodes
@@ -88,8 +103,14 @@ def start_node(name: str, params: Dict[str, object], log: Path,
         args += ['--params-file', str(params_file)]
     for key, value in params.items():
         args += _param(key, value)
+
+    def prepare() -> None:
+        _die_with_parent()
+        if idle:
+            _idle_scheduling()
+
     return subprocess.Popen(args, stdout=log.open('w'), stderr=subprocess.STDOUT,
-                            process_group=0, preexec_fn=_die_with_parent)
+                            process_group=0, preexec_fn=prepare)
 
 
 def emulator_report(path: Path) -> Optional[EmulatorStatus]:
@@ -201,6 +222,8 @@ class PipelineOptions:
     """More gyro_emulator parameters (benchmarks: lateness_file, realtime_priority, …)."""
     compose: bool = True
     """The integrator and the evaluator in one process (nodes.consumers), or one each."""
+    recorder_idle: bool = False
+    """The integrator and the evaluator at SCHED_IDLE (``RECORDER_IDLE_HELP``)."""
 
 
 OPTIONS_OF = {'rate_factor': '--rate-factor', 'clock': '--clock', 'bag': '--bag',
@@ -329,9 +352,11 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
             params_file = logs / 'consumers.yaml'
             params_file.write_text(yaml.safe_dump({name: {'ros__parameters': values}
                                                    for name, values in consumers.items()}))
-            procs.append(start_node('consumers', {}, logs / 'consumers.log', params_file))
+            procs.append(start_node('consumers', {}, logs / 'consumers.log', params_file,
+                                    idle=options.recorder_idle))
         else:
-            procs += [start_node(name, params[name], logs / f'{name}.log') for name in CONSUMERS]
+            procs += [start_node(name, params[name], logs / f'{name}.log',
+                                 idle=options.recorder_idle) for name in CONSUMERS]
         linked = wait_until(probe, lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
             topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs)
         if not linked:

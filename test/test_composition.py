@@ -81,3 +81,24 @@ def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
     # The integrator's last estimates, published in its close drain, reached the evaluator.
     assert counts['/attitude/orientation'] == 40 and counts['/drift/error'] == 40
     assert 'attitude_integrator: 40 updates' in consumers.output()
+
+
+def test_recorder_idle_starts_a_node_and_all_its_threads_at_sched_idle(tmp_path, monkeypatch):
+    from qref_ros.pipeline import start_node
+
+    for name, value in node_env(new_domain()).items():
+        monkeypatch.setenv(name, value)
+    procs = {idle: start_node('gyro_emulator', {'start_on': 'subscriber'},
+                              tmp_path / f'{idle}.log', idle=idle) for idle in (False, True)}
+    try:
+        for idle, proc in procs.items():
+            tasks = Path(f'/proc/{proc.pid}/task')
+            while len(list(tasks.iterdir())) < 4 and proc.poll() is None:  # DDS threads
+                subprocess.run(['sleep', '0.05'])
+            assert proc.poll() is None, (tmp_path / f'{idle}.log').read_text()
+            policies = {os.sched_getscheduler(int(t.name)) for t in tasks.iterdir()}
+            assert policies == {os.SCHED_IDLE if idle else os.SCHED_OTHER}
+    finally:
+        for proc in procs.values():
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)

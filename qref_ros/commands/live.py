@@ -10,6 +10,7 @@ from typing import Any, Dict, Optional, Tuple, TYPE_CHECKING
 from qref_ros.commands.bags import add_bag_output
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.hil import THRESHOLDS
+from qref_ros.pipeline import RECORDER_IDLE_HELP
 from qref_ros.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
                                resolve_run, RunSettings)
 
@@ -27,6 +28,7 @@ def register(commands: Any) -> None:
                      help='realtime: model seconds per wall second')
     run.add_argument('--separate-processes', action='store_true',
                      help='integrator and evaluator in a process each (default: composed in one)')
+    run.add_argument('--recorder-idle', action='store_true', help=RECORDER_IDLE_HELP)
     add_bag_output(run, required=False)
     run.set_defaults(handler=run_command)
 
@@ -49,6 +51,7 @@ def register(commands: Any) -> None:
     for name, (_, meaning) in THRESHOLDS.items():
         g.add_argument('--' + name.replace('_', '-'), dest=name, type=number,
                        help=f'the largest {meaning} allowed')
+    hil.add_argument('--recorder-idle', action='store_true', help=RECORDER_IDLE_HELP)
     hil.add_argument('--report', help='write the JSON report here')
     add_bag_output(hil, required=False)
     hil.set_defaults(handler=hil_command)
@@ -72,7 +75,7 @@ def hil_command(args: argparse.Namespace) -> int:
         estimate_topic=args.estimate_topic, estimate_type=args.estimate_type,
         alignment=args.alignment, wait_s=args.wait, clock=args.clock,
         rate_factor=args.rate_factor, bag=Path(args.bag or 'out/qref_hil'),
-        overwrite=args.overwrite,
+        overwrite=args.overwrite, recorder_idle=args.recorder_idle,
         thresholds={k: getattr(args, k) for k in THRESHOLDS if getattr(args, k) is not None})
     if options.alignment not in ALIGNMENTS:
         raise ValueError(f'--alignment = {options.alignment!r} is not allowed: must be one of '
@@ -116,7 +119,8 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
         clock=args.clock, rate_factor=args.rate_factor, bag=Path(args.bag or 'out/qref_run'),
         overwrite=args.overwrite, quiet=args.quiet,
         emulator_extra={**imu, **(emulator_extra or {})},
-        compose=not getattr(args, 'separate_processes', False))
+        compose=not getattr(args, 'separate_processes', False),
+        recorder_idle=bool(getattr(args, 'recorder_idle', False)))
 
 
 def _imu_parameters(args: argparse.Namespace) -> Dict[str, object]:
