@@ -48,10 +48,10 @@ CONSUMERS = ('attitude_integrator', 'drift_evaluator')
 """The nodes nodes.consumers composes (upstream first), by their parameter sections."""
 RECORDER_IDLE_HELP = (
     'run the recording nodes at SCHED_IDLE: any other process preempts them at once, so an '
-    'outside stack on this machine gets its messages with less delay (measured at 1 kHz: '
-    'delivery jitter 1.0 instead of 2.1 ms); they work when a core is free and catch up from '
-    f'their queue ({topics.QOS_DEPTH} messages a topic); if the machine stays busy longer, '
-    'messages are lost and the run says so')
+    'outside stack on this machine gets its messages with less delay; they work when a core '
+    f'is free and catch up from their queue ({topics.QOS_DEPTH} messages a topic). If the '
+    'machine stays busy longer, messages are lost: qref run then exits 1, qref hil counts '
+    'them in its report (status missing_truth_tacts, missing_estimate_tacts)')
 """What ``--recorder-idle`` does (qref run, qref hil)."""
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority asked for the emulator's publishing thread in realtime mode; without

@@ -935,8 +935,8 @@ def test_a_damaged_bag_is_read_and_repaired_in_one_line(damage, command, recorde
     damaged, repair_code = DAMAGE[damage](data, lay)
     damaged_copy(source, sandbox / 'rec', damaged)
     before = snapshot(sandbox)
-    code, out, err = run_case(c(command, 'rec', code=0), capsys)
     expected = 0 if command == 'bag-info' else repair_code
+    code, out, err = run_case(c(command, 'rec', code=expected), capsys)
     assert code == expected, out + err
     line = one_line(err, code)
     if code:
