@@ -129,8 +129,10 @@ def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[
     # Receive time minus schedule, offset so that the fastest delivery of the run is 0.
     lag = received - dt_ns * np.arange(received.size, dtype=np.int64)
     lag = lag - lag.min() if lag.size else lag
-    span_s = (received[-1] - received[0]) * 1e-9 if received.size > 1 else float('nan')
-    rate = (received.size - 1) / span_s if received.size > 1 else float('nan')
+    # The rate is the least-squares slope of receive time over tact number: the endpoints
+    # alone would count the recorder's backlog at the start (tens of ms) as a rate error.
+    rate = (1e9 / np.polyfit(np.arange(received.size), received - received[0], 1)[0]
+            if received.size > 1 else float('nan'))
     late = np.fromfile(lateness_file, dtype=np.int64) if lateness_file.exists() \
         else np.zeros(0, np.int64)
     return {
