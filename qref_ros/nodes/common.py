@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from qref_ros.conversions import ns_from_time, payload
 from qref_ros.core import cdr
+from qref_ros.nodes.periodic import forget, periodic, process_work, spin
 from qref_ros.params import find_config
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -95,6 +96,7 @@ def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[.
         subscription = owner.create_subscription(msg_type, topic, callback, qos, raw=True)
         owner.drains.append((node, lambda: drain([], [])))
     else:
+        process_work(node).unpolled = True
         subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
     return subscription
 
@@ -103,8 +105,8 @@ class _PolledReaders(Node):
     """
     The home of a process's polled readers: a node no executor waits on.
 
-    One timer (of the first node that polls) drains every reader of the process in the order
-    they were created (truth before the estimate in the evaluator; the integrator before the
+    One periodic job (of the first node that polls) drains every reader of the process in the
+    order they were created (truth before the estimate in the evaluator; the integrator before the
     evaluator when composed), so the process wakes once per period, not once per reader or
     message.
     """
@@ -113,7 +115,7 @@ class _PolledReaders(Node):
         super().__init__(f'_{node.get_name()}_polled', context=node.context,
                          enable_rosout=False, start_parameter_services=False)
         self.drains: List[Tuple[Node, Callable[[], None]]] = []
-        self.timer = node.create_timer(period_s, self.drain)
+        periodic(node, period_s, self.drain)
 
     def drain(self, only: Optional[Node] = None) -> None:
         """Hand over everything waiting, reader by reader (only ``only``'s readers if given)."""
@@ -300,8 +302,7 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
         executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
-        while not stop and rclpy.ok() and not finished(nodes):
-            executor.spin_once(timeout_sec=0.1)
+        spin(executor, nodes[0], lambda: bool(stop) or not rclpy.ok() or finished(nodes))
         return code()
     except (KeyboardInterrupt, ExternalShutdownException):
         return code()
@@ -331,6 +332,8 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
             node.destroy_node()
         if polled is not None:
             polled.destroy_node()
+        if nodes:
+            forget(nodes[0])
         rclpy.try_shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)

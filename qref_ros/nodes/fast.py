@@ -25,10 +25,11 @@ class FastLoop:
     """
     The emulator's fast-mode publishing loop.
 
-    Tacts go out in whole batches from an executor timer (and whenever the flow-control topic
-    moves): with flow control, at most ``window`` tacts ahead of the last stamp seen there
-    (e.g. drift/error, the end of the pipeline), so nothing is lost to a full queue; without
-    it, one batch a tick, each waited for until the reliable subscribers acknowledged it.
+    Tacts go out in whole batches from a periodic tick (nodes.periodic) and whenever the
+    flow-control topic moves: with flow control, at most ``window`` tacts ahead of the last
+    stamp seen there (e.g. drift/error, the end of the pipeline), so nothing is lost to a full
+    queue; without it, one batch a tick, each waited for until the reliable subscribers
+    acknowledged it.
     """
 
     def __init__(self, core: EmulatorCore, ready: Callable[[], bool],
@@ -96,4 +97,4 @@ class FastLoop:
         self.next_index += len(batch.imu)
 
     def stop(self) -> None:
-        """Nothing to stop: the loop runs in the node's executor."""
+        """Nothing to stop: the loop runs in the node's process loop."""

@@ -28,6 +28,7 @@ from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_st
 from qref_ros.nodes.fast import FAST_SPECS, FastLoop
 from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.nodes.parameters import Spec
+from qref_ros.nodes.periodic import periodic
 from qref_ros.nodes.realtime import REALTIME_SPECS, RealtimeLoop
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -36,6 +37,8 @@ from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
 WAIT_LOG_PERIOD_S = 3.0
+FAST_TICK_S = 0.005
+"""Fast mode: how often the loop starts or (without flow control) publishes a batch."""
 
 SPECS: List[Spec] = [
     *model_specs(),
@@ -101,7 +104,7 @@ class GyroEmulator(Node):
                 self.core, self._ready, self._publish_tact, self._publish_initial,
                 self.clock_pub.publish, self._wait_acked, batch=v['batch'],
                 window=v['flow_control_window'], flow_control=bool(v['flow_control_topic']))
-            self.create_timer(0.005, self.loop.tick)
+            periodic(self, FAST_TICK_S, self.loop.tick)
         else:
             self.loop = RealtimeLoop(
                 self.core, self._ready, self._publish_tact, self._publish_initial,
