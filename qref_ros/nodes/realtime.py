@@ -1,6 +1,7 @@
 """The emulator's real-time publishing thread: an absolute schedule, encoded ahead."""
 from __future__ import annotations
 
+import ctypes
 import gc
 import os
 import threading
@@ -16,6 +17,8 @@ START_LEAD_NS = 3_000_000
 """Tact 0 goes out this long after the subscribers are ready: time to encode ahead."""
 LONGEST_SLEEP_S = 0.05
 """The thread sleeps at most this long at a time, so a stop is seen within it."""
+PR_SET_TIMERSLACK = 29
+"""prctl option (linux/prctl.h): this thread's timer slack, ns."""
 Publish = Callable[[Sequence[bytes]], None]
 """Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
 
@@ -23,8 +26,8 @@ Publish = Callable[[Sequence[bytes]], None]
 REALTIME_SPECS = [
     Spec('rate_factor', 1.0, 'realtime only: model seconds per wall second', read_only=False,
          low=1e-3, high=1e3),
-    Spec('spin_before', 0.00005, 'realtime only: busy-wait this long before a tact is due '
-         'instead of sleeping, s (0 = sleep only)', low=0.0, high=0.01),
+    Spec('spin_before', 0.0, 'realtime only: busy-wait this long before a tact is due '
+         'instead of sleeping, s (0 = sleep only, the cheapest)', low=0.0, high=0.01),
     Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread '
          '(0 = normal; refused by the system: a warning, normal priority)', low=0, high=99),
     Spec('lateness_file', '', 'realtime only: write the lateness of every tact (int64 ns) here'),
@@ -77,6 +80,7 @@ class RealtimeLoop:
             while not self._ready():
                 if self._stop.wait(0.01):
                     return
+            _precise_sleeps()
             self._raise_priority()
             self._schedule()
         except Exception as error:  # noqa: B902 - one line in the log, the node exits 1
@@ -135,3 +139,16 @@ class RealtimeLoop:
             self.next_index += 1
             if not ahead and not core.done(self.next_index):
                 ahead = self._encoded(self.next_index)
+
+
+def _precise_sleeps() -> None:
+    """
+    Timer slack of 1 ns for this thread: its sleeps end when due, not up to 50 µs later.
+
+    A SCHED_FIFO thread has no slack anyway; at normal priority this is what keeps wake-ups
+    on time without spinning. Where prctl is missing, sleeps stay as precise as they were.
+    """
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
