@@ -9,6 +9,7 @@ from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
+import numpy as np
 import pytest
 from qref_ros.bag import BagWriter, iter_messages, QosProfile, read_bag_info
 from qref_ros.bag.msgdef import message_definition, type_hash
@@ -230,3 +231,75 @@ def test_our_reader(bag):
     want = [(topic, t, serialize_message(m)) for topic, t, m in msgs if topic == 'imu/data_raw']
     assert [(g[0], g[2], g[3]) for g in got] == want
     assert {g[1] for g in got} == {'sensor_msgs/msg/Imu'}
+
+
+class _Bytes:
+    """An in-memory sink with the file sink's write and tell."""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+
+    def write(self, data: bytes) -> int:
+        self.data += data
+        return len(data)
+
+    def tell(self) -> int:
+        return len(self.data)
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd', 'lz4'])
+def test_mcap_file_writes_the_libraries_bytes(compression: str):
+    """
+    The McapFile against mcap's own Writer, same calls: byte for byte the same file.
+
+    The calls cover what BagWriter does: schemas and channels before and after messages, a
+    channel whose first message comes in a later chunk, out-of-order log times, metadata and
+    an attachment between chunks and inside an open one, a flush with no messages, finish.
+    """
+    from io import BytesIO
+
+    from mcap.writer import CompressionType, Writer
+    from qref_ros.bag.mcap_file import McapFile
+
+    ours = McapFile(_Bytes(), compression)
+    stream = BytesIO()
+    theirs = Writer(stream, chunk_size=2**62, compression={
+        'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
+        'lz4': CompressionType.LZ4}[compression])
+    rng = np.random.default_rng(7)
+    payloads = [rng.bytes(int(n)) for n in rng.integers(0, 300, size=400)]
+    for w in (ours, theirs):
+        w.start('ros2', 'qref_ros/test')
+        s1 = w.register_schema('sensor_msgs/msg/Imu', 'ros2msg', b'imu definition')
+        w.register_channel('/imu/data_raw', 'cdr', s1, {'offered_qos_profiles': 'q'})
+        w.register_channel('/imu/other', 'cdr', s1, {})
+        for i, data in enumerate(payloads[:150]):
+            w.add_message(1 + i % 2, START_NS + 1000 * ((i * 7919) % 150), data, START_NS + i)
+        w.add_metadata('first', {'a': 'b'})
+        w.flush()
+        w.flush()  # no messages: no chunk
+        s2 = w.register_schema('geometry_msgs/msg/Vector3Stamped', 'ros2msg', b'v3')
+        w.register_channel('/late', 'cdr', s2, {'k': 'v'})
+        for i, data in enumerate(payloads[150:]):
+            w.add_message(3 - i % 3, START_NS + 10**6 + i, data, START_NS + 10**6 + i)
+            if i == 100:
+                w.add_attachment(5, 6, 'calibration.yaml', 'text/yaml', b'x: 1\n')
+        w.add_metadata('rosbag2', {'serialized_metadata': 'yaml'})
+        w.finish()
+    assert bytes(ours._sink.data) == stream.getvalue()
+
+
+def test_mcap_file_with_schemas_only_matches_the_library():
+    """No message at all: the data section has no chunk, the summary still lists schemas."""
+    from io import BytesIO
+
+    from mcap.writer import CompressionType, Writer
+    from qref_ros.bag.mcap_file import McapFile
+
+    ours, stream = McapFile(_Bytes()), BytesIO()
+    theirs = Writer(stream, chunk_size=2**62, compression=CompressionType.NONE)
+    for w in (ours, theirs):
+        w.start('ros2', 'qref_ros/test')
+        w.register_channel('/t', 'cdr', w.register_schema('a/msg/B', 'ros2msg', b'x'), {})
+        w.finish()
+    assert bytes(ours._sink.data) == stream.getvalue()

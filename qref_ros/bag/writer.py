@@ -9,29 +9,24 @@ from pathlib import Path
 import re
 import time
 from types import TracebackType
-from typing import Any, cast, IO, Sequence
+from typing import Any, Sequence
 
 from mcap.opcode import Opcode
 from mcap.records import Header
-from mcap.writer import CompressionType, Writer
 
 from . import metadata as meta
 from .errors import BagError, shown
+from .mcap_file import COMPRESSIONS, McapFile, MESSAGE_FIXED_BYTES
 from .msgdef import message_definition, normalize_type, type_hash
 from .qos import qos_yaml, QosProfile
 from .scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
 from .. import __version__
 from ..core.checks import directory_problem
 
-COMPRESSION = {
-    'none': CompressionType.NONE,
-    'zstd': CompressionType.ZSTD,
-    'lz4': CompressionType.LZ4,
-}
 LIBRARY_NAME = 'qref_ros'
 LIBRARY = f'{LIBRARY_NAME}/{__version__}'
-# Bytes of an MCAP message record besides its data: opcode, length, channel, sequence, 2 times.
-MESSAGE_OVERHEAD = 1 + 8 + 2 + 4 + 8 + 8
+MESSAGE_OVERHEAD = 1 + 8 + MESSAGE_FIXED_BYTES
+"""Bytes of an MCAP message record besides its data (opcode, length, the fixed fields)."""
 BAG_STORAGE_SUFFIXES = ('.mcap', '.db3', '.mcap.zstd', '.db3.zstd')
 """Endings of the storage files a metadata.yaml may list."""
 OWN_LEFTOVERS = ('.metadata.yaml.tmp', '.write_probe')
@@ -46,7 +41,7 @@ FULL_ERRNOS = {errno.ENOSPC: 'the disk is full', errno.EDQUOT: 'the disk quota i
 
 
 class _FileSink:
-    """Unbuffered file output for mcap's Writer: every write goes to the kernel at once."""
+    """Unbuffered file output for McapFile: every write goes to the kernel at once."""
 
     def __init__(self, path: Path) -> None:
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
@@ -263,8 +258,9 @@ class BagWriter:
                  compression: str = 'none', chunk_size: int = 1024 * 1024,
                  flush_period_s: float = 1.0, file_name: str | None = None,
                  custom_data: dict[str, str] | None = None) -> None:
-        if compression not in COMPRESSION:
-            raise BagError(f'compression {compression!r} is not one of {", ".join(COMPRESSION)}')
+        if compression not in COMPRESSIONS:
+            raise BagError(f'compression {compression!r} is not one of '
+                           f'{", ".join(COMPRESSIONS)}')
         if chunk_size <= 0 or not flush_period_s > 0:
             raise BagError(f'chunk_size {chunk_size} and flush_period_s {flush_period_s} '
                            'must be > 0')
@@ -277,8 +273,7 @@ class BagWriter:
         self._period_ns = int(flush_period_s * 1e9)
         self._period_s = flush_period_s
         self._sink = _FileSink(self.mcap_path)
-        self._mcap = Writer(cast(IO[Any], self._sink), chunk_size=2**62,
-                            compression=COMPRESSION[compression])
+        self._mcap = McapFile(self._sink, compression)
         self._ids: dict[str | int, int] = {}
         self._topics: list[meta.TopicMeta] = []
         self._schemas: dict[tuple[str, str], int] = {}
@@ -292,7 +287,7 @@ class BagWriter:
         self._durable: tuple[list[int], int, int] = ([0], 2**64, -1)
         self._closed = False
         self._good_offset = 0
-        self._guard(lambda: self._mcap.start(profile='ros2', library=LIBRARY))
+        self._guard(lambda: self._mcap.start('ros2', LIBRARY))
         self._good_offset = self._sink.offset
         self._write_metadata(final=False)
 
