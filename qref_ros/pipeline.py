@@ -252,6 +252,16 @@ class RunPaths:
         return self.logs / 'gyro_emulator.json'
 
 
+def sensor_readers(composed: bool) -> List[int]:
+    """
+    Return the subscriptions the emulator waits for on imu/data_raw, delta_angle and truth.
+
+    The evaluator records imu/data_raw and takes delta_angle and truth, as the integrator
+    does; composed in one process, their polled readers share one subscription per topic.
+    """
+    return [1, 1, 1] if composed else [1, 2, 2]
+
+
 def node_parameters(run: RunSettings, options: PipelineOptions,
                     paths: RunPaths) -> Dict[str, Dict[str, object]]:
     """Return the parameters ``qref run`` gives each node, by node."""
@@ -268,7 +278,7 @@ def node_parameters(run: RunSettings, options: PipelineOptions,
             **({'flow_control_topic': topics.DRIFT_ERROR, 'poll_period': poll,
                 'flow_control_window': FAST_FLOW_WINDOW} if fast
                else {'realtime_priority': REALTIME_PRIORITY}),
-            'start_on': 'min_subscribers', 'min_subscribers': [1, 2, 2],
+            'start_on': 'min_subscribers', 'min_subscribers': sensor_readers(options.compose),
             'report_file': str(paths.report),
             **options.emulator_extra}}
 

@@ -14,6 +14,7 @@ import sys
 
 from qref_ros.nodes.common import DDS_PROFILE_VARIABLES
 from qref_ros.params import find_config
+from qref_ros.pipeline import sensor_readers
 from test_faults_support import bag_counts, new_domain, node_env, NodeProcess
 import yaml
 
@@ -68,7 +69,7 @@ def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
                             extra_args=['--params-file', str(params)])
     emulator = NodeProcess('gyro_emulator', {
         'clock': 'fast', 'dt': 0.01, 'duration': 0.4, 'start_on': 'min_subscribers',
-        'min_subscribers': [1, 2, 2]}, domain, tmp_path)
+        'min_subscribers': sensor_readers(composed=True)}, domain, tmp_path)
     try:
         assert emulator.wait(60.0) == 0, emulator.output()
         consumers.signal(signal.SIGINT)

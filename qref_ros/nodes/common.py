@@ -67,38 +67,61 @@ def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[.
     so draining the reader queue per wake-up (and decoding the batch with numpy) is what lets a
     node keep up with kHz streams. ``with_arrival``: ``handle(batch, arrivals)`` also gets each
     message's reception time (rmw ``received_timestamp``, wall-clock ns). ``poll_period_s`` > 0:
-    no wake-up per message at all; a timer drains the queue that often (the subscription
-    belongs to a node the executor does not wait on), which at 1 kHz turns thousands of
-    wake-ups a second into tens.
+    no wake-up per message at all; a periodic job drains the queue that often (the
+    subscription belongs to a node the executor does not wait on), which at 1 kHz turns
+    thousands of wake-ups a second into tens. Polled readers of one process share one DDS
+    reader per topic, type and QoS (composed nodes taking truth/orientation get each message
+    once), handing each batch to their handlers in the order they subscribed.
     """
-    subscription: Optional[Subscription] = None
+    if poll_period_s > 0.0:
+        owner = _polled_readers(node, poll_period_s)
+        return owner.reader(node, msg_type, topic, qos).add(node, handle, with_arrival)
+    process_work(node).unpolled = True
+    reader = _Reader(node, msg_type, topic, qos)
+    reader.add(node, handle, with_arrival)
+    return reader.subscription
 
-    def drain(batch: List[bytes], arrivals: List[int]) -> None:
+
+class _Reader:
+    """One raw DDS reader and the handlers its batches go to, in order."""
+
+    def __init__(self, owner: Node, msg_type: type, topic: str, qos: QoSProfile) -> None:
+        self.msg_type, self.qos = msg_type, qos
+        self.handlers: List[Tuple[Node, Callable[..., None], bool]] = []
+        self.subscription = owner.create_subscription(msg_type, topic, self._callback, qos,
+                                                      raw=True)
+
+    def add(self, node: Node, handle: Callable[..., None], with_arrival: bool) -> Subscription:
+        """Hand this reader's batches to ``handle`` of ``node`` too; return the subscription."""
+        self.handlers.append((node, handle, with_arrival))
+        return self.subscription
+
+    def serves(self, node: Node) -> bool:
+        """Whether one of the handlers is ``node``'s."""
+        return any(owner is node for owner, _, _ in self.handlers)
+
+    def drain(self, batch: Optional[List[bytes]] = None,
+              arrivals: Optional[List[int]] = None) -> None:
+        """Take everything waiting (after ``batch``) and hand it to every handler."""
+        batch, arrivals = batch or [], arrivals or []
+        subscription = self.subscription
         with subscription.handle:
             while True:
-                taken = subscription.handle.take_message(msg_type, True)
+                taken = subscription.handle.take_message(self.msg_type, True)
                 if taken is None:
                     break
                 batch.append(taken[0])
                 arrivals.append(taken[1]['received_timestamp'])
         if not batch:
             return
-        if with_arrival:
-            handle(batch, arrivals)
-        else:
-            handle(batch)
+        for _, handle, with_arrival in self.handlers:
+            if with_arrival:
+                handle(batch, arrivals)
+            else:
+                handle(batch)
 
-    def callback(cdr: bytes, info: Dict[str, int]) -> None:
-        drain([cdr], [info['received_timestamp']])
-
-    if poll_period_s > 0.0:
-        owner = _polled_readers(node, poll_period_s)
-        subscription = owner.create_subscription(msg_type, topic, callback, qos, raw=True)
-        owner.drains.append((node, lambda: drain([], [])))
-    else:
-        process_work(node).unpolled = True
-        subscription = node.create_subscription(msg_type, topic, callback, qos, raw=True)
-    return subscription
+    def _callback(self, cdr: bytes, info: Dict[str, int]) -> None:
+        self.drain([cdr], [info['received_timestamp']])
 
 
 class _PolledReaders(Node):
@@ -106,26 +129,36 @@ class _PolledReaders(Node):
     The home of a process's polled readers: a node no executor waits on.
 
     One periodic job (of the first node that polls) drains every reader of the process in the
-    order they were created (truth before the estimate in the evaluator; the integrator before the
-    evaluator when composed), so the process wakes once per period, not once per reader or
+    order they were created (truth before the estimate in the evaluator; the integrator before
+    the evaluator when composed), so the process wakes once per period, not once per reader or
     message.
     """
 
     def __init__(self, node: Node, period_s: float) -> None:
         super().__init__(f'_{node.get_name()}_polled', context=node.context,
                          enable_rosout=False, start_parameter_services=False)
-        self.drains: List[Tuple[Node, Callable[[], None]]] = []
+        self.readers: List[_Reader] = []
         periodic(node, period_s, self.drain)
 
+    def reader(self, node: Node, msg_type: type, topic: str, qos: QoSProfile) -> _Reader:
+        """Return the process's reader of ``topic`` with this type and QoS, created once."""
+        name = self.resolve_topic_name(topic)
+        for reader in self.readers:
+            if (reader.subscription.topic_name, reader.msg_type, reader.qos) == (name, msg_type,
+                                                                                 qos):
+                return reader
+        self.readers.append(_Reader(self, msg_type, topic, qos))
+        return self.readers[-1]
+
     def drain(self, only: Optional[Node] = None) -> None:
-        """Hand over everything waiting, reader by reader (only ``only``'s readers if given)."""
-        for owner, drain in self.drains:
-            if only is None or owner is only:
-                drain()
+        """Hand over everything waiting, reader by reader (only readers serving ``only``)."""
+        for reader in list(self.readers):
+            if only is None or reader.serves(only):
+                reader.drain()
 
 
 _POLLED: Dict[int, _PolledReaders] = {}
-"""The polled readers of each context (by id): one drain timer per process."""
+"""The polled readers of each context (by id): one drain job per process."""
 
 
 def _polled_readers(node: Node, period_s: float) -> _PolledReaders:
