@@ -137,3 +137,13 @@ def test_series_validation() -> None:
         drift_rate([0.0], np.zeros((1, 3)))
     with pytest.raises(ValueError, match=r'^0 samples are not allowed'):
         DriftAccumulator().fit()
+
+
+@pytest.mark.parametrize('shapes', [((5, 3), (5, 3)), ((7, 3), (3,)), ((3,), (2, 4, 3))])
+def test_cross_is_numpys_bit_for_bit(shapes) -> None:
+    """quat.cross writes numpy's arithmetic out: the same bits, broadcast alike."""
+    rng = np.random.default_rng(11)
+    a, b = rng.normal(size=shapes[0]) * 1e3, rng.normal(size=shapes[1]) * 1e-3
+    got = quat.cross(a, b)
+    assert got.shape == np.cross(a, b).shape
+    assert np.array_equal(got, np.cross(a, b))

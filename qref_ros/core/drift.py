@@ -248,7 +248,7 @@ def tilt_heading(q_est: ArrayLike, q_ref: ArrayLike) -> Tuple[FloatArray, FloatA
     """
     up_est = quat.rotate(quat.conjugate(quat.normalize(q_est)), VERTICAL)
     up_ref = quat.rotate(quat.conjugate(quat.normalize(q_ref)), VERTICAL)
-    cross = np.linalg.norm(np.cross(up_est, up_ref), axis=-1)
+    cross = np.linalg.norm(quat.cross(up_est, up_ref), axis=-1)
     tilt = np.arctan2(cross, np.einsum('...i,...i->...', up_est, up_ref))
     delta = error_quaternion(q_est, q_ref, 'inertial')
     sign = np.where(delta[..., 0] < 0.0, -1.0, 1.0)

@@ -39,14 +39,33 @@ def normalize(q: ArrayLike) -> FloatArray:
     return q / norm(q)[..., None]
 
 
+def cross(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """
+    Cross product a × b of vectors (..., 3), broadcast; the same bits as ``np.cross``.
+
+    Each component is the same two products and one difference numpy forms, written out:
+    on the few-row batches of the live nodes np.cross's axis handling cost more than the
+    arithmetic.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def rotate(q: ArrayLike, v: ArrayLike) -> FloatArray:
     """Map vectors v (..., 3) by unit quaternions q: Λ ∘ v ∘ Λ̃ (body to reference)."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
     w = q[..., :1]
     u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def from_rotation_vector(phi: ArrayLike) -> FloatArray:
