@@ -4,7 +4,7 @@
 The emulator in one process, the integrator and the evaluator composed in another
 (nodes.consumers; ``compose=False`` starts them apart): two processes for the machine's two
 cores, and the integrator-evaluator ping-pong inside one. The consumers poll their readers
-(every 10 ms in real time, 2 ms in fast mode) instead of waking per message
+(every 10 ms in real time, 5 ms in fast mode) instead of waking per message
 (docs/architecture.md, "DDS").
 
 Order: start the consumers; wait until the evaluator reports that it
@@ -38,9 +38,11 @@ DRAIN_TIMEOUT_S = 60.0
 INTERRUPT_DRAIN_TIMEOUT_S = 10.0
 REALTIME_POLL_S = 0.01
 """Real time: the consumers take their messages every 10 ms instead of waking per message."""
-FAST_POLL_S = 0.002
+FAST_POLL_S = 0.005
 """Fast mode: the consumers and the emulator's flow-control reader take their messages every
-2 ms, so each wake-up takes a batch."""
+5 ms. The consumers are CPU-bound and pay a fixed cost per batch: 5 ms drains ran 9,931
+tacts/s (median of 5) against 9,243 at 2 ms and 8,761 at 10 ms, where the 400-tact window
+is used up before a drain comes round."""
 FAST_FLOW_WINDOW = 400
 """Fast mode: tacts the emulator may run ahead of drift/error; well inside the history depth
 (topics.QOS_DEPTH), so a slow consumer never makes a writer drop what it has not taken."""
