@@ -1,4 +1,9 @@
-"""Write speed of qref_ros.bag.BagWriter: pre-serialized sensor_msgs/Imu, messages per second."""
+"""
+Write speed of qref_ros.bag.BagWriter: pre-serialized sensor_msgs/Imu, messages per second.
+
+Baseline in the same run, interleaved: the ``mcap`` library's own Writer alone (1 MB chunks,
+no bag directory, no metadata.yaml, no bookkeeping), writing the same messages to a file.
+"""
 
 from __future__ import annotations
 
@@ -38,6 +43,26 @@ def run_once(directory: Path, data: list[bytes], compression: str) -> float:
     return len(data) / (time.perf_counter() - start)
 
 
+def run_library(directory: Path, data: list[bytes], compression: str) -> float:
+    """The baseline: mcap.writer.Writer alone, same messages and stamps; messages per second."""
+    from mcap.writer import CompressionType, Writer
+
+    kind = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
+            'lz4': CompressionType.LZ4}[compression]
+    start = time.perf_counter()
+    with open(directory / 'library.mcap', 'wb') as stream:
+        writer = Writer(stream, compression=kind)
+        writer.start(profile='ros2', library='baseline')
+        schema = writer.register_schema('sensor_msgs/msg/Imu', 'ros2msg', b'')
+        channel = writer.register_channel('/imu/data_raw', 'cdr', schema)
+        add = writer.add_message
+        for i, cdr in enumerate(data):
+            stamp = 1_700_000_000_000_000_000 + i * 1_000_000
+            add(channel, stamp, cdr, stamp)
+        writer.finish()
+    return len(data) / (time.perf_counter() - start)
+
+
 def main() -> None:
     """Print the median write rate over a few runs for each compression."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -48,11 +73,16 @@ def main() -> None:
     data = payloads(args.count)
     with tempfile.TemporaryDirectory() as tmp:
         for compression in args.compression:
-            rates = [run_once(Path(tmp), data, compression) for _ in range(args.runs)]
+            rates, baseline = [], []
+            for _ in range(args.runs):
+                rates.append(run_once(Path(tmp), data, compression))
+                baseline.append(run_library(Path(tmp), data, compression))
             size = (Path(tmp) / 'bench' / 'bench_0.mcap').stat().st_size
             median = statistics.median(rates)
             print(f'{compression:5s} {args.count} Imu messages: median {median:,.0f} msg/s '
-                  f'(min {min(rates):,.0f}, max {max(rates):,.0f}), {size / 1e6:.1f} MB')
+                  f'(min {min(rates):,.0f}, max {max(rates):,.0f}), {size / 1e6:.1f} MB; '
+                  f'mcap Writer alone median {statistics.median(baseline):,.0f} msg/s, '
+                  f'ratio {median / statistics.median(baseline):.2f}')
 
 
 if __name__ == '__main__':
