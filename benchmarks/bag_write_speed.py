@@ -44,7 +44,7 @@ def run_once(directory: Path, data: list[bytes], compression: str) -> float:
 
 
 def run_library(directory: Path, data: list[bytes], compression: str) -> float:
-    """The baseline: mcap.writer.Writer alone, same messages and stamps; messages per second."""
+    """Time the baseline, mcap.writer.Writer alone on the same messages; messages per second."""
     from mcap.writer import CompressionType, Writer
 
     kind = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
