@@ -19,6 +19,8 @@ FAST_SPECS = [
          low=1, high=100000),
 ]
 """The emulator parameters of this mode."""
+FAST_TICK_S = 0.005
+"""How often FastLoop.tick runs: it starts the loop, or (without flow control) sends a batch."""
 
 
 class FastLoop:

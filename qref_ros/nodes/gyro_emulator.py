@@ -25,7 +25,7 @@ from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                    subscribe_batches, write_report)
 from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status
-from qref_ros.nodes.fast import FAST_SPECS, FastLoop
+from qref_ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.nodes.parameters import Spec
 from qref_ros.nodes.periodic import periodic
@@ -37,8 +37,6 @@ from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
 WAIT_LOG_PERIOD_S = 3.0
-FAST_TICK_S = 0.005
-"""Fast mode: how often the loop starts or (without flow control) publishes a batch."""
 
 SPECS: List[Spec] = [
     *model_specs(),
