@@ -75,7 +75,7 @@ def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[.
     """
     if poll_period_s > 0.0:
         owner = _polled_readers(node, poll_period_s)
-        return owner.reader(node, msg_type, topic, qos).add(node, handle, with_arrival)
+        return owner.reader(msg_type, topic, qos).add(node, handle, with_arrival)
     process_work(node).unpolled = True
     reader = _Reader(node, msg_type, topic, qos)
     reader.add(node, handle, with_arrival)
@@ -140,7 +140,7 @@ class _PolledReaders(Node):
         self.readers: List[_Reader] = []
         periodic(node, period_s, self.drain)
 
-    def reader(self, node: Node, msg_type: type, topic: str, qos: QoSProfile) -> _Reader:
+    def reader(self, msg_type: type, topic: str, qos: QoSProfile) -> _Reader:
         """Return the process's reader of ``topic`` with this type and QoS, created once."""
         name = self.resolve_topic_name(topic)
         for reader in self.readers:
