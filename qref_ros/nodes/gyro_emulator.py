@@ -94,6 +94,7 @@ class GyroEmulator(Node):
         self.status_pub = publisher(self, topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
         self.waiting_for, self._waiting_logged = '', 0.0
+        self._start_line = ''  # what _log_start says once tact 0 went out
         self._ready_since: Optional[float] = None
         self.create_timer(1.0, self._report)
         self.loop: Union[FastLoop, RealtimeLoop]
@@ -161,19 +162,33 @@ class GyroEmulator(Node):
         self.waiting_for = ''
         self.truth_pub.publish(truth)
         self.description_pub.publish(String(data=self.core.description().to_json()))
-        self.get_logger().info(f'publishing ({self.values["clock"]}): tact 0 at stamp '
-                               f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
+        self._start_line = (f'publishing ({self.values["clock"]}): tact 0 at stamp '
+                            f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
+        if isinstance(self.loop, FastLoop):  # on this node's own loop: say it now
+            self._log_start()
+
+    def _log_start(self) -> None:
+        """
+        Log the start once; in real time from the 1 Hz report, not the publishing thread.
+
+        A log call there took 48 ms at tact 0 here, and every tact of that time went out late.
+        """
+        if self._start_line:
+            self.get_logger().info(self._start_line)
+            self._start_line = ''
 
     def status(self) -> EmulatorStatus:
         """Return what emulator/status and the report file carry."""
         return loop_status(self.loop, self.values['clock'], self.finished, self.waiting_for)
 
     def _report(self) -> None:
+        self._log_start()
         self.status_pub.publish(self.status().cdr(self.get_clock().now().nanoseconds))
 
     def close(self) -> None:
         """Stop publishing, report, let reliable subscribers acknowledge the tail."""
         self.loop.stop()
+        self._log_start()
         status = self.status()
         write_report(self.values['report_file'], status.as_dict())
         if self.loop.lateness and self.loop.lateness.count:
