@@ -1,5 +1,5 @@
 """
-What only gyro_emulator needs: its IMU error parameters, and its status from its loop.
+What only gyro_emulator needs: its IMU error parameters, its start gate, its status.
 
 ``imu_errors:=FILE|PRESET`` loads an error file, a Kalibr imu.yaml or a preset of config/imu
 (qref_ros.imu_config); the nested parameters (``gyroscope.noise_density``, …, ``seed``,
@@ -9,8 +9,9 @@ those given override the file's values. Neither given: an ideal sensor (docs/imu
 from __future__ import annotations
 
 import time
-from typing import Any, Collection, List, Mapping, Optional, Union
+from typing import Any, Callable, Collection, List, Mapping, Optional, Tuple, Union
 
+from qref_ros.core.pacing import StartPolicy
 from qref_ros.core.sensor_errors import ImuErrorConfig
 from qref_ros.core.status import EmulatorStatus
 from qref_ros.imu_config import config_from_parameters, imu_parameters, load_imu_errors
@@ -19,6 +20,45 @@ from qref_ros.nodes.parameters import Spec
 from qref_ros.nodes.realtime import RealtimeLoop
 
 SOURCE = 'imu_errors'
+WAIT_LOG_PERIOD_S = 3.0
+
+
+class StartGate:
+    """
+    When tact 0 may go (a StartPolicy, settled), with what the emulator logs around it.
+
+    While waiting, ``ready`` logs what is missing every WAIT_LOG_PERIOD_S. ``started`` keeps
+    the start line and ``log_start`` says it once: in real time the node calls it from its
+    1 Hz report, because a log call in the publishing thread took 48 ms at tact 0 here, and
+    every tact of that time went out late.
+    """
+
+    def __init__(self, policy: StartPolicy, log: Callable[[str], None]) -> None:
+        self.policy, self.log = policy, log
+        self.waiting_for = ''
+        self._logged_at = 0.0
+        self._ready_since: Optional[float] = None
+        self._start_line = ''
+
+    def ready(self, matched: Tuple[int, ...], flow_topic: str, flow_publishers: int) -> bool:
+        """Whether tact 0 may go, given the matched subscriptions and flow-topic publishers."""
+        self.waiting_for = self.policy.waiting_for(matched, flow_topic, flow_publishers)
+        now = time.monotonic()
+        if self.waiting_for and now - self._logged_at >= WAIT_LOG_PERIOD_S:
+            self._logged_at = now
+            self.log(f'waiting for {self.waiting_for} before tact 0')
+        self._ready_since = None if self.waiting_for else (self._ready_since or now)
+        return self._ready_since is not None and now - self._ready_since >= self.policy.settle_s
+
+    def started(self, line: str) -> None:
+        """Tact 0 went out: nothing is awaited any more; keep ``line`` for ``log_start``."""
+        self.waiting_for, self._start_line = '', line
+
+    def log_start(self) -> None:
+        """Log the start line once (nothing before tact 0 or after the first call)."""
+        if self._start_line:
+            self.log(self._start_line)
+            self._start_line = ''
 
 
 def imu_specs() -> List[Spec]:

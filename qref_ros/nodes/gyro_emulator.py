@@ -24,7 +24,7 @@ from qref_ros.core.status import EmulatorStatus
 from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                    subscribe_batches, write_report)
-from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status
+from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status, StartGate
 from qref_ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.nodes.parameters import Spec
@@ -36,7 +36,6 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
-WAIT_LOG_PERIOD_S = 3.0
 
 SPECS: List[Spec] = [
     *model_specs(),
@@ -72,7 +71,8 @@ class GyroEmulator(Node):
         self.values: Dict[str, Any] = declare(self, SPECS, on_change=self._on_change)
         v = self.values
         model = make_model(v['model'], **{k: v[k] for k in model_parameter_names(v['model'])})
-        self.policy = StartPolicy(v['start_on'], tuple(v['min_subscribers']))
+        self.gate = StartGate(StartPolicy(v['start_on'], tuple(v['min_subscribers'])),
+                              self.get_logger().info)
         fixed = stamp_ns_from_seconds('start_time', v['start_time']) if v['start_time'] else None
         fast = v['clock'] == 'fast'
         errors = imu_error_config(v, getattr(self, '_parameter_overrides', {}))
@@ -93,9 +93,6 @@ class GyroEmulator(Node):
         self.clock_pub = publisher(self, topics.CLOCK, QoSProfile(depth=10)) if fast else None
         self.status_pub = publisher(self, topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
-        self.waiting_for, self._waiting_logged = '', 0.0
-        self._start_line = ''  # what _log_start says once tact 0 went out
-        self._ready_since: Optional[float] = None
         self.create_timer(1.0, self._report)
         self.loop: Union[FastLoop, RealtimeLoop]
         if fast:
@@ -145,50 +142,33 @@ class GyroEmulator(Node):
             pub.wait_for_all_acked(Duration(seconds=1))
 
     def _ready(self) -> bool:
-        """Tact 0 may go (start_on); log what is missing every few seconds until then."""
+        """Tact 0 may go (start_on); the gate logs what is missing until then."""
         topic = self.values['flow_control_topic']
-        self.waiting_for = self.policy.waiting_for(
-            tuple(p.get_subscription_count() for p in self.sensor_pubs[:3]), topic,
-            self.count_publishers(topic) if topic else 1)
-        now = time.monotonic()
-        if self.waiting_for and now - self._waiting_logged >= WAIT_LOG_PERIOD_S:
-            self._waiting_logged = now
-            self.get_logger().info(f'waiting for {self.waiting_for} before tact 0')
-        self._ready_since = None if self.waiting_for else (self._ready_since or now)
-        return self._ready_since is not None and now - self._ready_since >= self.policy.settle_s
+        return self.gate.ready(tuple(p.get_subscription_count() for p in self.sensor_pubs[:3]),
+                               topic, self.count_publishers(topic) if topic else 1)
 
     def _publish_initial(self, truth: bytes) -> None:
         """Publish tact 0's truth Λ(t_0) and the description (the evaluator's model)."""
-        self.waiting_for = ''
         self.truth_pub.publish(truth)
         self.description_pub.publish(String(data=self.core.description().to_json()))
-        self._start_line = (f'publishing ({self.values["clock"]}): tact 0 at stamp '
-                            f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
+        self.gate.started(f'publishing ({self.values["clock"]}): tact 0 at stamp '
+                          f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
         if isinstance(self.loop, FastLoop):  # on this node's own loop: say it now
-            self._log_start()
-
-    def _log_start(self) -> None:
-        """
-        Log the start once; in real time from the 1 Hz report, not the publishing thread.
-
-        A log call there took 48 ms at tact 0 here, and every tact of that time went out late.
-        """
-        if self._start_line:
-            self.get_logger().info(self._start_line)
-            self._start_line = ''
+            self.gate.log_start()
 
     def status(self) -> EmulatorStatus:
         """Return what emulator/status and the report file carry."""
-        return loop_status(self.loop, self.values['clock'], self.finished, self.waiting_for)
+        return loop_status(self.loop, self.values['clock'], self.finished,
+                           self.gate.waiting_for)
 
     def _report(self) -> None:
-        self._log_start()
+        self.gate.log_start()  # in real time, the start line comes from here
         self.status_pub.publish(self.status().cdr(self.get_clock().now().nanoseconds))
 
     def close(self) -> None:
         """Stop publishing, report, let reliable subscribers acknowledge the tail."""
         self.loop.stop()
-        self._log_start()
+        self.gate.log_start()
         status = self.status()
         write_report(self.values['report_file'], status.as_dict())
         if self.loop.lateness and self.loop.lateness.count:
