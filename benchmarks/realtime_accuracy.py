@@ -101,12 +101,27 @@ def percentiles_us(values_ns: np.ndarray) -> Dict[str, float]:
             'max': float(values_ns.max()) / 1e3}
 
 
+TREND_WINDOW_S = 0.25
+"""Trends are fitted to the medians of windows this long (model time)."""
+
+
 def trend_us_per_s(values_ns: np.ndarray, dt: float) -> float:
-    """Least-squares slope of ``values_ns`` over model time, µs per s (0 = no lag builds)."""
-    if values_ns.size < 2:
+    """
+    Slope of ``values_ns`` over model time, µs per s (0 = no lag builds); robust to a stall.
+
+    Theil–Sen (the median of the pairwise slopes) through the medians of TREND_WINDOW_S
+    windows: lag that builds moves every window, while a one-off stall the emulator then
+    catches up on (seen here: 333 ms once in a 4 s run) moves one or two of them and left a
+    least-squares slope of +3 ms/s. Stalls are reported as the maximum lateness instead.
+    """
+    per = max(1, round(TREND_WINDOW_S / dt))
+    count = values_ns.size // per
+    if count < 2:
         return 0.0
-    t = np.arange(values_ns.size) * dt
-    return float(np.polyfit(t, values_ns / 1e3, 1)[0])
+    medians = np.median(values_ns[:count * per].reshape(count, per), axis=1) / 1e3
+    t = (np.arange(count) + 0.5) * per * dt
+    i, j = np.triu_indices(count, 1)
+    return float(np.median((medians[j] - medians[i]) / (t[j] - t[i])))
 
 
 def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[str, object]:
@@ -129,9 +144,10 @@ def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[
     # Receive time minus schedule, offset so that the fastest delivery of the run is 0.
     lag = received - dt_ns * np.arange(received.size, dtype=np.int64)
     lag = lag - lag.min() if lag.size else lag
-    # The rate is the least-squares slope of receive time over tact number: the endpoints
-    # alone would count the recorder's backlog at the start (tens of ms) as a rate error.
-    rate = (1e9 / np.polyfit(np.arange(received.size), received - received[0], 1)[0]
+    # The rate follows from the robust trend of the receive times against the schedule: the
+    # endpoints alone would count the recorder's backlog at the start (tens of ms) as a rate
+    # error, and a least-squares fit a one-off stall and its catch-up.
+    rate = (1.0 / (dt * (1.0 + trend_us_per_s(lag, dt) * 1e-6))
             if received.size > 1 else float('nan'))
     late = np.fromfile(lateness_file, dtype=np.int64) if lateness_file.exists() \
         else np.zeros(0, np.int64)
