@@ -153,7 +153,7 @@ class GyroEmulator(Node):
         self.description_pub.publish(String(data=self.core.description().to_json()))
         self.gate.started(f'publishing ({self.values["clock"]}): tact 0 at stamp '
                           f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
-        if isinstance(self.loop, FastLoop):  # on this node's own loop: say it now
+        if self.values['clock'] == 'fast':  # on this node's own loop: say it now
             self.gate.log_start()
 
     def status(self) -> EmulatorStatus:
