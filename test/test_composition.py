@@ -58,6 +58,38 @@ def test_fast_dds_accepts_the_profile(tmp_path):
     assert 'XML' in log(broken)
 
 
+def _emulator_thread_names(**extra: str) -> set:
+    """Thread names of a standalone emulator waiting for subscribers (discovery off)."""
+    env = node_env(new_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE='OFF')
+    env.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
+    env.update(extra)
+    emulator = subprocess.Popen([sys.executable, '-m', 'qref_ros.nodes.gyro_emulator'],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+    try:
+        for line in emulator.stdout:  # the first waiting line: the participant exists
+            if 'waiting for a subscriber' in line:
+                break
+        task = Path(f'/proc/{emulator.pid}/task')
+        return {(t / 'comm').read_text().strip() for t in task.iterdir()}
+    finally:
+        emulator.send_signal(signal.SIGINT)
+        emulator.communicate(timeout=30)
+
+
+def test_the_emulator_talks_udp_only_unless_the_user_chose_transports():
+    """
+    No shared-memory transport in the emulator: its port health check can sleep 333 ms.
+
+    Discovery is off here because with LOCALHOST rmw_fastrtps sets the transports itself.
+    """
+    ours = _emulator_thread_names()
+    assert any(name.startswith('dds.udp') for name in ours), ours
+    assert not any(name.startswith('dds.shm') for name in ours), ours
+    theirs = _emulator_thread_names(FASTDDS_BUILTIN_TRANSPORTS='DEFAULT')
+    assert any(name.startswith('dds.shm') for name in theirs), theirs
+
+
 def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
     """Polled every 30 s: only the drain at close can have taken the 40 tacts."""
     domain, bag = new_domain(), tmp_path / 'bag'

@@ -241,6 +241,8 @@ def write_report(path: str, report: Dict[str, Any]) -> None:
 
 DDS_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 """Where Fast DDS (2.x, 3.x) looks for its XML profiles."""
+BUILTIN_TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
+"""Fast DDS's choice of builtin transports (DEFAULT, UDPv4, SHM, LARGE_DATA, ...)."""
 
 
 def use_dds_profile() -> None:
@@ -257,6 +259,18 @@ def use_dds_profile() -> None:
     if profile.is_file():
         for name in DDS_PROFILE_VARIABLES:
             os.environ[name] = str(profile.resolve())
+
+
+def use_builtin_transports(transports: str) -> None:
+    """
+    Give this process Fast DDS's builtin ``transports`` (FASTDDS_BUILTIN_TRANSPORTS).
+
+    Unless the user set that variable or named a profiles file: then theirs is used as it is.
+    With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps sets the transports itself
+    (shared memory and UDP on 127.0.0.1) and this has no effect. Before rclpy.init.
+    """
+    if not any(os.environ.get(name) for name in (*DDS_PROFILE_VARIABLES, BUILTIN_TRANSPORTS)):
+        os.environ[BUILTIN_TRANSPORTS] = transports
 
 
 def _init(args: List[str]) -> Optional[str]:

@@ -23,7 +23,7 @@ from qref_ros.core.processors.emulator import REFERENCE_FRAME, SENSOR_FRAME
 from qref_ros.core.status import EmulatorStatus
 from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
-                                   subscribe_batches, write_report)
+                                   subscribe_batches, use_builtin_transports, write_report)
 from qref_ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status, StartGate
 from qref_ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
@@ -36,6 +36,10 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
+EMULATOR_TRANSPORTS = 'UDPv4'
+"""The emulator's Fast DDS transports: UDP only, no shared memory. The first send to a reader
+process's shared-memory port runs Fast DDS's port health check, which can sleep 333 ms in the
+sending thread (docs/architecture.md, "DDS"); over UDP no such check exists."""
 
 SPECS: List[Spec] = [
     *model_specs(),
@@ -186,6 +190,7 @@ class GyroEmulator(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run qref_ros gyro_emulator``."""
+    use_builtin_transports(EMULATOR_TRANSPORTS)
     return run_node('gyro_emulator', GyroEmulator, args, lambda node: node.finished)
 
 
