@@ -28,8 +28,9 @@ REALTIME_SPECS = [
          low=1e-3, high=1e3),
     Spec('spin_before', 0.0, 'realtime only: busy-wait this long before a tact is due '
          'instead of sleeping, s (0 = sleep only, the cheapest)', low=0.0, high=0.01),
-    Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread '
-         '(0 = normal; refused by the system: a warning, normal priority)', low=0, high=99),
+    Spec('realtime_priority', 0, 'realtime only: SCHED_FIFO priority of the publishing thread, '
+         'one less for the main thread and (without shared memory) the DDS threads (0 = normal; '
+         'refused by the system: a warning, normal priority)', low=0, high=99),
     Spec('lateness_file', '', 'realtime only: write the lateness of every tact (int64 ns) here'),
 ]
 """The emulator parameters of this mode."""
@@ -90,7 +91,7 @@ class RealtimeLoop:
             self.finished = True
 
     def _raise_priority(self) -> None:
-        """SCHED_FIFO for this thread; and the start-up objects out of the collector's way."""
+        """SCHED_FIFO for this thread and one less for the others; collect, freeze the heap."""
         if self.priority <= 0:
             return
         # A full collection of everything imported and built so far took 1-20 ms here, in
@@ -100,6 +101,7 @@ class RealtimeLoop:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
             self.scheduling = f'SCHED_FIFO {self.priority}'
+            _raise_other_threads(max(1, self.priority - 1))
         except (OSError, AttributeError) as error:
             self.warn(f'realtime_priority = {self.priority} refused by the system ({error}); '
                       'publishing at normal priority')
@@ -139,6 +141,45 @@ class RealtimeLoop:
             self.next_index += 1
             if not ahead and not core.done(self.next_index):
                 ahead = self._encoded(self.next_index)
+
+
+DDS_THREAD, SHARED_MEMORY_THREAD = 'dds.', 'dds.shm'
+"""How Fast DDS (2.14) names its threads, and those of its shared-memory transport."""
+
+
+def _raise_other_threads(priority: int) -> None:
+    """
+    SCHED_FIFO ``priority`` for the main thread and, without shared memory, Fast DDS's threads.
+
+    The publishing thread waits for whichever thread holds the GIL or a DDS writer's lock;
+    at normal priority a busy machine preempts that thread (priority inversion). Measured
+    at 1 kHz with the pipeline recording (benchmarks/realtime_accuracy.py, docs/architecture.md
+    "Real time"): the main thread raised took the outside subscriber's jitter from 2.2 to
+    1.7-2.0 ms; the DDS threads too, over UDP, to 1.0 ms. With Fast DDS's shared-memory
+    transport in the process (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) the DDS threads stay
+    at normal priority: raised, its port health check stalled publishing 333 ms in 4 of 11
+    runs of 30 s, against 1 in 21 runs at normal priority. Other threads (numpy's, numba's)
+    are left alone: a worker that spins at SCHED_FIFO would starve the machine.
+    """
+    own = threading.get_native_id()
+    names = {int(t): _thread_name(int(t)) for t in os.listdir('/proc/self/task')
+             if int(t) != own}
+    shared_memory = any(name.startswith(SHARED_MEMORY_THREAD) for name in names.values())
+    main = threading.main_thread().native_id
+    for task, name in names.items():
+        if task == main or (name.startswith(DDS_THREAD) and not shared_memory):
+            try:
+                os.sched_setscheduler(task, os.SCHED_FIFO, os.sched_param(priority))
+            except OSError:  # the thread ended meanwhile
+                pass
+
+
+def _thread_name(task: int) -> str:
+    try:
+        with open(f'/proc/self/task/{task}/comm', encoding='utf-8') as comm:
+            return comm.read().strip()
+    except OSError:
+        return ''
 
 
 def _precise_sleeps() -> None:
