@@ -14,6 +14,9 @@ recording every topic) and is judged on
   1/Δt, and the recorder's end-to-end lag (receive time of tact n − n·Δt, less its minimum
   over the run), which also catches consumers falling behind;
 * CPU seconds of each node (psutil);
+* the machine's floor first, in the same run (benchmarks/realtime_floor.py): a bare rclpy
+  publisher of the same topics at the same rate and priority, its CPU, its lateness and the
+  outside subscriber's jitter, as the pipeline's figures are judged against them;
 * what an outside stack sees: a separate rclpy process subscribed to ``imu/data_raw``
   (best effort, as imu_tools subscribes) records each message's age, its rmw reception time
   minus its header stamp; the delivery jitter is p99 − p50 of the age.
@@ -25,7 +28,7 @@ runs again with ``qref run --recorder-idle`` (the consumers at SCHED_IDLE), righ
 
     .venv/bin/python benchmarks/realtime_accuracy.py [--rates 200,1000,2000] [--seconds 60]
         [--priority 20] [--spin-before 0.00005] [--imu FILE|PRESET|none] [--recorder-idle]
-        [--keep DIR]
+        [--floor-seconds 20] [--keep DIR]
 """
 from __future__ import annotations
 
@@ -40,7 +43,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import textwrap
 import threading
 from typing import Dict, List, Optional
 
@@ -52,6 +54,9 @@ from qref_ros.bag.scan import FileScan
 from qref_ros.commands import live
 from qref_ros.core.timegrid import steps_for
 from qref_ros.nodes.realtime import REALTIME_SPECS
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from realtime_floor import floor_line, outside_ages, OUTSIDE_SUBSCRIBER, run_floor  # noqa: E402
 
 NODES = ('gyro_emulator', 'consumers', 'attitude_integrator', 'drift_evaluator')
 """Node processes: the emulator, and the composed consumers or the two apart."""
@@ -170,23 +175,6 @@ def analyse(bag: Path, lateness_file: Path, dt: float, duration: float) -> Dict[
 
 FULL_MODEL = Path(__file__).resolve().parent / 'imu_full.yaml'
 SPIN_BEFORE_S = next(s.default for s in REALTIME_SPECS if s.name == 'spin_before')
-OUTSIDE_SUBSCRIBER = textwrap.dedent("""
-    import signal, sys, numpy as np, rclpy
-    from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import Imu
-    rclpy.init()
-    node = rclpy.create_node('outside_stack')
-    got = []
-    node.create_subscription(
-        Imu, 'imu/data_raw', lambda m, info: got.append(
-            (m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, info['received_timestamp'])),
-        qos_profile_sensor_data)
-    stop = []
-    signal.signal(signal.SIGINT, lambda *a: stop.append(1))
-    while not stop:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    np.save(sys.argv[1], np.array(got, dtype=np.int64).reshape(-1, 2))
-""")
 
 
 def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_before: float,
@@ -225,16 +213,6 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
     result['emulator_line'] = next((line for line in log.read_text().splitlines()
                                     if 'lateness over' in line or 'refused' in line), '')
     return result
-
-
-def outside_ages(path: Path) -> Dict[str, float]:
-    """Age percentiles (ms) and count of what the outside subscriber received."""
-    data = np.load(path) if path.exists() else np.zeros((0, 2), dtype=np.int64)
-    if len(data) == 0:
-        return {'count': 0, 'p50': float('nan'), 'p99': float('nan'), 'max': float('nan')}
-    age_ms = (data[:, 1] - data[:, 0]) * 1e-6
-    return {'count': int(len(data)), 'p50': float(np.median(age_ms)),
-            'p99': float(np.percentile(age_ms, 99)), 'max': float(age_ms.max())}
 
 
 def print_result(r: Dict[str, object]) -> None:
@@ -284,6 +262,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--recorder-idle', action='store_true',
                         help="also run each rate and sensor with qref run's --recorder-idle "
                         '(the consumers at SCHED_IDLE), right after the default run')
+    parser.add_argument('--floor-seconds', type=float, default=20.0,
+                        help="the machine's floor (realtime_floor.py) before each rate, s "
+                        '(0: none)')
     parser.add_argument('--keep', help='keep bags and lateness files in this directory')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -296,6 +277,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         models = [None] + ([args.imu] if args.imu != 'none' else [])
         ways = [False] + ([True] if args.recorder_idle else [])
         for k, rate in enumerate(float(x) for x in args.rates.split(',')):
+            if args.floor_seconds > 0:
+                os.environ['ROS_DOMAIN_ID'] = str((base_domain + 4 * k + 3) % 100
+                                                  + 100 * (base_domain >= 100))
+                print(f'--- {rate:g} Hz ' + floor_line(
+                    run_floor(rate, args.floor_seconds, args.priority, root)))
             for j, (imu, idle) in enumerate(itertools.product(models, ways)):
                 result = run_rate(rate, args.seconds, root, args.priority, args.spin_before,
                                   (base_domain + 4 * k + j) % 100 + 100 * (base_domain >= 100),

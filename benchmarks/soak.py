@@ -5,9 +5,13 @@ The three node processes are sampled with psutil once a second. RSS "start" is t
 emulator has published for ``--warmup`` seconds (imports, discovery and the first buffers
 are done), "end" just before the pipeline stops. Loss is what the bag lacks against what the
 emulator published (every topic, by count) plus what the evaluator reported missing or
-unmatched; it must be 0. The bag is deleted afterwards unless ``--keep``.
+unmatched; it must be 0. The bag is deleted afterwards unless ``--keep`` (so ``--bag`` must be
+a new path). Then the machine's floor runs in the same invocation (benchmarks/realtime_floor.py:
+a bare rclpy publisher of the emulator's topics at the same rate and priority): the emulator's
+CPU is judged against it.
 
     .venv/bin/python benchmarks/soak.py --minutes 10 [--dt 0.001] [--bag DIR] [--keep]
+        [--floor-seconds 60]
 """
 from __future__ import annotations
 
@@ -28,6 +32,9 @@ from qref_ros import cli, pipeline
 from qref_ros.bag import read_bag_info
 from qref_ros.commands import live
 from qref_ros.core.timegrid import steps_for
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from realtime_floor import floor_line, run_floor  # noqa: E402
 
 NODES = ('gyro_emulator', 'consumers', 'attitude_integrator', 'drift_evaluator')
 """Node processes: the emulator, and the composed consumers or the two apart."""
@@ -202,16 +209,30 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--warmup', type=float, default=5.0, help='s before the start RSS')
     parser.add_argument('--bag', help='bag directory (default: a temporary one)')
     parser.add_argument('--keep', action='store_true', help='keep the bag')
+    parser.add_argument('--floor-seconds', type=float, default=60.0,
+                        help="then the machine's floor (realtime_floor.py) this long, s "
+                        '(0: none)')
     parser.add_argument('--separate-processes', action='store_true',
                         help='integrator and evaluator in a process each (the old layout)')
     args = parser.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if args.bag and Path(args.bag).exists():
+        print(f'soak.py: error: --bag {args.bag} exists; the soak deletes its bag afterwards, '
+              'so it must be a new path', file=sys.stderr)
+        return 2
     root = Path(tempfile.mkdtemp(prefix='qref_soak_'))
     bag = Path(args.bag) if args.bag else root / 'bag'
     try:
         result = soak(args.minutes, args.dt, bag, min(args.warmup, args.minutes * 30.0),
                       separate=args.separate_processes)
         print_report(result, args.minutes, args.dt)
+        if args.floor_seconds > 0:
+            floor = run_floor(1.0 / args.dt, args.floor_seconds, pipeline.REALTIME_PRIORITY,
+                              root, outside=False)
+            window = max(result['window_s'], 1e-9)
+            emulator = result['window_cpu_s'].get('gyro_emulator', 0.0) / window
+            print(f'{floor_line(floor)}; the emulator used {emulator / floor["cores"]:.2f}x '
+                  'the floor')
     finally:
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)
