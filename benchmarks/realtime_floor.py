@@ -9,11 +9,12 @@ times was late by p99 0.1 ms on one day and 1.4 ms on another, with nothing else
 One process has the emulator's four sensor publishers (same types, QoS, transports and DDS
 profile). Its main thread, at SCHED_FIFO ``priority``, sleeps until each tact is due and
 publishes four messages encoded once (only the stamp is patched): no model, no encoding, no
-executor. A second process reads every topic reliably, draining every 10 ms (as the composed
-consumers do), and optionally the outside subscriber of realtime_accuracy reads
-``imu/data_raw``. The publisher's CPU is then what rclpy and DDS cost at this rate, its
-lateness what the scheduler gives a FIFO thread, and the outside jitter what any rclpy
-publisher shows here.
+executor. Its DDS threads stay at normal priority, as a plain rclpy publisher's do (the
+emulator raises them over UDP, nodes/realtime.py). A second process reads every topic
+reliably, draining every 10 ms (as the composed consumers do), and optionally the outside
+subscriber of realtime_accuracy reads ``imu/data_raw``. The publisher's CPU is then what
+rclpy and DDS cost at this rate, its lateness what the scheduler gives a FIFO thread, and the
+outside jitter what any rclpy publisher shows here.
 
     .venv/bin/python benchmarks/realtime_floor.py [--rate 1000] [--seconds 20] [--priority 20]
 """

@@ -154,8 +154,10 @@ def _raise_other_threads(priority: int) -> None:
     The publishing thread waits for whichever thread holds the GIL or a DDS writer's lock;
     at normal priority a busy machine preempts that thread (priority inversion). Measured
     at 1 kHz with the pipeline recording (benchmarks/realtime_accuracy.py, docs/architecture.md
-    "Real time"): the main thread raised took the outside subscriber's jitter from 2.2 to
-    1.7-2.0 ms; the DDS threads too, over UDP, to 1.0 ms. With Fast DDS's shared-memory
+    "DDS"): the main thread raised took the outside subscriber's jitter from 2.2 to 1.7-2.0 ms;
+    every thread raised, over UDP, to 0.99-1.03 ms (three runs of a prototype), and this rule
+    gave 1.02 ms. In a process of the user's (a composition), their main thread is raised
+    too: leave realtime_priority at 0 there if it ever spins. With Fast DDS's shared-memory
     transport in the process (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) the DDS threads stay
     at normal priority: raised, its port health check stalled publishing 333 ms in 4 of 11
     runs of 30 s, against 1 in 21 runs at normal priority. Other threads (numpy's, numba's)
