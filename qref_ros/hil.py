@@ -24,6 +24,7 @@ from qref_ros.core.pacing import START_SETTLE_S
 from qref_ros.core.status import EvaluatorStatus
 from qref_ros.pipeline import (emulator_report, error_line, plot_bag, start_node, StatusProbe,
                                stop_nodes, wait_until)
+from qref_ros.ros_environment import check_domain_id
 from qref_ros.settings import RunSettings
 
 THRESHOLDS = {
@@ -160,6 +161,7 @@ class HilSession:
         self.emulator: Optional[subprocess.Popen] = None
 
     def __enter__(self) -> HilSession:
+        check_domain_id()
         if self.bag.exists() and not self.options.overwrite:
             raise ValueError(f'--bag = {str(self.bag)!r} is not allowed: it exists (use '
                              '--overwrite)')

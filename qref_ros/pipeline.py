@@ -289,7 +289,8 @@ def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
     """
     Refuse, before anything is started or created, what a node would refuse at its start.
 
-    Every node parameter is checked by that node's own Spec table (generated from the same
+    First the ROS domain (qref_ros.ros_environment). Every node parameter is checked by that
+    node's own Spec table (generated from the same
     registries as the options), then the stamps (now + the duration must fit ROS Time), the
     names and files the nodes would check, and the bag: creatable and writable, not something
     that is not a bag, and its logs folder and plot free to be written. ValueError names the
@@ -300,7 +301,9 @@ def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
     from qref_ros.core.timegrid import check_end, tact_ns
     from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
     from qref_ros.nodes.parameters import start_checks
+    from qref_ros.ros_environment import check_domain_id
 
+    check_domain_id()
     paths = RunPaths.of(options.bag)
     labels = {**OPTIONS_OF, **run.spelling.options}
     specs = {'drift_evaluator': drift_evaluator.SPECS, 'gyro_emulator': gyro_emulator.SPECS,

@@ -256,3 +256,21 @@ def test_running_nodes_refuse_bad_sets_and_stay_up(tmp_path):
         for node in nodes.values():
             node.stop()
         probe.close()
+
+
+@pytest.mark.parametrize('value', ['', '0', ' 7', '7 ', '101', '232'])
+def test_every_domain_fast_dds_can_open_is_accepted(value):
+    from qref_ros.ros_environment import domain_id_problem
+
+    assert domain_id_problem({'ROS_DOMAIN_ID': value}) is None
+    assert domain_id_problem({}) is None
+
+
+@pytest.mark.parametrize('value', ['233', '1000', '-1', '+5', '1e3', 'abc', '٣'])
+def test_a_domain_fast_dds_cannot_open_is_named_in_one_line(value):
+    from qref_ros.ros_environment import domain_id_problem
+
+    problem = domain_id_problem({'ROS_DOMAIN_ID': value})
+    assert problem is not None and '\n' not in problem
+    assert f'ROS_DOMAIN_ID = {value!r} is not allowed' in problem
+    assert 'from 0 to 232' in problem

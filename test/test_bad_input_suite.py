@@ -187,11 +187,13 @@ class Case:
     locked: bool = False
     """Run without write permission on ``ro`` (as nobody, when root)."""
     setup: Optional[Callable[[Path], None]] = None
+    env: Tuple[Tuple[str, str], ...] = ()
+    """Environment variables set for the call."""
 
     @property
     def label(self) -> str:
         """Return the test id: the command line, shortened."""
-        text = ' '.join(self.argv)
+        text = ' '.join([f'{k}={v}' for k, v in self.env] + list(self.argv))
         if self.config is not None:
             text += ' <' + re.sub(r'\s+', ' ', self.config[:60].decode('utf-8', 'replace'))
         return text[:110]
@@ -472,7 +474,16 @@ CONFIG_CASES += [
       words=("--config 'c.yaml': k2 = nan is not allowed",)),
 ]
 
-CLI_CASES = NUMBER_CASES + PATH_CASES + CONFIG_CASES
+# a ROS domain Fast DDS cannot open: it used to end the command with exit code 1 and only
+# Fast DDS's own "port number is too high"
+DOMAIN_WORDS = ('ROS_DOMAIN_ID', 'whole number from 0 to 232')
+ENVIRONMENT_CASES = [
+    c(command, *argv, words=(f"ROS_DOMAIN_ID = '{value}'", *DOMAIN_WORDS),
+      env=(('ROS_DOMAIN_ID', value),))
+    for command, argv in (('run', ('--duration', '1')), ('hil', ('--duration', '1')))
+    for value in ('233', 'abc', '-1')]
+
+CLI_CASES = NUMBER_CASES + PATH_CASES + CONFIG_CASES + ENVIRONMENT_CASES
 
 
 def prepare(case: Case, box: Path) -> None:
@@ -522,7 +533,10 @@ def run_case(case: Case, capsys) -> Tuple[int, str, str]:
     if argv[0] in QUIET_COMMANDS:
         argv.append('--quiet')
     capsys.readouterr()
-    with without_write_permission(case.locked), no_work(case.code != 0):
+    with pytest.MonkeyPatch.context() as patch, without_write_permission(case.locked), \
+            no_work(case.code != 0):
+        for name, value in case.env:
+            patch.setenv(name, value)
         try:
             code = cli.main(argv)
         except SystemExit as stop:  # argparse's usage errors
@@ -580,11 +594,14 @@ class NodeCase:
     """Given as ``--params-file p.yaml`` (written to the sandbox)."""
     raw: Tuple[str, ...] = ()
     """More ROS arguments, verbatim."""
+    env: Dict[str, str] = field(default_factory=dict)
+    """Environment variables over the test's (ROS_DOMAIN_ID included)."""
 
     @property
     def label(self) -> str:
         """Return the test id: the node and its arguments."""
-        args = ' '.join(f'{k}:={v}' for k, v in self.params.items())
+        args = ' '.join([f'{k}={v}' for k, v in self.env.items()]
+                        + [f'{k}:={v}' for k, v in self.params.items()])
         extra = '' if self.params_file is None else ' --params-file <' + re.sub(
             r'\s+', ' ', self.params_file.decode('utf-8', 'replace'))[-40:]
         return f'{self.node} {args}{extra} {" ".join(self.raw)}'.strip()[:110]
@@ -671,6 +688,10 @@ NODE_CASES = [
     n('drift_evaluator', ('restart_after = 0.0', '(0, 1e+09]'), restart_after='0.0'),
     n('drift_evaluator', ("frame = 'sideways'", 'inertial, body'), frame='sideways'),
     n('drift_evaluator', ("compression = 'brotli'", 'none, zstd, lz4'), compression='brotli'),
+    *[NodeCase(node, words=(f"ROS_DOMAIN_ID = '{value}'", *DOMAIN_WORDS),
+               env={'ROS_DOMAIN_ID': value})
+      for node, value in (('gyro_emulator', '233'), ('consumers', 'abc'),
+                          ('drift_evaluator', '1e3'))],
 ]
 NODES_AT_ONCE = 2
 
@@ -686,8 +707,9 @@ class NodeRun:
 
 
 def _start_node(case: NodeCase, box: Path, logs: Path, domain: int) -> subprocess.Popen:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               FASTDDS_BUILTIN_TRANSPORTS='UDPv4', ROS_LOG_DIR=str(logs), PYTHONUNBUFFERED='1')
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE':
+           'LOCALHOST', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_LOG_DIR': str(logs),
+           'PYTHONUNBUFFERED': '1', **case.env}
     return subprocess.Popen(case.argv(), cwd=box, env=env, stdout=subprocess.DEVNULL,
                             stderr=(logs / f'{box.name}.err').open('w'))
 

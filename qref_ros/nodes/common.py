@@ -18,6 +18,7 @@ from qref_ros.conversions import ns_from_time, payload
 from qref_ros.core import cdr
 from qref_ros.nodes.periodic import forget, periodic, process_work, spin
 from qref_ros.params import find_config
+from qref_ros.ros_environment import domain_id_problem
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import NameValidationException, ParameterException
@@ -317,7 +318,8 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
     Several factories compose nodes in one process (as ROS composition does; each reads its
     parameters, e.g. its own --params-file section, by its name). Exit codes: the largest
     ``exit_code`` of the nodes (default 0) after SIGINT/SIGTERM or when ``finished(nodes)``
-    becomes true; 2 when a node refuses its parameters (one line on stderr, no traceback).
+    becomes true; 2 when a node refuses its parameters or ROS_DOMAIN_ID (one line on stderr,
+    no traceback).
 
     SIGINT and SIGTERM are handled here, not by rclpy: they end the spin loop (within 0.1 s)
     while the context is still valid, so ``close`` can still wait for reliable subscribers to
@@ -326,6 +328,10 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
     after its polled readers were drained; the context is shut down after them.
     """
     stop: List[int] = []
+    problem = domain_id_problem()
+    if problem is not None:  # Fast DDS would end the process itself, with exit code 1
+        print(f'{name}: error: {problem}', file=sys.stderr)
+        return 2
     use_dds_profile()
     refused = _init(args if args is not None else sys.argv)
     if refused is not None:  # e.g. a malformed --params-file or -p rule
