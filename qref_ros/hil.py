@@ -22,8 +22,8 @@ from typing import Any, Dict, List, Optional
 from qref_ros import topics
 from qref_ros.core.pacing import START_SETTLE_S
 from qref_ros.core.status import EvaluatorStatus
-from qref_ros.pipeline import (emulator_report, error_line, plot_bag, start_node, StatusProbe,
-                               stop_nodes, wait_until)
+from qref_ros.pipeline import (emulator_report, error_line, guard_domain, plot_bag, start_node,
+                               StatusProbe, stop_nodes, wait_until)
 from qref_ros.ros_environment import check_domain_id
 from qref_ros.settings import RunSettings
 
@@ -214,6 +214,7 @@ class HilSession:
                                f'{o.estimate_topic} or subscribes to {topics.IMU_RAW} / '
                                f'{topics.DELTA_ANGLE}')
         probe.spin(START_SETTLE_S)
+        guard_domain(probe, [evaluator], 'qref hil')
         run = self.run_settings
         self.emulator = start_node('gyro_emulator', {
             'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,

@@ -30,6 +30,8 @@ from typing import Any, Callable, Dict, List, Optional
 
 from qref_ros import topics
 from qref_ros.core.status import EmulatorStatus, EvaluatorStatus
+from qref_ros.ros_environment import (check_domain_id, duplicates, LEASE_WAIT_S,
+                                      shared_domain_line, SharedDomain)
 from qref_ros.settings import RunSettings
 import yaml
 
@@ -132,7 +134,12 @@ def expected_records(increments: int, truths: int) -> Dict[str, int]:
 
 
 class StatusProbe:
-    """Reads drift/status in this process: what the evaluator has matched and recorded."""
+    """
+    Reads drift/status in this process: what the evaluator has matched and recorded.
+
+    Once ``guard`` is set (when tact 0 may go), every spin also looks at the graph, and raises
+    SharedDomain when another pipeline's nodes join this one's domain.
+    """
 
     def __init__(self) -> None:
         import rclpy
@@ -148,6 +155,11 @@ class StatusProbe:
                                       topics.STATUS_DEPTH)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.guard = False
+
+    def duplicates(self) -> List[str]:
+        """Return the pipeline nodes the graph now holds twice or more (ros_environment)."""
+        return duplicates(self.node.get_node_names_and_namespaces())
 
     def _on_status(self, msg: Any) -> None:
         for status in msg.status:
@@ -167,6 +179,9 @@ class StatusProbe:
             self.executor.spin_once(timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
             if SIGNALS:
                 raise Interrupted()
+            found = self.duplicates() if self.guard else []
+            if found:
+                raise SharedDomain(shared_domain_line(found))
 
     def close(self) -> None:
         """Shut the probe's node and context down."""
@@ -186,6 +201,24 @@ def wait_until(probe: StatusProbe, ready: Callable[[], bool], timeout_s: float,
             return False
         probe.spin(0.2)
     return ready()
+
+
+def guard_domain(probe: StatusProbe, procs: List[subprocess.Popen], command: str) -> None:
+    """
+    Before tact 0: wait until no other node has this pipeline's names, then guard the probe.
+
+    Raise SharedDomain if another stays longer than a DDS lease. A duplicate may be a process
+    that was killed and has not left the graph yet, so it gets LEASE_WAIT_S to leave; the wait
+    is said on stderr, not kept silent.
+    """
+    found = probe.duplicates()
+    if found:
+        print(f'{command}: waiting up to {LEASE_WAIT_S:g} s: {shared_domain_line(found)} (a '
+              'process that died leaves when its DDS lease ends)', file=sys.stderr)
+        if not wait_until(probe, lambda: not probe.duplicates(), LEASE_WAIT_S, procs) \
+                and probe.duplicates():
+            raise SharedDomain(shared_domain_line(probe.duplicates()))
+    probe.guard = True
 
 
 def stop_nodes(procs: List[subprocess.Popen], timeout_s: float = 20.0) -> List[Optional[int]]:
@@ -301,8 +334,6 @@ def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
     from qref_ros.core.timegrid import check_end, tact_ns
     from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
     from qref_ros.nodes.parameters import start_checks
-    from qref_ros.ros_environment import check_domain_id
-
     check_domain_id()
     paths = RunPaths.of(options.bag)
     labels = {**OPTIONS_OF, **run.spelling.options}
@@ -360,7 +391,7 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
     probe = StatusProbe()
     procs: List[subprocess.Popen] = []
     emulator: Optional[subprocess.Popen] = None
-    interrupted = 0
+    interrupted, shared = 0, ''
     try:
         if options.compose:
             consumers = {name: params[name] for name in CONSUMERS}
@@ -379,6 +410,7 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
                   f'{NODE_START_TIMEOUT_S:g} s (logs in {logs})', file=sys.stderr)
             stop_nodes(procs)
             return 1
+        guard_domain(probe, procs, 'qref run')
         emulator = start_node('gyro_emulator', params['gyro_emulator'],
                               logs / 'gyro_emulator.log')
         started = time.monotonic()
@@ -399,16 +431,25 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
                               procs)
     except Interrupted:
         interrupted, complete, wall_s = SIGNALS[0], False, 0.0
+    except SharedDomain as error:
+        shared = (f'{error} (stopped; the bag {bag} holds what was recorded until then'
+                  + (", and may hold the other pipeline's messages)" if emulator else ')'))
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         codes = []
+        probe.guard = False  # stopping now: the drain below must not raise
         if emulator is not None:
             codes = stop_nodes([emulator])
         if interrupted:
             complete = _drain_after_interrupt(probe, procs, report)
         codes = stop_nodes(procs) + codes
         probe.close()
+    if shared:
+        if emulator is not None and not options.quiet:
+            print(file=sys.stderr)  # end the progress line
+        print(f'qref run: error: {shared}', file=sys.stderr)
+        return 1
     return _report(bag, steps, codes, complete, interrupted, wall_s, logs)
 
 

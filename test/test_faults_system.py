@@ -19,7 +19,8 @@ from qref_ros.bag.series import bag_error_series
 from qref_ros.core.cdr import decode_trailing
 from qref_ros.core.models import make_model
 from qref_ros.core.stream import GyroStream
-from test_faults_support import bag_counts, bag_stamps, FIG3, published, recorded, run_qref
+from test_faults_support import (bag_counts, bag_stamps, FIG3, node_env, published, PYTHON,
+                                 recorded, run_qref)
 
 pytestmark = pytest.mark.ros
 
@@ -110,7 +111,66 @@ def test_stale_fast_dds_shared_memory_does_not_stop_the_next_run(graph, tmp_path
     run = run_qref(['run', '--dt', '0.01', '--duration', '2', '--bag', str(bag), '--quiet'],
                    domain)
     assert run.returncode == 0, run.stderr
+    assert not _error_lines(run.stderr), run.stderr  # at most the wait for the lease to end
     assert bag_counts(bag)['/drift/error'] == 200
+
+
+def _qref_process(args, domain: int) -> subprocess.Popen:
+    return subprocess.Popen([PYTHON, '-m', 'qref_ros', *args], env=node_env(domain),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _error_lines(stderr: str) -> list:
+    return [line for line in stderr.replace('\r', '\n').splitlines() if 'error:' in line]
+
+
+def test_a_pipeline_node_joining_the_domain_stops_the_run_in_one_line(graph, tmp_path):
+    """
+    Two pipelines in one domain subscribe to each other's topics: the running one stops.
+
+    Before, the first reported success on a bag holding both integrators' estimates (drift
+    5 deg/h instead of 1e-9).
+    """
+    domain, probe, start = graph
+    bag = tmp_path / 'first'
+    run = _qref_process(['run', '--dt', '0.01', '--duration', '60', '--clock', 'realtime',
+                         '--bag', str(bag), '--quiet'], domain)
+    try:
+        probe.wait_for(lambda: len(probe.truth_stamps) >= 10 or run.poll() is not None,
+                       timeout=60, what='tact 0 of qref run')
+        assert run.poll() is None, run.communicate()
+        start('attitude_integrator', {})
+        out, err = run.communicate(timeout=30)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 1, out + err
+    lines = _error_lines(err)
+    assert len(lines) == 1, err
+    for words in ('another pipeline is in this ROS domain', f'ROS_DOMAIN_ID={domain}',
+                  '/attitude_integrator x2', str(bag), "may hold the other pipeline's"):
+        assert words in lines[0], (words, lines[0])
+    assert 'Traceback' not in out + err
+    assert run_qref(['bag-info', str(bag)], domain).returncode == 0
+
+
+def test_a_pipeline_node_already_in_the_domain_refuses_tact_0(graph, tmp_path):
+    """A live duplicate that stays past a DDS lease: no tact 0, one line, exit 1."""
+    domain, probe, start = graph
+    other = start('drift_evaluator', {})
+    probe.wait_for(lambda: probe.node.count_subscribers('truth/orientation') >= 2,
+                   what='the other evaluator', nodes=[other])
+    bag = tmp_path / 'second'
+    run = run_qref(['run', '--dt', '0.01', '--duration', '1', '--bag', str(bag), '--quiet'],
+                   domain)
+    assert run.returncode == 1, run.stdout + run.stderr
+    waiting = [line for line in run.stderr.splitlines() if 'waiting up to 25 s' in line]
+    assert len(waiting) == 1 and '/drift_evaluator x2' in waiting[0], run.stderr
+    lines = _error_lines(run.stderr)
+    assert len(lines) == 1 and '/drift_evaluator x2' in lines[0], run.stderr
+    assert 'may hold' not in lines[0]
+    assert not (tmp_path / 'second_logs' / 'gyro_emulator.log').exists()
+    assert other.alive()
 
 
 @pytest.mark.parametrize('dt, duration', [(0.001, 3.0), (0.0001, 0.4)])
@@ -203,3 +263,15 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
     series = bag_error_series(bag)
     assert series is not None and series.errors.shape[0] == int(status['matched'])
     assert float(np.max(np.linalg.norm(series.errors, axis=1))) < 1e-9
+
+
+def test_only_pipeline_names_twice_in_one_namespace_are_duplicates():
+    from qref_ros.ros_environment import duplicates
+
+    graph = [('gyro_emulator', '/'), ('gyro_emulator', '/'), ('qref_run_probe', '/'),
+             ('attitude_integrator', '/'), ('attitude_integrator', '/robot'),
+             ('listener', '/'), ('listener', '/'), ('_drift_evaluator_polled', '/'),
+             ('_drift_evaluator_polled', '/'), ('drift_evaluator', '/a'),
+             ('drift_evaluator', '/a'), ('drift_evaluator', '/a')]
+    assert duplicates(graph) == ['/a/drift_evaluator x3', '/gyro_emulator x2']
+    assert duplicates([]) == []
