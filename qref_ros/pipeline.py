@@ -481,9 +481,14 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
 
 def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
             interrupted: int, wall_s: float, logs: Path) -> int:
-    from qref_ros.bag import read_bag_info
+    from qref_ros.bag import BagError, read_bag_info
 
-    info = read_bag_info(bag)
+    try:
+        info = read_bag_info(bag)
+    except BagError as error:  # e.g. its file was moved away while it was recorded
+        print(f'qref run: error: the bag cannot be read after the run: {error} (logs in '
+              f'{logs})', file=sys.stderr)
+        return 1
     print(f'bag               {bag} ({info.message_count} messages)')
     for name, topic in info.topics.items():
         print(f'  {name:<24} {topic.message_count}')
@@ -510,6 +515,16 @@ def _report(bag: Path, steps: int, codes: List[Optional[int]], complete: bool,
     if not complete:
         print(f'qref run: error: the bag does not hold every published message of the {steps} '
               f'tacts (logs in {logs})', file=sys.stderr)
+        return 1
+    held = {name: topic.message_count for name, topic in info.topics.items()}
+    short = [(topic, held.get(topic, 0), count)
+             for topic, count in expected_records(steps, steps + 1).items()
+             if held.get(topic, 0) < count]
+    if short:  # the recorder wrote them all: something else changed the bag meanwhile
+        topic, found, count = short[0]
+        print(f'qref run: error: the bag {bag} ({info.state}) holds {found} of the {count} '
+              f'{topic} messages the recorder wrote: it was changed while it was recorded',
+              file=sys.stderr)
         return 1
     return 0
 

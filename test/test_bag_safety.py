@@ -371,3 +371,68 @@ def test_something_neither_file_nor_directory(tmp_path):
     with pytest.raises(BagError, match=f'^no bag at {fifo}: it is neither a file nor a '
                                        'directory$'):
         read_bag_info(fifo)
+
+
+# --- a bag being written: its writer holds a lock; nothing else may move or delete its file --
+
+def _live_writer(path: Path) -> BagWriter:
+    writer = BagWriter(path)
+    writer.add_topic('imu', 'sensor_msgs/msg/Imu')
+    for i in range(3):
+        writer.write('imu', i, serialize_message(Imu()))
+    writer.flush()
+    return writer
+
+
+def test_a_bag_being_written_is_neither_repaired_nor_replaced(tmp_path, capsys):
+    """A repair renamed a live recorder's file to .damaged, and it went on writing there."""
+    bag = tmp_path / 'live'
+    writer = _live_writer(bag)
+    try:
+        before = tree_hashes(tmp_path)
+        code, _, err = run_cli(capsys, ['bag-repair', bag])
+        assert code == 2 and 'is being written' in assert_one_line(err, code), err
+        code, _, err = run_cli(capsys, ['record', '--duration', '1', '--bag', bag,
+                                        '--overwrite', '--quiet'])
+        line = assert_one_line(err, code)
+        assert code == 2 and 'live_0.mcap is being written' in line and 'not deleting' in line
+        with pytest.raises(BagError, match='being written by a running recorder'):
+            BagWriter(bag, overwrite=True)
+        info = read_bag_info(bag)
+        assert info.state == 'being written' and info.message_count == 3
+        assert tree_hashes(tmp_path) == before
+    finally:
+        writer.close()
+    assert read_bag_info(bag).state == 'complete'
+    code, _, err = run_cli(capsys, ['bag-repair', bag])
+    assert code == 0, err
+
+
+def test_a_killed_writer_leaves_no_lock_so_its_bag_can_be_repaired(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    bag = tmp_path / 'killed'
+    script = ('import sys, time\n'
+              'from qref_ros.bag import BagWriter\n'
+              'from rclpy.serialization import serialize_message\n'
+              'from sensor_msgs.msg import Imu\n'
+              f'w = BagWriter({str(bag)!r}, flush_period_s=3600)\n'
+              "w.add_topic('imu', 'sensor_msgs/msg/Imu')\n"
+              "[w.write('imu', i, serialize_message(Imu())) for i in range(5)]\n"
+              'w.flush()\n'
+              "print('ready', flush=True)\n"
+              'time.sleep(60)\n')
+    proc = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'ready'
+        assert read_bag_info(bag).state == 'being written'
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert read_bag_info(bag).state == 'cut'
+    from qref_ros.bag import repair_bag
+
+    report = repair_bag(bag)
+    assert report.message_count == 5 and read_bag_info(bag).state == 'complete'

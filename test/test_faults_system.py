@@ -275,3 +275,23 @@ def test_only_pipeline_names_twice_in_one_namespace_are_duplicates():
              ('drift_evaluator', '/a'), ('drift_evaluator', '/a')]
     assert duplicates(graph) == ['/a/drift_evaluator x3', '/gyro_emulator x2']
     assert duplicates([]) == []
+
+
+def test_qref_run_judges_the_bag_on_disk_not_only_the_recorders_count(tmp_path, capsys):
+    """What the recorder reports written must also be what the bag holds when the run ends."""
+    from geometry_msgs.msg import Vector3Stamped
+    from qref_ros import pipeline
+    from qref_ros.bag import BagWriter
+    from rclpy.serialization import serialize_message
+
+    bag = tmp_path / 'changed'
+    data = serialize_message(Vector3Stamped())
+    with BagWriter(bag) as writer:  # every topic of 3 tacts, /imu/data_raw one short
+        for topic, count in pipeline.expected_records(3, 4).items():
+            writer.add_topic(topic, 'geometry_msgs/msg/Vector3Stamped')
+            for n in range(count - (topic == '/imu/data_raw')):
+                writer.write(topic, n, data)
+    assert pipeline._report(bag, 3, [0, 0], True, 0, 0.0, tmp_path) == 1
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'holds 2 of the 3 /imu/data_raw messages' in err, err
+    assert pipeline._report(bag, 2, [0, 0], True, 0, 0.0, tmp_path) == 0

@@ -12,6 +12,7 @@ import yaml
 
 from . import metadata as meta
 from .errors import BagError, shown
+from .in_use import being_written
 from .scan import (ByteRange, Damage, FileScan, HEAD_BYTES, InvalidRecord, MAGIC,
                    parse_body)
 
@@ -222,6 +223,8 @@ class BagInfo:
     incomplete_tail: dict[str, ByteRange] = field(default_factory=dict)
     cut_at: dict[str, int] = field(default_factory=dict)
     """Where a cut file ends, when messages are lost after that point."""
+    being_written: bool = False
+    """A live recorder still writes a file (bag.in_use): it is cut only for now."""
 
     @property
     def end_ns(self) -> int:
@@ -230,8 +233,9 @@ class BagInfo:
 
     @property
     def state(self) -> str:
-        """One word: 'complete', 'damaged' or 'cut'."""
-        return 'complete' if self.complete else 'damaged' if self.damaged else 'cut'
+        """Return one of 'complete', 'damaged', 'being written' or 'cut'."""
+        return 'complete' if self.complete else 'damaged' if self.damaged else \
+            'being written' if self.being_written else 'cut'
 
     @property
     def data_lost(self) -> bool:
@@ -431,4 +435,10 @@ def read_bag_info(path: str | os.PathLike[str]) -> BagInfo:
             return _info_from_metadata(found.bag_dir, data, True)
         problems.append(f'{found.bag_dir / meta.FILE_NAME} lists {data.get("message_count")} '
                         f'messages, the MCAP files hold {total}')
-    return scan_info(found, problems)
+    info = scan_info(found, problems)
+    live = [f.name for f in found.files if being_written(f)]
+    if live:
+        info.being_written = True
+        info.problems.insert(0, f'{live[0]} is being written by a running recorder: what is '
+                             'read is what it has written so far')
+    return info

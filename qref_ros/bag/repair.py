@@ -33,6 +33,7 @@ import yaml
 
 from . import metadata as meta
 from .errors import BagError, shown
+from .in_use import being_written
 from .reader import (_known_topics, assess_loss, bag_files, BagInfo, damage_problems,
                      FileLoss, loss_sentence, read_bag_info)
 from .scan import FileScan
@@ -104,6 +105,10 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
         raise BagError(f'bag {shown(bag_dir)} has {len(found.files)} MCAP files; repair '
                        'handles a bag of one file')
     src = found.files[0]
+    if being_written(src):
+        raise BagError(f'bag {shown(bag_dir)} is being written: {src.name} is held by a '
+                       'running recorder; repair it after that process has ended (a recorder '
+                       'that was killed holds nothing)')
     _check_in_place(bag_dir, src)
     _check_writable(bag_dir, src)
     old = found.metadata

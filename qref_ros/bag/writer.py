@@ -16,6 +16,7 @@ from mcap.records import Header
 
 from . import metadata as meta
 from .errors import BagError, shown
+from .in_use import being_written, hold_while_writing
 from .mcap_file import COMPRESSIONS, McapFile, MESSAGE_FIXED_BYTES
 from .msgdef import message_definition, normalize_type, type_hash
 from .qos import qos_yaml, QosProfile
@@ -45,6 +46,7 @@ class _FileSink:
 
     def __init__(self, path: Path) -> None:
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        hold_while_writing(self.fd)
         self.offset = 0
 
     def write(self, data: bytes) -> int:
@@ -191,6 +193,11 @@ def check_directory(path: Path, overwrite: bool) -> list[os.DirEntry]:
         problem = directory_problem(path)
         if problem:
             raise BagError(f'cannot replace bag directory {shown(path)}: {problem}')
+        live = [e.name for e in entries if e.is_file(follow_symlinks=False)
+                and being_written(Path(e.path))]
+        if live:
+            raise BagError(f'cannot replace bag directory {shown(path)}: {live[0]} is being '
+                           'written by a running recorder; not deleting it')
         return entries
     problem = directory_problem(path)
     if problem:
