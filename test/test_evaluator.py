@@ -175,3 +175,32 @@ def test_bad_reference_and_alignment_are_refused() -> None:
         EvaluatorCore(reference='x')
     with pytest.raises(ValueError, match="^alignment = 'up' is not allowed: must be one of "):
         EvaluatorCore(alignment='up')
+
+
+@pytest.mark.parametrize('batch', [1, 10, 997, 5000])
+def test_the_tilt_and_heading_split_is_the_same_whatever_the_batches(batch: int) -> None:
+    """Computed at status time (or every SPLIT_ROWS pairs), equal bit for bit to all at once."""
+    from qref_ros.core.drift import tilt_heading
+    from qref_ros.core.processors.evaluator import SPLIT_ROWS
+
+    stamps = START_NS + np.arange(3 * SPLIT_ROWS) * 10_000_000
+    q_ref = truth(stamps)
+    t = (stamps - stamps[0]) * 1e-9
+    wobble = np.stack([1e-4 * np.sin(0.7 * t), 2e-4 * np.cos(1.3 * t), 3e-4 * np.sin(t)], -1)
+    estimates = quat.multiply(quat.from_rotation_vector(wobble), q_ref)
+    core = EvaluatorCore()
+    for start in range(0, len(stamps), batch):
+        part = slice(start, start + batch)
+        core.add_truth(stamps[part], q_ref[part])
+        core.add_estimate(stamps[part], estimates[part])
+        core.flush()
+    attitude = core.status().attitude
+    tilt, heading = tilt_heading(estimates, q_ref)
+    angle = np.linalg.norm(quat.to_rotation_vector(quat.multiply(estimates,
+                                                                 quat.conjugate(q_ref))), axis=-1)
+    assert attitude['tilt_error_rad'] == tilt[-1]
+    assert attitude['tilt_error_max_rad'] == tilt.max()
+    assert attitude['heading_error_rad'] == heading[-1]
+    assert attitude['heading_error_max_rad'] == np.abs(heading).max()
+    assert attitude['error_angle_max_rad'] == pytest.approx(angle.max(), rel=1e-9)
+    assert core._unsplit_rows == 0

@@ -9,7 +9,10 @@ default: a stamp on the tact grid waits for its truth message, any other is comp
 ``stamp`` (truth messages only) or ``model`` (always computed). Buffers are bounded by
 ``buffer_limit``; an entry pushed out unmatched is counted, never silently dropped. Matched
 pairs wait until ``flush``, which aligns the estimates (core.reference.Alignment), computes
-the error vectors, tilt and heading together and adds them to the fit. A restart of the truth
+the error vectors and adds them to the fit; their tilt and heading wait for ``status`` (or
+SPLIT_ROWS pairs), because numpy's fixed cost per call made them 12 % of the live consumers'
+CPU when computed per 10 ms batch (the same values: each row is computed alike in any batch,
+test_evaluator checks it bit for bit). A restart of the truth
 stream starts a new fit segment. ``status`` is the one drift status, published live on
 drift/status and written by ``qref record`` alike.
 """
@@ -34,6 +37,8 @@ Matches = Tuple[NDArray[np.int64], NDArray[np.float64]]
 """Stamps (k,) in ns and error vectors φ (k, 3) in rad of matched pairs, in match order."""
 Buffer = 'OrderedDict[int, NDArray[np.float64]]'
 REFERENCES = ('auto', 'stamp', 'model')
+SPLIT_ROWS = 4096
+"""Pairs whose tilt and heading are computed at once at the latest (bounds what waits)."""
 
 
 class EvaluatorCore:
@@ -63,6 +68,10 @@ class EvaluatorCore:
         self._done: List[Matches] = []
         self._split = np.zeros(5)
         """Last tilt, max tilt, last heading, max |heading|, max error angle (rad)."""
+        self._unsplit: List[Tuple[NDArray[np.float64], NDArray[np.float64],
+                                  NDArray[np.float64]]] = []
+        """Aligned estimates, truths and error vectors not yet in ``_split``."""
+        self._unsplit_rows = 0
         self._first_ns: Optional[int] = None
         self._new_segment()
 
@@ -188,7 +197,7 @@ class EvaluatorCore:
             setattr(self, counter, getattr(self, counter) + excess)
 
     def _evaluate(self) -> Matches:
-        """Align, error vectors, tilt and heading of the batch; add them to the fit."""
+        """Align and take the error vectors of the batch; add them to the fit."""
         batch, self._batch = self._batch, []
         if not batch:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
@@ -196,16 +205,27 @@ class EvaluatorCore:
         truths = np.concatenate([b[2] for b in batch])
         estimates = self.alignment.apply(np.concatenate([b[1] for b in batch]), truths)
         errors = error_vector(estimates, truths, self.frame)
+        self._unsplit.append((estimates, truths, errors))
+        self._unsplit_rows += len(stamps)
+        if self._unsplit_rows >= SPLIT_ROWS:
+            self._update_split()
+        if self.segment_start_ns is None:
+            self.segment_start_ns = int(stamps[0])
+        self.accumulator.add((stamps - self.segment_start_ns) * 1e-9, errors)
+        return stamps, errors
+
+    def _update_split(self) -> None:
+        """Tilt, heading and error angle of the pairs evaluated since the last update."""
+        if not self._unsplit:
+            return
+        estimates, truths, errors = (np.concatenate(parts) for parts in zip(*self._unsplit))
+        self._unsplit, self._unsplit_rows = [], 0
         tilt, heading = tilt_heading(estimates, truths)
         split = self._split
         split[0], split[2] = tilt[-1], heading[-1]
         split[1] = max(split[1], float(tilt.max()))
         split[3] = max(split[3], float(np.abs(heading).max()))
         split[4] = max(split[4], float(np.sqrt(np.max(np.einsum('ij,ij->i', errors, errors)))))
-        if self.segment_start_ns is None:
-            self.segment_start_ns = int(stamps[0])
-        self.accumulator.add((stamps - self.segment_start_ns) * 1e-9, errors)
-        return stamps, errors
 
     def status(self, recorded: Optional[Dict[str, int]] = None,
                publishers: Optional[Dict[str, int]] = None) -> EvaluatorStatus:
@@ -217,6 +237,7 @@ class EvaluatorCore:
         by the next ``flush``).
         """
         self._done.append(self._evaluate())
+        self._update_split()
         status = EvaluatorStatus(
             matched=self.matched, unmatched_truth=self.unmatched_truth,
             unmatched_estimate=self.unmatched_estimate, pending_truth=len(self.truth),
