@@ -323,17 +323,17 @@ def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
     Refuse, before anything is started or created, what a node would refuse at its start.
 
     First the ROS domain (qref_ros.ros_environment). Every node parameter is checked by that
-    node's own Spec table (generated from the same
-    registries as the options), then the stamps (now + the duration must fit ROS Time), the
-    names and files the nodes would check, and the bag: creatable and writable, not something
-    that is not a bag, and its logs folder and plot free to be written. ValueError names the
-    option as the user gave it.
+    node's own Spec table (generated from the same registries as the options), then the
+    stamps (now + the duration must fit ROS Time), the names and files the nodes would check,
+    and the bag: creatable and writable, not something that is not a bag, and its logs folder
+    and plot free to be written. ValueError names the option as the user gave it.
     """
     from qref_ros.bag.writer import refusal
     from qref_ros.core.checks import directory_problem, refuse, relabel
     from qref_ros.core.timegrid import check_end, tact_ns
     from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
     from qref_ros.nodes.parameters import start_checks
+
     check_domain_id()
     paths = RunPaths.of(options.bag)
     labels = {**OPTIONS_OF, **run.spelling.options}

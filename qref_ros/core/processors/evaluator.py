@@ -12,9 +12,9 @@ pairs wait until ``flush``, which aligns the estimates (core.reference.Alignment
 the error vectors and adds them to the fit; their tilt and heading wait for ``status`` (or
 SPLIT_ROWS pairs), because numpy's fixed cost per call made them 12 % of the live consumers'
 CPU when computed per 10 ms batch (the same values: each row is computed alike in any batch,
-test_evaluator checks it bit for bit). A restart of the truth
-stream starts a new fit segment. ``status`` is the one drift status, published live on
-drift/status and written by ``qref record`` alike.
+test_evaluator checks it bit for bit). A restart of the truth stream starts a new fit
+segment. ``status`` is the one drift status, published live on drift/status and written by
+``qref record`` alike.
 """
 from __future__ import annotations
 
