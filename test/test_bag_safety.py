@@ -27,11 +27,18 @@ from sensor_msgs.msg import Imu
 MAGIC = b'\x89MCAP0\r\n'
 
 
+def _writing(path: Path, n: int = 3) -> BagWriter:
+    """Return an open writer of a bag of ``n`` Imu messages, all handed to the kernel."""
+    writer = BagWriter(path)
+    writer.add_topic('imu', 'sensor_msgs/msg/Imu')
+    for i in range(n):
+        writer.write('imu', i, serialize_message(Imu()))
+    writer.flush()
+    return writer
+
+
 def _our_bag(path: Path, n: int = 3) -> Path:
-    with BagWriter(path) as writer:
-        writer.add_topic('imu', 'sensor_msgs/msg/Imu')
-        for i in range(n):
-            writer.write('imu', i, serialize_message(Imu()))
+    _writing(path, n).close()
     return path
 
 
@@ -375,19 +382,10 @@ def test_something_neither_file_nor_directory(tmp_path):
 
 # --- a bag being written: its writer holds a lock; nothing else may move or delete its file --
 
-def _live_writer(path: Path) -> BagWriter:
-    writer = BagWriter(path)
-    writer.add_topic('imu', 'sensor_msgs/msg/Imu')
-    for i in range(3):
-        writer.write('imu', i, serialize_message(Imu()))
-    writer.flush()
-    return writer
-
-
 def test_a_bag_being_written_is_neither_repaired_nor_replaced(tmp_path, capsys):
     """A repair renamed a live recorder's file to .damaged, and it went on writing there."""
     bag = tmp_path / 'live'
-    writer = _live_writer(bag)
+    writer = _writing(bag)
     try:
         before = tree_hashes(tmp_path)
         code, _, err = run_cli(capsys, ['bag-repair', bag])
