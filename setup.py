@@ -24,10 +24,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'qref = qref_ros.cli:main',
-            'gyro_emulator = qref_ros.nodes.gyro_emulator:main',
-            'attitude_integrator = qref_ros.nodes.attitude_integrator:main',
-            'drift_evaluator = qref_ros.nodes.drift_evaluator:main',
+            'qref = qref_ros.cli.main:main',
+            'gyro_emulator = qref_ros.ros.nodes.gyro_emulator:main',
+            'attitude_integrator = qref_ros.ros.nodes.attitude_integrator:main',
+            'drift_evaluator = qref_ros.ros.nodes.drift_evaluator:main',
         ],
     },
 )

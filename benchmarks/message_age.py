@@ -85,7 +85,7 @@ def main() -> None:
     args = parser.parse_args()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.setdefault('ROS_DOMAIN_ID', '87')
-    emulator = [sys.executable, '-m', 'qref_ros.nodes.gyro_emulator', '--ros-args', '-p',
+    emulator = [sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args', '-p',
                 f'dt:={1.0 / args.rate!r}']
     baseline = [sys.executable, '-c', BASELINE_PUBLISHER, repr(args.rate)]
     print(f'load average {os.getloadavg()[0]:.2f}; subscriber {args.late:g} s late, '

@@ -23,12 +23,11 @@ import statistics
 import time
 
 import numpy as np
-
 from qref_ros.core.drift import DriftAccumulator, error_vector
 from qref_ros.core.experiment import run_experiment, STORED_UPDATES_LIMIT
 from qref_ros.core.models import make_model
-from qref_ros.core.sensor_errors import ImuErrorConfig
-from qref_ros.imu_config import load_imu_errors
+from qref_ros.imu.files import load_imu_errors
+from qref_ros.imu.sensor_errors import ImuErrorConfig
 
 PARAMS = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 DT = 1.0

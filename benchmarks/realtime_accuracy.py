@@ -48,12 +48,13 @@ from typing import Dict, List, Optional
 
 import numpy as np
 import psutil
-from qref_ros import cli, pipeline
 from qref_ros.bag.reader import mcap_files
-from qref_ros.bag.scan import FileScan
-from qref_ros.commands import live
+from qref_ros.bag.recovery.scan import FileScan
+from qref_ros.cli import live
+from qref_ros.cli import main as cli
 from qref_ros.core.timegrid import steps_for
-from qref_ros.nodes.realtime import REALTIME_SPECS
+from qref_ros.ros.nodes.realtime import REALTIME_SPECS
+from qref_ros.runs import pipeline
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realtime_floor import floor_line, outside_ages, OUTSIDE_SUBSCRIBER, run_floor  # noqa: E402
@@ -81,7 +82,7 @@ class CpuSampler(threading.Thread):
                 except psutil.Error:
                     continue
                 for name in NODES:
-                    if f'qref_ros.nodes.{name}' in line:
+                    if f'qref_ros.ros.nodes.{name}' in line:
                         self.cpu_s[name] = times.user + times.system
 
 

@@ -10,7 +10,7 @@ One process has the emulator's four sensor publishers (same types, QoS, transpor
 profile). Its main thread, at SCHED_FIFO ``priority``, sleeps until each tact is due and
 publishes four messages encoded once (only the stamp is patched): no model, no encoding, no
 executor. Its DDS threads stay at normal priority, as a plain rclpy publisher's do (the
-emulator raises them over UDP, nodes/realtime.py). A second process reads every topic
+emulator raises them over UDP, ros/nodes/realtime.py). A second process reads every topic
 reliably, draining every 10 ms (as the composed consumers do), and optionally the outside
 subscriber of realtime_accuracy reads ``imu/data_raw``. The publisher's CPU is then what
 rclpy and DDS cost at this rate, its lateness what the scheduler gives a FIFO thread, and the
@@ -37,10 +37,10 @@ PUBLISHER = textwrap.dedent("""
     import json, os, struct, sys, time
     import numpy as np, rclpy
     from rclpy.serialization import serialize_message
-    from qref_ros import topics
-    from qref_ros.nodes.common import (message_class, qos_profile, use_builtin_transports,
+    from qref_ros.ros import topics
+    from qref_ros.ros.nodes.common import (message_class, qos_profile, use_builtin_transports,
                                        use_dds_profile)
-    from qref_ros.nodes.gyro_emulator import EMULATOR_TRANSPORTS, SENSOR_TOPICS
+    from qref_ros.ros.nodes.gyro_emulator import EMULATOR_TRANSPORTS, SENSOR_TOPICS
     rate_hz, seconds, priority, readers = float(sys.argv[1]), float(sys.argv[2]), \\
         int(sys.argv[3]), [int(n) for n in sys.argv[4].split(',')]
     use_builtin_transports(EMULATOR_TRANSPORTS)
@@ -89,9 +89,9 @@ PUBLISHER = textwrap.dedent("""
 """The bare publisher: argv rate_hz, seconds, priority, readers per topic (a,b,c,d)."""
 READER = textwrap.dedent("""
     import signal, time, rclpy
-    from qref_ros import topics
-    from qref_ros.nodes.common import message_class, qos_profile, use_dds_profile
-    from qref_ros.nodes.gyro_emulator import SENSOR_TOPICS
+    from qref_ros.ros import topics
+    from qref_ros.ros.nodes.common import message_class, qos_profile, use_dds_profile
+    from qref_ros.ros.nodes.gyro_emulator import SENSOR_TOPICS
     use_dds_profile()
     rclpy.init()
     node = rclpy.create_node('floor_reader')

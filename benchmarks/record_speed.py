@@ -1,4 +1,4 @@
-"""Speed of ``qref record`` (qref_ros.record.record_bag): bag messages written per second."""
+"""Speed of ``qref record`` (qref_ros.runs.record.record_bag): bag messages written per second."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import tempfile
 
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.models import make_model
-from qref_ros.record import record_bag
+from qref_ros.runs.record import record_bag
 
 
 def main() -> None:

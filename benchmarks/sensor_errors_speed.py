@@ -23,8 +23,8 @@ from typing import Callable, Tuple
 
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model
-from qref_ros.core.sensor_errors import ImuErrorConfig, SensorErrorModel, SensorTermConfig
-from qref_ros.core.stream import GyroStream
+from qref_ros.core.tacts import GyroStream
+from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorErrorModel, SensorTermConfig
 
 PARAMS = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 DT = 0.01

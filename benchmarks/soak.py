@@ -28,10 +28,11 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 import psutil
-from qref_ros import cli, pipeline
 from qref_ros.bag import read_bag_info
-from qref_ros.commands import live
+from qref_ros.cli import live
+from qref_ros.cli import main as cli
 from qref_ros.core.timegrid import steps_for
+from qref_ros.runs import pipeline
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realtime_floor import floor_line, run_floor  # noqa: E402
@@ -68,7 +69,7 @@ class NodeSampler(threading.Thread):
             except psutil.Error:
                 continue
             for name in NODES:
-                if f'qref_ros.nodes.{name}' in line:
+                if f'qref_ros.ros.nodes.{name}' in line:
                     found[name] = child
         return found
 

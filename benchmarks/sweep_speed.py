@@ -23,10 +23,10 @@ import tempfile
 import time
 from typing import List
 
-from qref_ros import cli
-from qref_ros.core.engine import warm_kernels
+from qref_ros.cli import main as cli
 from qref_ros.core.experiment import run_experiment
-from qref_ros.core.sweep import Case, grid_cases
+from qref_ros.studies.engine import warm_kernels
+from qref_ros.studies.sweep import Case, grid_cases
 
 GRID = ['--k3', '-0.05:0.05:25', '--xi', '0:1:40']
 """25 × 40 = 1,000 cases of model (3), third_order."""
@@ -34,7 +34,7 @@ GRID = ['--k3', '-0.05:0.05:25', '--xi', '0:1:40']
 
 def cases(dt: float, duration: float) -> List[Case]:
     """Return the grid's cases, as the command builds them."""
-    from qref_ros.core.sweep import parse_grid
+    from qref_ros.studies.sweep import parse_grid
 
     axes = {'k3': parse_grid('--k3', GRID[1]), 'xi': parse_grid('--xi', GRID[3])}
     params = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}

@@ -10,7 +10,7 @@ Examples (after ``colcon build`` and ``source install/setup.bash``)::
 
 The node parameters come from ``config/pipeline.yaml`` (argument ``params_file``) and the
 model from a model file (argument ``config``, default paper figure 3); the other arguments,
-when given, override both (qref_ros.launching decides). ``clock:=fast`` paces the emulator by
+when given, override both (qref_ros.ros.launching decides). ``clock:=fast`` paces the emulator by
 ``drift/error`` (nothing is lost). When the emulator has published ``duration`` it exits and,
 after ``linger`` seconds for the tail to be recorded, the launch shuts down: the evaluator
 finalises its bag on the SIGINT. ``qref run`` does the same from the command line and also
@@ -25,7 +25,7 @@ from launch.actions import (DeclareLaunchArgument, OpaqueFunction, RegisterEvent
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from qref_ros.launching import ARGUMENTS, node_parameters, NODES
+from qref_ros.ros.launching import ARGUMENTS, node_parameters, NODES
 
 PACKAGE = 'qref_ros'
 

@@ -1,6 +1,6 @@
 """``python -m qref_ros``: the ``qref`` command line."""
 import sys
 
-from qref_ros.cli import main
+from qref_ros.cli.main import main
 
 sys.exit(main())

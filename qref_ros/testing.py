@@ -10,7 +10,7 @@ Judge your own attitude estimator from your own pytest suite, over real DDS.
         assert report.tilt_error_deg_max < 0.5
 
 ``session.run()`` waits for the estimator's publisher and sensor subscription, runs the exact
-reference model through gyro_emulator (real time by default) and returns a qref_ros.hil
+reference model through gyro_emulator (real time by default) and returns a qref_ros.runs.hil
 HilReport: estimates, tilt and heading error, total error angle, drift rate, latency, and the
 verdict against ``thresholds``. The ROS domain is the environment's (ROS_DOMAIN_ID); set one
 of your test's own. ``qref hil`` is the same from the command line.
@@ -21,8 +21,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Dict, Iterator, Optional
 
-from qref_ros.hil import HilOptions, HilReport, HilSession
-from qref_ros.settings import make_run
+from qref_ros.cli.settings import make_run
+from qref_ros.runs.hil import HilOptions, HilReport, HilSession
 
 __all__ = ['HilReport', 'HilSession', 'hil_session']
 

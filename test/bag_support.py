@@ -13,7 +13,7 @@ from typing import Dict, List, Optional, Sequence, Set, Tuple
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk, StreamReader
-from qref_ros import cli
+from qref_ros.cli import main as cli
 from rosbags.highlevel import AnyReader
 
 TIME_FIELDS = (9, 25)

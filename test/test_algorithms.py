@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from qref_ros.core import quaternion as quat
 from qref_ros.core.algorithms import (algorithm_names, KIND_EXP, KIND_FIRST, KIND_SECOND,
                                       KIND_THIRD, make_algorithm, reference_integrate,

@@ -13,10 +13,9 @@ import math
 
 import numpy as np
 import pytest
-from qref_ros.core.allan import (allan_deviation, ConfiguredNoise, default_taus,
-                                 FLAT_FACTOR, gauss_markov_adev, NoiseTerms, plot_allan,
-                                 table_rows)
-from qref_ros.core.sensor_errors import SensorTermConfig
+from qref_ros.imu.allan import (allan_deviation, ConfiguredNoise, default_taus, FLAT_FACTOR,
+                                gauss_markov_adev, NoiseTerms, plot_allan, table_rows)
+from qref_ros.imu.sensor_errors import SensorTermConfig
 
 DT = 0.01
 

@@ -13,7 +13,7 @@ import subprocess
 from typing import Dict, List, Tuple
 
 import pytest
-from qref_ros import cli
+from qref_ros.cli import main as cli
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -260,7 +260,7 @@ def test_running_nodes_refuse_bad_sets_and_stay_up(tmp_path):
 
 @pytest.mark.parametrize('value', ['', '0', ' 7', '7 ', '101', '232'])
 def test_every_domain_fast_dds_can_open_is_accepted(value):
-    from qref_ros.ros_environment import domain_id_problem
+    from qref_ros.ros.environment import domain_id_problem
 
     assert domain_id_problem({'ROS_DOMAIN_ID': value}) is None
     assert domain_id_problem({}) is None
@@ -268,7 +268,7 @@ def test_every_domain_fast_dds_can_open_is_accepted(value):
 
 @pytest.mark.parametrize('value', ['233', '1000', '-1', '+5', '1e3', 'abc', '٣'])
 def test_a_domain_fast_dds_cannot_open_is_named_in_one_line(value):
-    from qref_ros.ros_environment import domain_id_problem
+    from qref_ros.ros.environment import domain_id_problem
 
     problem = domain_id_problem({'ROS_DOMAIN_ID': value})
     assert problem is not None and '\n' not in problem

@@ -9,7 +9,7 @@ modification time of every entry, the directories' too); that a refused ``qref``
 started no work (the entry points of the work raise ``WorkStarted`` while it runs); and that
 a signal case exits within ``CASE_LIMIT_S`` of the signal.
 
-``qref`` cases call ``cli.main`` in this process. Node cases, and the signal cases (where the
+``qref`` cases call ``cli.main.main`` in this process. Node cases, and the signal cases (where the
 process's exit is the point), run processes: node cases several at a time. A row that needs
 a folder it cannot write runs with the folder's write bits cleared and, as root (whom modes
 do not stop), with this process's effective user switched to ``nobody`` for the call.
@@ -36,8 +36,8 @@ from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from bag_support import damaged_copy, Layout, layout, rosbags_messages
 import pytest
-from qref_ros import cli
 from qref_ros.bag import BagWriter, read_bag_info
+from qref_ros.cli import main as cli
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
 
@@ -502,11 +502,11 @@ class WorkStarted(BaseException):
 
 WORK_ENTRY_POINTS = (
     ('qref_ros.core.experiment', 'run_experiment'),  # eval, table
-    ('qref_ros.figures', 'drift_table'),  # table, figures
-    ('qref_ros.figures', 'write_figures'),
-    ('qref_ros.record', 'Recorder'),  # record: the bag writer
-    ('qref_ros.pipeline', 'start_node'),  # run: a node process
-    ('qref_ros.core.engine', 'open_engine'),  # sweeps
+    ('qref_ros.studies.figures', 'drift_table'),  # table, figures
+    ('qref_ros.studies.figures', 'write_figures'),
+    ('qref_ros.runs.record', 'Recorder'),  # record: the bag writer
+    ('qref_ros.runs.pipeline', 'start_node'),  # run: a node process
+    ('qref_ros.studies.engine', 'open_engine'),  # sweeps
 )
 
 
@@ -548,15 +548,15 @@ def run_case(case: Case, capsys) -> Tuple[int, str, str]:
 @pytest.fixture(scope='module', autouse=True)
 def loaded():
     """Import what the commands import lazily, while this process can still read everything."""
-    import qref_ros.bag.repair  # noqa: F401
+    import qref_ros.bag.recovery.repair  # noqa: F401
     import qref_ros.bag.series  # noqa: F401
-    import qref_ros.figures  # noqa: F401
-    import qref_ros.pipeline  # noqa: F401
-    import qref_ros.nodes.gyro_emulator  # noqa: F401
-    import qref_ros.nodes.drift_evaluator  # noqa: F401
-    import qref_ros.nodes.attitude_integrator  # noqa: F401
-    import qref_ros.record  # noqa: F401
     import qref_ros.core.experiment  # noqa: F401
+    import qref_ros.ros.nodes.attitude_integrator  # noqa: F401
+    import qref_ros.ros.nodes.drift_evaluator  # noqa: F401
+    import qref_ros.ros.nodes.gyro_emulator  # noqa: F401
+    import qref_ros.runs.pipeline  # noqa: F401
+    import qref_ros.runs.record  # noqa: F401
+    import qref_ros.studies.figures  # noqa: F401
 
 
 @pytest.mark.parametrize('case', CLI_CASES, ids=[case.label for case in CLI_CASES])
@@ -608,7 +608,7 @@ class NodeCase:
 
     def argv(self) -> List[str]:
         """Return the node's command line."""
-        args = [PYTHON, '-m', f'qref_ros.nodes.{self.node}', '--ros-args']
+        args = [PYTHON, '-m', f'qref_ros.ros.nodes.{self.node}', '--ros-args']
         for key, value in self.params.items():
             args += ['-p', f'{key}:={value}']
         if self.params_file is not None:
@@ -1008,9 +1008,9 @@ SCALARS = ['1e-1', '1E3', '+0.1', '-0', '0.0e+0', '1.', '.5', '0x1F', '-0x10', '
 @pytest.fixture(scope='module')
 def both_readings(tmp_path_factory) -> Tuple[Dict[str, object], Dict[str, object]]:
     """One file of every scalar, as --config reads it and as rcl (a node) reads it."""
+    from qref_ros.config import load_parameter_file
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from qref_ros.params import load_parameter_file
 
     path = tmp_path_factory.mktemp('yaml') / 'scalars.yaml'
     path.write_bytes(_yaml(*(f'v{i}: {text}' for i, text in enumerate(SCALARS))))

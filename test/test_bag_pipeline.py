@@ -19,10 +19,10 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
+from qref_ros.config import load_parameter_file
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import error_vector
 from qref_ros.core.models import make_model
-from qref_ros.params import load_parameter_file
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 import yaml

@@ -41,7 +41,7 @@ def zstd_source(tmp_path_factory):
 
 
 def _record(bag: Path, compression: str):
-    from qref_ros import cli
+    from qref_ros.cli import main as cli
 
     assert cli.main(['record', '--bag', str(bag), '--dt', '0.001', '--duration', '3',
                      '--start-time', START_S, '--compression', compression, '--quiet']) == 0

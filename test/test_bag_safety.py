@@ -312,7 +312,7 @@ def test_bag_info_on_dot_names_the_directory(tmp_path, monkeypatch, capsys):
 
 @pytest.fixture(scope='module')
 def pipeline_bag(tmp_path_factory):
-    from qref_ros import cli
+    from qref_ros.cli import main as cli
 
     bag = tmp_path_factory.mktemp('pipe') / 'p'
     assert cli.main(['record', '--bag', str(bag), '--dt', '0.001', '--duration', '3',

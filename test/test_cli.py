@@ -7,13 +7,12 @@ import sys
 
 import numpy as np
 import pytest
-
-from qref_ros import cli
-from qref_ros.commands.ui import Progress
+from qref_ros.cli import main as cli
+from qref_ros.cli.ui import Progress
+from qref_ros.config import PAPER_CONFIG_DIR
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model, MODELS
-from qref_ros.params import PAPER_CONFIG_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 EVAL_KEYS = {'model', 'params', 'algorithm', 'dt', 'duration', 'steps', 'drift_rate_rad_s',
@@ -197,7 +196,7 @@ def test_drift_table_command(capsys):
 
 
 def test_run_hook_calls_pipeline(monkeypatch, capsys):
-    from qref_ros import pipeline
+    from qref_ros.runs import pipeline
 
     seen = {}
 

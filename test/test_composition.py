@@ -12,14 +12,14 @@ import signal
 import subprocess
 import sys
 
-from qref_ros.nodes.common import DDS_PROFILE_VARIABLES
-from qref_ros.params import find_config
-from qref_ros.pipeline import sensor_readers
+from qref_ros.config import find_config
+from qref_ros.ros.nodes.common import DDS_PROFILE_VARIABLES
+from qref_ros.runs.pipeline import sensor_readers
 from test_faults_support import bag_counts, new_domain, node_env, NodeProcess
 import yaml
 
 PROFILE = find_config('fastdds.xml').resolve()
-SHOW_PROFILE = ('import os; from qref_ros.nodes.common import use_dds_profile; '
+SHOW_PROFILE = ('import os; from qref_ros.ros.nodes.common import use_dds_profile; '
                 'use_dds_profile(); print(os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"), '
                 'os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"))')
 PUBLISH = ('import rclpy; from std_msgs.msg import String; rclpy.init(); '
@@ -63,7 +63,7 @@ def _emulator_thread_names(**extra: str) -> set:
     env = node_env(new_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE='OFF')
     env.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
     env.update(extra)
-    emulator = subprocess.Popen([sys.executable, '-m', 'qref_ros.nodes.gyro_emulator'],
+    emulator = subprocess.Popen([sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator'],
                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 text=True)
     try:
@@ -117,7 +117,7 @@ def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
 
 
 def test_recorder_idle_starts_a_node_and_all_its_threads_at_sched_idle(tmp_path, monkeypatch):
-    from qref_ros.pipeline import start_node
+    from qref_ros.runs.pipeline import start_node
 
     for name, value in node_env(new_domain()).items():
         monkeypatch.setenv(name, value)

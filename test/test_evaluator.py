@@ -11,11 +11,10 @@ import math
 
 import numpy as np
 import pytest
-
 from qref_ros.core import quaternion as quat
 from qref_ros.core.description import RunDescription
-from qref_ros.core.processors import EvaluatorCore
 from qref_ros.core.reference import ModelTruth
+from qref_ros.stream.processors import EvaluatorCore
 
 FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 START_NS = 1_700_000_000_000_000_000
@@ -56,7 +55,7 @@ def truth(stamps: np.ndarray) -> np.ndarray:
 def test_model_truth_is_exact_at_tacts_and_between() -> None:
     model = ModelTruth(DESCRIPTION)
     tacts = START_NS + np.arange(0, 10001, 997) * 10_000_000
-    from qref_ros.core.stream import GyroStream
+    from qref_ros.core.tacts import GyroStream
 
     stream = GyroStream(DESCRIPTION.reference_model(), 0.01, START_NS, 100.0)
     np.testing.assert_array_equal(model.at(tacts[1:]),
@@ -181,7 +180,7 @@ def test_bad_reference_and_alignment_are_refused() -> None:
 def test_the_tilt_and_heading_split_is_the_same_whatever_the_batches(batch: int) -> None:
     """Computed at status time (or every SPLIT_ROWS pairs), equal bit for bit to all at once."""
     from qref_ros.core.drift import tilt_heading
-    from qref_ros.core.processors.evaluator import SPLIT_ROWS
+    from qref_ros.stream.processors.evaluator import SPLIT_ROWS
 
     stamps = START_NS + np.arange(3 * SPLIT_ROWS) * 10_000_000
     q_ref = truth(stamps)

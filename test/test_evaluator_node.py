@@ -17,9 +17,9 @@ import pytest
 from qref_ros.core import quaternion as quat
 from qref_ros.core.description import RunDescription
 from qref_ros.core.models import make_model
-from qref_ros.nodes.common import LATCHED
-from qref_ros.nodes.drift_evaluator import DriftEvaluator
-from qref_ros.nodes.parameters import StartupError
+from qref_ros.ros.nodes.common import LATCHED
+from qref_ros.ros.nodes.drift_evaluator import DriftEvaluator
+from qref_ros.ros.nodes.parameters import StartupError
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter

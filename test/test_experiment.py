@@ -8,7 +8,6 @@ from typing import Dict
 
 import numpy as np
 import pytest
-
 from qref_ros.core import experiment as ex
 from qref_ros.core import quaternion as quat
 from qref_ros.core.algorithms import make_algorithm

@@ -13,7 +13,7 @@ import subprocess
 import numpy as np
 import pytest
 from qref_ros.bag import iter_messages, read_bag_info
-from qref_ros.core.cdr import decode_trailing
+from qref_ros.stream.cdr import decode_trailing
 from rosbags.rosbag2 import Reader
 from test_faults_support import (bag_counts, bag_stamps, FIG3, node_env, published, PYTHON,
                                  recorded, run_qref)

@@ -1,7 +1,7 @@
 """
 Helpers of the fault, real-time and bad-input tests (no tests here).
 
-Nodes run as real processes (``python -m qref_ros.nodes.<name> --ros-args ...``), each test
+Nodes run as real processes (``python -m qref_ros.ros.nodes.<name> --ros-args ...``), each test
 on a ROS domain of its own; an in-process probe node on the same domain watches the status
 topics and the truth stream, so tests wait for conditions instead of sleeping.
 """
@@ -61,7 +61,7 @@ class NodeProcess:
                  extra_args: Optional[List[str]] = None, **popen: Any) -> None:
         self.name = name
         self.log = log_dir / f'{name}-{next(_DOMAINS)}.log'
-        args = [PYTHON, '-m', f'qref_ros.nodes.{name}', '--ros-args']
+        args = [PYTHON, '-m', f'qref_ros.ros.nodes.{name}', '--ros-args']
         for key, value in params.items():
             args += ['-p', f'{key}:={ros_value(value)}']
         args += extra_args or []

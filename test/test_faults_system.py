@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from qref_ros.bag import iter_messages, read_bag_info
 from qref_ros.bag.series import bag_error_series
-from qref_ros.core.cdr import decode_trailing
 from qref_ros.core.models import make_model
-from qref_ros.core.stream import GyroStream
+from qref_ros.core.tacts import GyroStream
+from qref_ros.stream.cdr import decode_trailing
 from test_faults_support import (bag_counts, bag_stamps, FIG3, node_env, published, PYTHON,
                                  recorded, run_qref)
 
@@ -266,7 +266,7 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
 
 
 def test_only_pipeline_names_twice_in_one_namespace_are_duplicates():
-    from qref_ros.ros_environment import duplicates
+    from qref_ros.ros.environment import duplicates
 
     graph = [('gyro_emulator', '/'), ('gyro_emulator', '/'), ('qref_run_probe', '/'),
              ('attitude_integrator', '/'), ('attitude_integrator', '/robot'),
@@ -280,8 +280,8 @@ def test_only_pipeline_names_twice_in_one_namespace_are_duplicates():
 def test_qref_run_judges_the_bag_on_disk_not_only_the_recorders_count(tmp_path, capsys):
     """What the recorder reports written must also be what the bag holds when the run ends."""
     from geometry_msgs.msg import Vector3Stamped
-    from qref_ros import pipeline
     from qref_ros.bag import BagWriter
+    from qref_ros.runs import pipeline
     from rclpy.serialization import serialize_message
 
     bag = tmp_path / 'changed'

@@ -4,10 +4,11 @@ import math
 
 import matplotlib.image
 import numpy as np
-from qref_ros import cli, figures
+from qref_ros.cli import main as cli
 from qref_ros.core.algorithms import algorithm_names
 from qref_ros.core.drift import DriftSummary
 from qref_ros.core.experiment import run_experiment
+from qref_ros.studies import figures
 
 
 def test_rate_figure_plots_the_body_rate_of_eq_6():

@@ -18,9 +18,9 @@ from typing import Dict, Iterator, List
 
 import numpy as np
 import pytest
-from qref_ros.core import cdr
 from qref_ros.core.models import make_model
-from qref_ros.core.stream import GyroStream
+from qref_ros.core.tacts import GyroStream
+from qref_ros.stream import cdr
 from qref_ros.testing import hil_session
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -150,7 +150,7 @@ def test_the_testing_helper_judges_an_estimator_stamped_by_its_own_clock(madgwic
 
 def test_a_standalone_realtime_emulator_serves_a_late_subscriber_fresh_exact_data(domain):
     """Defaults, 1 kHz, subscriber 3 s late: every tact, exact, stamped when published."""
-    emulator = subprocess.Popen([PYTHON, '-m', 'qref_ros.nodes.gyro_emulator', '--ros-args',
+    emulator = subprocess.Popen([PYTHON, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args',
                                  '-p', 'dt:=0.001'], env=node_env(domain),
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from qref_ros.core.sensor_errors import ImuErrorConfig, SensorTermConfig
-from qref_ros.imu_config import (config_from_parameters, imu_parameters, kalibr_config,
-                                 load_error_file, load_imu_errors, parameters_from_config,
-                                 PRESETS, SOURCE_PRESET_DIR)
-from qref_ros.params import parse_yaml, ros_scalar
+from qref_ros.config import parse_yaml, ros_scalar
+from qref_ros.imu.files import (config_from_parameters, imu_parameters, kalibr_config,
+                                load_error_file, load_imu_errors, parameters_from_config, PRESETS,
+                                SOURCE_PRESET_DIR)
+from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
 import yaml
 
 KALIBR_FILE = """\

@@ -16,16 +16,17 @@ from typing import Dict, List
 
 import numpy as np
 import pytest
-from qref_ros import cli
 from qref_ros.bag import iter_messages
 from qref_ros.bag.description import bag_description, description_text
-from qref_ros.core import cdr, experiment
+from qref_ros.cli import main as cli
+from qref_ros.core import experiment
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.models import make_model
-from qref_ros.core.processors import EmulatorCore
-from qref_ros.core.sensor_errors import ImuErrorConfig, SensorTermConfig
-from qref_ros.imu_config import load_imu_errors, parameters_from_config
-from qref_ros.record import record_bag
+from qref_ros.imu.files import load_imu_errors, parameters_from_config
+from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
+from qref_ros.runs.record import record_bag
+from qref_ros.stream import cdr
+from qref_ros.stream.processors import EmulatorCore
 from test_faults_support import bag_stamps, FIG3, recorded as recorded_count, run_qref
 
 PARAMS = {k: v for k, v in FIG3.items() if k != 'model'}

@@ -5,8 +5,8 @@ import numpy as np
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import error_vector
 from qref_ros.core.models import make_model
-from qref_ros.core.processors import EmulatorCore, IntegratorCore
-from qref_ros.core.stream import StreamBatch
+from qref_ros.core.tacts import StreamBatch
+from qref_ros.stream.processors import EmulatorCore, IntegratorCore
 
 START_NS = 1_700_000_000_000_000_000
 FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}

@@ -3,7 +3,7 @@ The launch file and config/pipeline.yaml cannot silently rot.
 
 ``launch`` and ``launch_ros`` are not installable here, so the launch file runs against
 recording stand-ins of the few classes it uses: its description declares ARGUMENTS and its
-OpaqueFunction builds the three nodes with qref_ros.launching's parameter sources. Those
+OpaqueFunction builds the three nodes with qref_ros.ros.launching's parameter sources. Those
 sources are then loaded into the real nodes by rclpy, and every value must be declared and
 allowed; pipeline.yaml likewise.
 """
@@ -15,9 +15,9 @@ import types
 from typing import Any, Dict, List
 
 import pytest
-from qref_ros import launching
-from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
-from qref_ros.params import load_parameter_file
+from qref_ros.config import load_parameter_file
+from qref_ros.ros import launching
+from qref_ros.ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
 import rclpy
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions

@@ -26,12 +26,12 @@ def _modules(folder: Path) -> List[str]:
 def test_the_core_never_imports_rclpy():
     imports = '\n'.join(f'import {m}' for m in _modules(PACKAGE / 'core'))
     assert not _loaded_after(imports, 'rclpy')
-    assert _loaded_after('import qref_ros.nodes.common', 'rclpy')  # the check can fail
+    assert _loaded_after('import qref_ros.ros.nodes.common', 'rclpy')  # the check can fail
 
 
 def test_the_ideal_nodes_do_not_load_numba():
     nodes = ('gyro_emulator', 'attitude_integrator', 'drift_evaluator', 'consumers')
-    assert not _loaded_after('\n'.join(f'import qref_ros.nodes.{n}' for n in nodes), 'numba')
+    assert not _loaded_after('\n'.join(f'import qref_ros.ros.nodes.{n}' for n in nodes), 'numba')
     assert _loaded_after('import qref_ros.core.experiment', 'numba')  # the check can fail
 
 

@@ -9,10 +9,9 @@ from hypothesis import strategies as st
 import mpmath
 import numpy as np
 import pytest
-
 from qref_ros.core import quaternion as quat
-from qref_ros.core.models import (ConingModel, make_model, model_parameter_names,
-                                  PrecessionModel, ThreeFrequencyModel)
+from qref_ros.core.models import (ConingModel, make_model, model_parameter_names, PrecessionModel,
+                                  ThreeFrequencyModel)
 
 EPS = np.finfo(float).eps
 PAPER_CASES = {
@@ -318,10 +317,10 @@ def test_make_model_registry_and_errors() -> None:
 
 def test_the_readme_model_example_runs_everywhere(monkeypatch, capsys) -> None:
     """The README's SpinModel: one class and one entry make a model of every command."""
-    import re
     from pathlib import Path
+    import re
 
-    from qref_ros import cli, settings
+    from qref_ros.cli import main as cli, settings
     from qref_ros.core import models
     from qref_ros.core.experiment import run_experiment
 

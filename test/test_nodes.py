@@ -18,12 +18,12 @@ import pytest
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import drift_rate, error_vector, RAD_S_TO_DEG_H
 from qref_ros.core.models import make_model
-from qref_ros.core.stream import GyroStream
-from qref_ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
-from qref_ros.nodes.attitude_integrator import AttitudeIntegrator
-from qref_ros.nodes.drift_evaluator import DriftEvaluator
-from qref_ros.nodes.gyro_emulator import GyroEmulator
-from qref_ros.nodes.parameters import StartupError
+from qref_ros.core.tacts import GyroStream
+from qref_ros.ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
+from qref_ros.ros.nodes.attitude_integrator import AttitudeIntegrator
+from qref_ros.ros.nodes.drift_evaluator import DriftEvaluator
+from qref_ros.ros.nodes.gyro_emulator import GyroEmulator
+from qref_ros.ros.nodes.parameters import StartupError
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter

@@ -1,5 +1,5 @@
 """
-Each node as its own process (``python -m qref_ros.nodes.<name> --ros-args …``).
+Each node as its own process (``python -m qref_ros.ros.nodes.<name> --ros-args …``).
 
 A bad parameter ends the process with code 2 and one line on stderr; SIGINT ends a running
 node with code 0; the evaluator's bag is complete and readable after SIGINT or SIGTERM. The
@@ -19,8 +19,8 @@ from typing import Callable, List
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
-from qref_ros import conversions
 from qref_ros.core import quaternion as quat
+from qref_ros.ros import conversions
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -39,7 +39,7 @@ RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 def _start(name: str, *params: str) -> subprocess.Popen:
     """Start a node; its stderr goes to a file (a pipe could fill and block it)."""
-    args = [sys.executable, '-m', f'qref_ros.nodes.{name}', '--ros-args']
+    args = [sys.executable, '-m', f'qref_ros.ros.nodes.{name}', '--ros-args']
     for param in params:
         args += ['-p', param]
     log = tempfile.TemporaryFile(mode='w+')
@@ -201,7 +201,7 @@ def test_a_typo_and_a_foreign_params_file_section_are_warned_about(tmp_path: Pat
     params.write_text('gyro_emulatr:\n  ros__parameters:\n    dt: 0.5\n'
                       '/**:\n  ros__parameters:\n    k1: -0.015\n')
     proc = subprocess.run(
-        [sys.executable, '-m', 'qref_ros.nodes.gyro_emulator', '--ros-args', '--params-file',
+        [sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args', '--params-file',
          str(params), '-p', 'durration:=5.0', '-p', 'duration:=0.05', '-p', 'clock:=fast',
          '-p', 'start_on:=now'], capture_output=True, text=True, timeout=60,
         env=dict(os.environ))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from qref_ros.core.lateness import LatenessStats
+from qref_ros.stream.lateness import LatenessStats
 from test_faults_support import new_domain
 
 pytestmark = pytest.mark.ros

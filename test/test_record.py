@@ -5,12 +5,13 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 import pytest
-from qref_ros import cli, conversions
-from qref_ros.core import cdr
+from qref_ros.cli import main as cli
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import error_vector, summarize
 from qref_ros.core.models import make_model
-from qref_ros.core.stream import GyroStream
+from qref_ros.core.tacts import GyroStream
+from qref_ros.ros import conversions
+from qref_ros.stream import cdr
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores

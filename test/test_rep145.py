@@ -17,7 +17,7 @@ from ahrs.filters import Madgwick
 from geometry_msgs.msg import QuaternionStamped
 import numpy as np
 import pytest
-from qref_ros.nodes.gyro_emulator import GyroEmulator
+from qref_ros.ros.nodes.gyro_emulator import GyroEmulator
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter

@@ -14,14 +14,13 @@ import math
 import allantools
 import numpy as np
 import pytest
-from qref_ros.core import _sensor_kernels as kernels
 from qref_ros.core import quaternion as quat
-from qref_ros.core.allan import allan_deviation, gauss_markov_adev
 from qref_ros.core.models import make_model
-from qref_ros.core.sensor_errors import (body_magnetic_field,
-                                         gauss_markov_integral_coefficients, ImuErrorConfig,
-                                         SensorErrorModel, SensorTermConfig)
-from qref_ros.core.stream import GyroStream
+from qref_ros.core.tacts import GyroStream
+from qref_ros.imu import _kernels as kernels
+from qref_ros.imu.allan import allan_deviation, gauss_markov_adev
+from qref_ros.imu.sensor_errors import (body_magnetic_field, gauss_markov_integral_coefficients,
+                                        ImuErrorConfig, SensorErrorModel, SensorTermConfig)
 from scipy.linalg import expm
 
 EPS = np.finfo(float).eps

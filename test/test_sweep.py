@@ -20,14 +20,13 @@ import time
 
 import numpy as np
 import pytest
-
-from qref_ros import cli
-from qref_ros.commands.ui import Progress
+from qref_ros.cli import main as cli
+from qref_ros.cli.ui import Progress
 from qref_ros.core.models import make_model
-from qref_ros.core.sweep import COLUMNS, parse_grid, peak_rate
-from qref_ros.core.worst import DEFAULT_BOUNDS
-from qref_ros.figures import paper_cases, PAPER_MAX_RATE_RAD_S
-from qref_ros.worst_report import find_worst, WorstSettings
+from qref_ros.studies.figures import paper_cases, PAPER_MAX_RATE_RAD_S
+from qref_ros.studies.sweep import COLUMNS, parse_grid, peak_rate
+from qref_ros.studies.worst import DEFAULT_BOUNDS
+from qref_ros.studies.worst_report import find_worst, WorstSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = ['--k1', '-0.02,-0.015', '--xi', '0:1:3', '--algorithm', 'third_order,two_sample',
@@ -123,7 +122,7 @@ def test_sweep_on_cluster_equals_local_and_eval(scheduler, tmp_path, capsys):
 
 
 def test_cluster_with_other_code_is_refused(scheduler, tmp_path, capsys, monkeypatch):
-    from qref_ros.core import engine
+    from qref_ros.studies import engine
 
     other = tmp_path / 'other_qref_ros'
     other.mkdir()

@@ -6,10 +6,10 @@ import os
 from pathlib import Path
 from typing import Any, Optional
 
-from . import metadata as meta
-from .errors import BagError, shown
-from .reader import bag_files
-from ..core.description import KEY, RunDescription
+from qref_ros.bag import metadata as meta
+from qref_ros.bag.errors import BagError, shown
+from qref_ros.bag.reader import bag_files
+from qref_ros.core.description import KEY, RunDescription
 
 
 def description_text(path: str | os.PathLike[str]) -> Optional[str]:

@@ -7,9 +7,8 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
+from qref_ros.bag.errors import BagError
 import yaml
-
-from .errors import BagError
 
 VERSION = 9
 FILE_NAME = 'metadata.yaml'

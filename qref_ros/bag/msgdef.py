@@ -9,7 +9,7 @@ from pathlib import Path
 import re
 import sys
 
-from .errors import BagError
+from qref_ros.bag.errors import BagError
 
 DELIMITER = '=' * 80 + '\n'
 MAX_DEPTH = 50

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from .errors import BagError
+from qref_ros.bag.errors import BagError
 
 # rmw's "infinite" duration, as rosbag2 writes it.
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}

@@ -8,13 +8,12 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Optional
 
 from mcap.records import Channel, Message
+from qref_ros.bag import metadata as meta
+from qref_ros.bag.errors import BagError, shown
+from qref_ros.bag.in_use import being_written
+from qref_ros.bag.recovery.scan import (ByteRange, Damage, FileScan, HEAD_BYTES, InvalidRecord,
+                                        MAGIC, parse_body)
 import yaml
-
-from . import metadata as meta
-from .errors import BagError, shown
-from .in_use import being_written
-from .scan import (ByteRange, Damage, FileScan, HEAD_BYTES, InvalidRecord, MAGIC,
-                   parse_body)
 
 SQLITE_MAGIC = b'SQLite format 3\x00'
 ROS1_MAGIC = b'#ROSBAG V2.0'

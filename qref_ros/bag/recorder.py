@@ -5,9 +5,9 @@ from contextlib import contextmanager
 import os
 from typing import Any, Callable, Dict, Iterator, Optional, Sequence, TYPE_CHECKING
 
-from .errors import BagError
-from .qos import QosProfile
-from .writer import BagWriter
+from qref_ros.bag.errors import BagError
+from qref_ros.bag.qos import QosProfile
+from qref_ros.bag.writer import BagWriter
 
 if TYPE_CHECKING:
     from qref_ros.core.description import RunDescription

@@ -7,11 +7,9 @@ from typing import List, Optional
 
 import numpy as np
 from numpy.typing import NDArray
-
-from qref_ros.core import cdr
+from qref_ros.bag.reader import iter_messages, read_bag_info
 from qref_ros.core.drift import DriftSummary, summarize
-
-from .reader import iter_messages, read_bag_info
+from qref_ros.stream import cdr
 
 
 @dataclass(frozen=True)

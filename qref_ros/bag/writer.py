@@ -13,16 +13,15 @@ from typing import Any, Sequence
 
 from mcap.opcode import Opcode
 from mcap.records import Header
-
-from . import metadata as meta
-from .errors import BagError, shown
-from .in_use import being_written, hold_while_writing
-from .mcap_file import COMPRESSIONS, McapFile, MESSAGE_FIXED_BYTES
-from .msgdef import message_definition, normalize_type, type_hash
-from .qos import qos_yaml, QosProfile
-from .scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
-from .. import __version__
-from ..core.checks import directory_problem
+from qref_ros import __version__
+from qref_ros.bag import metadata as meta
+from qref_ros.bag.errors import BagError, shown
+from qref_ros.bag.in_use import being_written, hold_while_writing
+from qref_ros.bag.mcap_file import COMPRESSIONS, McapFile, MESSAGE_FIXED_BYTES
+from qref_ros.bag.msgdef import message_definition, normalize_type, type_hash
+from qref_ros.bag.qos import qos_yaml, QosProfile
+from qref_ros.bag.recovery.scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
+from qref_ros.checks import directory_problem
 
 LIBRARY_NAME = 'qref_ros'
 LIBRARY = f'{LIBRARY_NAME}/{__version__}'

@@ -19,7 +19,6 @@ import tempfile
 
 import numba
 from numba import njit
-
 from qref_ros.core.algorithms import KIND_FIRST, KIND_SECOND, KIND_THIRD
 from qref_ros.core.drift import FRAME_CODES
 from qref_ros.core.models import KERNEL_CONING, KERNEL_THREE_FREQUENCY

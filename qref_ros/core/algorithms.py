@@ -31,9 +31,8 @@ from typing import Dict, Mapping, Optional, Protocol, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
+from qref_ros.checks import refuse
 from qref_ros.core import quaternion as quat
-from qref_ros.core.checks import refuse
 
 FloatArray = NDArray[np.float64]
 

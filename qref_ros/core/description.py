@@ -35,7 +35,7 @@ class RunDescription:
     sensor_frame: str = 'imu_link'
     reference_frame: str = 'odom'
     imu_errors: Optional[Dict[str, Any]] = None
-    """The IMU error model (core.sensor_errors.ImuErrorConfig.to_mapping), None: ideal."""
+    """The IMU error model (imu.sensor_errors.ImuErrorConfig.to_mapping), None: ideal."""
     algorithm: Optional[str] = None
     normalize: bool = False
     frame: str = 'inertial'

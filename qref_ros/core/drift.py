@@ -16,7 +16,6 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
 from qref_ros.core import quaternion as quat
 
 FloatArray = NDArray[np.float64]

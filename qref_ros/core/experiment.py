@@ -32,16 +32,15 @@ from typing import Any, Callable, List, Optional, Tuple, TYPE_CHECKING, Union
 
 import numpy as np
 from numpy.typing import NDArray
-
 from qref_ros.core import _kernels
 from qref_ros.core.algorithms import AttitudeAlgorithm, CoefficientAlgorithm, make_algorithm
 from qref_ros.core.drift import check_frame, DriftAccumulator, DriftSummary, FRAME_CODES
-from qref_ros.core.imu import STANDARD_GRAVITY
+from qref_ros.core.ideal_imu import STANDARD_GRAVITY
 from qref_ros.core.models import pack, PackedModel, ReferenceModel
 from qref_ros.core.timegrid import steps_for
 
 if TYPE_CHECKING:
-    from qref_ros.core.sensor_errors import ImuErrorConfig
+    from qref_ros.imu.sensor_errors import ImuErrorConfig
 
 FloatArray = NDArray[np.float64]
 
@@ -252,7 +251,7 @@ class _GyroErrors:
     """
 
     def __init__(self, config: ImuErrorConfig, dt: float, gravity: float) -> None:
-        from qref_ros.core.sensor_errors import COMPILED_DRAW_TACTS, SensorErrorModel
+        from qref_ros.imu.sensor_errors import COMPILED_DRAW_TACTS, SensorErrorModel
 
         self.model = SensorErrorModel.from_config(config)
         self.dt = dt
@@ -290,7 +289,7 @@ class _GyroErrors:
                 source: Optional[KernelModel], start: int, n: int,
                 out: FloatArray) -> Tuple[FloatArray, FloatArray]:
         """Run steps start+1 … start+n; return Λ_est and the exact Λ_ref at each update."""
-        from qref_ros.core.sensor_errors import body_magnetic_field
+        from qref_ros.imu.sensor_errors import body_magnetic_field
 
         dt = self.dt
         increments, truth = self.buffers[0][:n], self.buffers[1][:n]
@@ -302,7 +301,7 @@ class _GyroErrors:
         if self._segment_start(start):
             self.restarts[-1] = (start, (*self.restarts[-1][1], self._saved()))
         # f_b = Λ̃ ∘ (0, 0, g) ∘ Λ, the emulator's specific force (body_magnetic_field gives
-        # the same bytes as core.imu.specific_force), needed only by a g-sensitivity.
+        # the same bytes as core.ideal_imu.specific_force), needed only by a g-sensitivity.
         force = body_magnetic_field(truth, self.up) if self.needs_force else None
         corrupted = self.model.apply_gyro(self.state, start + 1, dt, increments, force)
         window = alg.samples_per_update

@@ -29,8 +29,7 @@ from typing import Callable, Dict, Mapping, Optional, Protocol, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
-from qref_ros.core.checks import count, finite_real, positive, refuse
+from qref_ros.checks import count, finite_real, positive, refuse
 
 FloatArray = NDArray[np.float64]
 

@@ -12,7 +12,6 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-
 from qref_ros.core import quaternion as quat
 from qref_ros.core.description import RunDescription
 from qref_ros.core.timegrid import NS_PER_S, tact_ns

@@ -8,7 +8,7 @@ from __future__ import annotations
 from decimal import Decimal, InvalidOperation
 import math
 
-from qref_ros.core.checks import positive, refuse
+from qref_ros.checks import positive, refuse
 
 NS_PER_S = 1_000_000_000
 WHOLE_NS_TOLERANCE = 1e-6

@@ -1,0 +1,1 @@
+"""Reading past damage and repairing cut or damaged bags."""

@@ -1,0 +1,1 @@
+"""The ``qref`` command: argument parsing, settings, terminal output, one module per group."""

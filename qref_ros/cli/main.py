@@ -1,0 +1,79 @@
+"""The ``qref`` command line: offline evaluation, figures, sweeps, bags and the ROS pipeline."""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, Optional, Sequence, TextIO
+
+from qref_ros.signals import Interrupted, raising
+
+
+def command_groups() -> tuple:
+    """Return the modules whose ``register`` adds their subcommands, in help order."""
+    from qref_ros.cli import allan, bags, live, offline, sweep
+
+    return (offline, sweep, bags, live, allan)
+
+
+class _Parser(argparse.ArgumentParser):
+    """Argparse that reports a usage error as one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+        name = self.prog.split()[-1]
+        self.exit(2, f'{"qref" if name == "qref" else "qref " + name}: error: {message}\n')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the ``qref`` argument parser with every subcommand."""
+    parser = _Parser(prog='qref', description=__doc__)
+    commands = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    for group in command_groups():
+        group.register(commands)
+    return parser
+
+
+def _tolerant(stream: TextIO) -> None:
+    """Let a stream whose encoding lacks a character (e.g. ASCII) print it escaped."""
+    reconfigure = getattr(stream, 'reconfigure', None)
+    if reconfigure is not None:
+        try:
+            reconfigure(errors='backslashreplace')
+        except (ValueError, OSError):  # a closed or detached stream: leave it
+            pass
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """
+    Run the ``qref`` command; bad input gives one line on stderr and exit code 2.
+
+    SIGINT and SIGTERM end a command with one line saying what was kept and exit code 130 or
+    143 (128 + the signal); from the start, so even one while loading ends that way.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        _tolerant(stream)
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith('-')]
+    name = f'qref {words[0]}' if words and words[0].replace('-', '').isalpha() else 'qref'
+    try:
+        with raising():
+            args, extra = build_parser().parse_known_args(argv)
+            args.argv = list(sys.argv[1:] if argv is None else argv)  # the run description's
+            name = f'qref {args.command}'
+            if extra:
+                print(f'{name}: error: unrecognized arguments: {" ".join(extra)}',
+                      file=sys.stderr)
+                return 2
+            handler: Callable[[argparse.Namespace], int] = args.handler
+            return handler(args)
+    except Interrupted as stop:
+        print(f'{name}: {stop}', file=sys.stderr)
+        return stop.exit_code
+    except ValueError as error:  # BagError included
+        print(f'{name}: error: {error}', file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
+        sys.stderr.close()
+        return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

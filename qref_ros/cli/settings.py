@@ -1,0 +1,324 @@
+"""
+Run settings of every command: model, algorithm, tact and span, resolved and checked.
+
+Precedence: the command's defaults < ``--config`` (a ROS 2 parameter file) < the options
+given. The model options are generated from the model registry (core.models.MODELS), so a new
+model's parameters become options by its entry alone. Everything is checked here, before a
+command starts work: bad input is one ValueError naming the option, its value and the rule.
+The IMU error options (``add_imu_options``, ``resolve_imu``) are separate, so any command that
+drives an emulator (eval, record, run, a hardware-in-the-loop command) adds them in one call.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+import math
+import sys
+import time
+from typing import Any, Callable, Collection, Dict, Optional, TYPE_CHECKING
+
+from qref_ros.checks import refuse, relabel, show
+from qref_ros.config import load_parameter_file, ros_scalar
+from qref_ros.core.algorithms import (ALGORITHMS, CoefficientAlgorithm, DEFAULT_ALGORITHM,
+                                      make_algorithm)
+from qref_ros.core.drift import check_frame, FRAMES
+from qref_ros.core.models import make_model, MODELS, PARAMETERS, ReferenceModel
+from qref_ros.core.timegrid import (check_end, check_stamps, stamp_ns_from_seconds, steps_for,
+                                    tact_ns)
+
+if TYPE_CHECKING:
+    from qref_ros.imu.sensor_errors import ImuErrorConfig
+
+DEFAULT_MODEL = 'precession'
+RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
+"""Run settings a --config file may set besides the model parameters."""
+SEED_MAX = 2 ** 63 - 1
+"""Largest seed: the emulator's ``seed`` is a ROS integer parameter (int64)."""
+IMU_SOURCE_KEY = 'imu_errors'
+"""The --config key (the emulator's parameter) naming an error file or preset."""
+
+
+def number(text: str) -> float:
+    """
+    Parse a number as a ROS parameter file types one (config.ros_scalar: strtol, strtod).
+
+    NaN and inf pass, so the check that refuses them names the option; ``1_000`` and
+    ``0.5s`` are not numbers, and ``1e400`` or ``1e-400`` are beyond a double's range.
+    """
+    value = ros_scalar(text)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    try:
+        python = float(text)
+    except ValueError:
+        python = None
+    if python is not None and '_' not in text and text.strip() == text:
+        raise argparse.ArgumentTypeError(
+            f'{text!r} is not allowed: beyond the range of a double (±{sys.float_info.max:.3g}, '
+            f'normal numbers from {sys.float_info.min:.3g})')
+    raise argparse.ArgumentTypeError(f'{text!r} is not a number')
+
+
+def positive(text: str) -> float:
+    """Parse a finite float > 0."""
+    value = number(text)
+    if not value > 0.0 or value == math.inf:
+        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: must be a finite number > 0')
+    return value
+
+
+def option(name: str) -> str:
+    """Return the command-line spelling of a setting: ``half_angle`` → ``--half-angle``."""
+    return '--' + name.replace('_', '-')
+
+
+GRID_HELP = '; a grid: START:STOP:NUM (inclusive) or a comma list'
+"""Help suffix of an option that takes a grid of values (``qref sweep``)."""
+
+
+def _value_type(name: str, grid: Collection[str]) -> Callable[[str], object]:
+    """Parse a number, or keep the text of an option that takes a grid (parsed later)."""
+    return str if name in grid else number
+
+
+def add_model_options(parser: argparse.ArgumentParser, grid: Collection[str] = ()) -> None:
+    """
+    --model, --config and one option per model parameter of the registry.
+
+    Options named in ``grid`` keep their text, for a grid of values parsed by the command.
+    """
+    g = parser.add_argument_group('model')
+    g.add_argument('--model', help='; '.join(f'{e.name}: {e.description}'
+                                             for e in MODELS.values())
+                   + f' (default {DEFAULT_MODEL})')
+    for p in PARAMETERS.values():
+        unit = f' {p.unit}' if p.unit else ''
+        g.add_argument(option(p.name), dest=p.name, type=_value_type(p.name, grid),
+                       help=f'{p.description}, {p.rule()} (default {p.default:g}{unit})'
+                       + (GRID_HELP if p.name in grid else ''))
+    g.add_argument('--config', help='ROS 2 parameter file (e.g. config/paper_fig3.yaml); '
+                   'options given here override it')
+
+
+def add_run_options(parser: argparse.ArgumentParser, dt: float, duration: float,
+                    grid: Collection[str] = ()) -> None:
+    """
+    Model, algorithm, tact and span options shared by eval, record, run and the rest.
+
+    Options named in ``grid`` (model parameters, ``dt``, ``algorithm``) keep their text.
+    """
+    add_model_options(parser, grid)
+    g = parser.add_argument_group('run')
+    g.add_argument('--algorithm', help='; '.join(f'{name}: {spec.description}'
+                                                 for name, spec in ALGORITHMS.items())
+                   + f' (default {DEFAULT_ALGORITHM})'
+                   + ('; a comma list or all' if 'algorithm' in grid else ''))
+    g.add_argument('--dt', type=_value_type('dt', grid),
+                   help=f'tact Δt, s (default {dt:g})' + (GRID_HELP if 'dt' in grid else ''))
+    g.add_argument('--duration', type=number, help=f'model time, s (default {duration:g})')
+    g.add_argument('--frame', help=f'error frame: {", ".join(FRAMES)} (default inertial)')
+    g.add_argument('--normalize', action='store_const', const=True,
+                   help='renormalise Λ after each update (the paper does not)')
+    g.add_argument('--quiet', action='store_true', help='no progress bar')
+    parser.set_defaults(run_defaults={'model': DEFAULT_MODEL, 'algorithm': DEFAULT_ALGORITHM,
+                                      'dt': dt, 'duration': duration, 'frame': FRAMES[0],
+                                      'normalize': False})
+
+
+@dataclass(frozen=True)
+class Spelling:
+    """How the user gave each run setting: an option, a --config file, or not at all."""
+
+    options: Dict[str, str] = field(default_factory=dict)
+    """Setting → its option (``dt`` → ``--dt``), for every setting not from the file."""
+    config: Optional[str] = None
+    """The --config file, when one was given."""
+    from_config: frozenset = frozenset()
+    """Settings taken from the --config file."""
+
+    def label(self, name: str) -> str:
+        """Return how the user gives ``name``: ``--dt``, or ``dt`` when it came from the file."""
+        return self.options.get(name, name)
+
+    def error(self, error: ValueError) -> ValueError:
+        """Return ``error`` naming each setting as the user gave it (options, the file)."""
+        spelled = relabel(error, self.options)
+        text = str(spelled)
+        lead = text.split(' = ', 1)[0]
+        if self.config is not None and lead in self.from_config:
+            return ValueError(f'--config {self.config!r}: {text}')
+        return spelled
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Resolved and validated run options."""
+
+    model_name: str
+    params: Dict[str, float]
+    model: ReferenceModel
+    algorithm: CoefficientAlgorithm
+    dt: float
+    duration: float
+    frame: str
+    steps: int
+    spelling: Spelling = field(default_factory=Spelling)
+    """How each setting was given, to name it so in a later refusal (qref run's nodes)."""
+
+
+def resolve_run(args: argparse.Namespace, stamped: bool = False) -> RunSettings:
+    """
+    Resolve the run options (defaults < --config < command line); ValueError if bad.
+
+    ``stamped``: the run publishes or records stamps, so Δt must be whole nanoseconds.
+    A refusal names the option as given (``--dt``), or the --config file and its key.
+    """
+    given = {k: v for k, v in vars(args).items()
+             if v is not None and (k in RUN_KEYS or k in PARAMETERS)}
+    path = getattr(args, 'config', None)
+    config = load_parameter_file(path) if path else {}
+    from_config = frozenset(k for k in config
+                            if k not in given and (k in RUN_KEYS or k in PARAMETERS))
+    spelling = Spelling({k: option(k) for k in (*RUN_KEYS, *PARAMETERS)
+                         if k not in from_config}, path, from_config)
+    try:
+        return _resolve(args.run_defaults, config, given, stamped, spelling)
+    except ValueError as error:
+        raise spelling.error(error) from None
+
+
+def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, Any],
+             stamped: bool, spelling: Spelling) -> RunSettings:
+    settings = {**defaults, **{k: config[k] for k in RUN_KEYS if k in config},
+                **{k: given[k] for k in RUN_KEYS if k in given}}
+    name = settings['model']
+    if not isinstance(name, str) or name not in MODELS:
+        raise refuse('model', name, f'must be one of {", ".join(MODELS)}')
+    entry = MODELS[name]
+    foreign = sorted(k for k in PARAMETERS if k in given and k not in entry.parameter_names)
+    if foreign:
+        raise ValueError(f'{foreign[0]} = {show(given[foreign[0]])} is not allowed for model '
+                         f'{name!r}: its parameters are {", ".join(entry.parameter_names)}')
+    params = {**entry.defaults(), **{k: config[k] for k in entry.parameter_names if k in config},
+              **{k: given[k] for k in entry.parameter_names if k in given}}
+    model = make_model(name, **params)
+    if not isinstance(settings['normalize'], bool):
+        raise refuse('normalize', settings['normalize'], 'must be true or false')
+    if not isinstance(settings['algorithm'], str):
+        raise refuse('algorithm', settings['algorithm'],
+                     f'must be one of {", ".join(ALGORITHMS)}')
+    algorithm = make_algorithm(settings['algorithm'], normalize=settings['normalize'])
+    dt, duration = settings['dt'], settings['duration']
+    if stamped:
+        tact_ns(dt)
+    steps = steps_for(dt, duration)
+    frame = settings['frame']
+    if not isinstance(frame, str):
+        raise refuse('frame', frame, f'must be one of {", ".join(FRAMES)}')
+    return RunSettings(str(name), dict(model.params), model, algorithm, float(dt),
+                       float(duration), check_frame(frame), steps, spelling)
+
+
+def make_run(model: str = DEFAULT_MODEL, params: Optional[Dict[str, float]] = None,
+             dt: float = 0.01, duration: float = 10.0, algorithm: str = DEFAULT_ALGORITHM,
+             normalize: bool = False, frame: str = FRAMES[0]) -> RunSettings:
+    """Build RunSettings from Python values (registry defaults for parameters not given)."""
+    if model not in MODELS:
+        raise refuse('model', model, f'must be one of {", ".join(MODELS)}')
+    values = {**MODELS[model].defaults(), **(params or {})}
+    built = make_model(model, **values)
+    tact_ns(dt)
+    return RunSettings(model, dict(built.params), built,
+                       make_algorithm(algorithm, normalize=normalize), float(dt),
+                       float(duration), check_frame(frame), steps_for(dt, duration))
+
+
+def start_stamp_ns(text: Optional[str], name: str = '--start-time') -> int:
+    """Stamp of tact 0 in ns from seconds since the epoch as text (0 or None: now)."""
+    stamp = 0 if text is None else stamp_ns_from_seconds(name, text)
+    return stamp if stamp > 0 else time.time_ns()
+
+
+def seed_number(text: str) -> int:
+    """Parse a seed: an integer in [0, 2⁶³ − 1]."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: must be an integer in '
+                                         f'[0, {SEED_MAX}]')
+    return value
+
+
+def add_imu_options(parser: argparse.ArgumentParser) -> None:
+    """--imu FILE|PRESET and --seed N: the IMU error model of a run (default: ideal)."""
+    from qref_ros.imu.files import PRESETS
+
+    g = parser.add_argument_group('IMU errors (docs/imu-errors.md)')
+    g.add_argument('--imu', metavar='FILE|PRESET',
+                   help='IMU error model: an error file, a Kalibr imu.yaml or a preset ('
+                   + ', '.join(PRESETS) + '); default: an ideal sensor')
+    g.add_argument('--seed', type=seed_number, metavar='N',
+                   help="seed of the error streams, an integer >= 0 (default: the file's)")
+
+
+def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
+    """
+    Return the IMU error model of ``--imu``/``--seed`` (and --config); None: an ideal sensor.
+
+    A --config file may name ``imu_errors`` (a file or preset) and set the emulator's nested
+    error parameters (``gyroscope: {noise_density: …}``, ``seed``, ``magnetic_field``), which
+    override that file's values; ``--imu`` replaces its ``imu_errors``, ``--seed`` every seed.
+    Raises ValueError naming the option or key, its value and what is allowed.
+    """
+    from qref_ros.imu.files import config_from_parameters, load_imu_errors
+
+    config = load_parameter_file(args.config) if getattr(args, 'config', None) else {}
+    source = getattr(args, 'imu', None)
+    if source is None and config.get(IMU_SOURCE_KEY):
+        source = config[IMU_SOURCE_KEY]
+        if not isinstance(source, str):
+            raise refuse(IMU_SOURCE_KEY, source, 'must be an error file or a preset name')
+    flat = _imu_parameters(config)
+    seed = getattr(args, 'seed', None)
+    if source is None and not flat:
+        if seed is not None:
+            raise refuse('seed', seed, 'needs --imu (an ideal sensor draws no random numbers)')
+        return None
+    base = load_imu_errors(source) if source is not None else None
+    errors = config_from_parameters(flat, base)
+    return errors if seed is None else errors.with_seed(seed)
+
+
+def _imu_parameters(config: Dict[str, Any]) -> Dict[str, Any]:
+    """Return the error parameters of a --config file, flat (``gyroscope.noise_density``)."""
+    from qref_ros.imu.sensor_errors import SENSORS
+
+    flat: Dict[str, Any] = {k: config[k] for k in ('seed', 'magnetic_field') if k in config}
+    for sensor in SENSORS:
+        section = config.get(sensor)
+        if section is None:
+            continue
+        if not isinstance(section, dict):
+            raise refuse(sensor, section, 'must be a mapping of error keys (docs/imu-errors.md)')
+        flat.update({f'{sensor}.{key}': value for key, value in section.items()})
+    return flat
+
+
+def run_start_ns(run: RunSettings, text: Optional[str] = None,
+                 name: str = '--start-time') -> int:
+    """
+    Return the stamp of tact 0 (``text`` in s since the epoch; 0 or None: now), checked.
+
+    Every stamp of the run, start + n·Δt up to the last tact, must fit builtin_interfaces/Time;
+    when the start is now, the refusal names the duration as the user gave it.
+    """
+    given = 0 if text is None else stamp_ns_from_seconds(name, text)
+    start = given if given > 0 else time.time_ns()
+    last = start + run.steps * tact_ns(run.dt)
+    if given > 0:
+        check_stamps(name, start, last)
+    else:
+        check_end(run.spelling.label('duration'), run.duration, start, last)
+    return start

@@ -1,1 +1,0 @@
-"""The ``qref`` subcommands, one module per group; each module has ``register(commands)``."""

@@ -1,0 +1,328 @@
+"""
+Overlapping Allan deviation of IMU errors (allantools) and a fit of its five noise terms.
+
+The error series is published minus exact, per axis: rates (or samples) in the sensor's
+value unit, or increments. Fitted model (IEEE Std 952 terms; docs/imu-errors.md):
+
+    σ²(τ) = 3Q²/τ² + N²/τ + (2 ln2/π)·B² + K²τ/3 + R²τ²/2
+
+Q quantisation (slope −1), N white noise (−½), B bias instability (0), K random walk (+½),
+R rate ramp (+1). The fit is linear in (Q², N², B², K², R²): a non-negative least-squares
+solve (scipy.optimize.nnls) of σ²(τᵢ) on the log-spaced τᵢ, each row divided by the
+uncertainty of its σ²: 2σ²/√(N/m − 1), with N/m the number of non-overlapping clusters of
+length τ = mΔt in N samples (a conservative count: overlapping estimates are somewhat better).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+import allantools
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from qref_ros.imu.sensor_errors import SensorTermConfig, unit_of
+from scipy.optimize import nnls
+
+
+FloatArray = NDArray[np.float64]
+
+FLAT_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
+"""σ of the flat part per unit B: σ_min = 0.664 B."""
+
+TERM_NAMES = ('quantization', 'noise_density', 'bias_instability', 'random_walk', 'rate_ramp')
+TERM_SYMBOLS = {'quantization': 'Q', 'noise_density': 'N', 'bias_instability': 'B',
+                'random_walk': 'K', 'rate_ramp': 'R'}
+TERM_SLOPES = {'quantization': -1.0, 'noise_density': -0.5, 'bias_instability': 0.0,
+               'random_walk': 0.5, 'rate_ramp': 1.0}
+"""Slope of each term's σ(τ) on a log–log plot."""
+
+_QUANTIZATION_UNITS = {'gyroscope': 'rad', 'accelerometer': 'm/s', 'magnetometer': 'T·s'}
+
+
+def term_units(sensor: str) -> Dict[str, str]:
+    """Return the unit of each fitted term of ``sensor`` (Q: unit of the integrated value)."""
+    return {'quantization': _QUANTIZATION_UNITS[sensor],
+            'noise_density': unit_of(sensor, 'noise_density'),
+            'bias_instability': unit_of(sensor, 'bias_stability'),
+            'random_walk': unit_of(sensor, 'random_walk'),
+            'rate_ramp': unit_of(sensor, 'rate_ramp')}
+
+
+def _basis(tau: FloatArray) -> FloatArray:
+    """Columns of σ²(τ) per unit Q², N², B², K², R²."""
+    tau = np.asarray(tau, dtype=float)
+    return np.stack([3.0 / tau ** 2, 1.0 / tau, np.full_like(tau, FLAT_FACTOR ** 2),
+                     tau / 3.0, tau ** 2 / 2.0], axis=-1)
+
+
+@dataclass(frozen=True)
+class NoiseTerms:
+    """Q, N, B, K, R per axis, each (axes,); units in ``term_units``."""
+
+    quantization: FloatArray
+    """Q: σ = √3·Q/τ."""
+    noise_density: FloatArray
+    """N: σ = N/√τ, so N = σ(1 s)."""
+    bias_instability: FloatArray
+    """B: flat σ = 0.664·B."""
+    random_walk: FloatArray
+    """K: σ = K√(τ/3), so K = σ(3 s)."""
+    rate_ramp: FloatArray
+    """R: σ = Rτ/√2."""
+
+    def adev(self, tau: ArrayLike) -> FloatArray:
+        """σ(τ) of the sum of the terms, (len(tau), axes)."""
+        squares = np.stack([getattr(self, name) ** 2 for name in TERM_NAMES])  # (5, axes)
+        return np.sqrt(_basis(np.asarray(tau, dtype=float)) @ squares)
+
+    def term_adev(self, name: str, tau: ArrayLike) -> FloatArray:
+        """σ(τ) of term ``name`` alone, (len(tau), axes): a slope guide."""
+        column = _basis(np.asarray(tau, dtype=float))[:, TERM_NAMES.index(name)]
+        return np.sqrt(column[:, None]) * getattr(self, name)[None, :]
+
+
+@dataclass(frozen=True)
+class AllanResult:
+    """Overlapping Allan deviation per axis and the fitted terms."""
+
+    sensor: str
+    dt: float
+    """Sample period of the series, s."""
+    samples: int
+    tau: FloatArray
+    """Averaging times τ = mΔt, s, (m,)."""
+    adev: FloatArray
+    """σ(τ) in the value unit (rad/s for the gyro), (m, axes)."""
+    adev_error: FloatArray
+    """allantools' 1-σ error σ/√n (n overlapping differences), (m, axes)."""
+    clusters: FloatArray
+    """N/m: non-overlapping clusters of length τ, (m,)."""
+    fit: NoiseTerms
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Plain-Python form for ``--json``: curve and fitted terms with units."""
+        units = term_units(self.sensor)
+        return {
+            'sensor': self.sensor, 'dt': self.dt, 'samples': self.samples,
+            'value_unit': unit_of(self.sensor, 'bias'),
+            'tau': self.tau.tolist(), 'adev': self.adev.T.tolist(),
+            'adev_error': self.adev_error.T.tolist(),
+            'fit': {name: {'symbol': TERM_SYMBOLS[name], 'unit': units[name],
+                           'slope': TERM_SLOPES[name],
+                           'value': getattr(self.fit, name).tolist()}
+                    for name in TERM_NAMES},
+        }
+
+
+def default_taus(samples: int, dt: float, points_per_decade: int = 10,
+                 max_fraction: float = 0.1) -> FloatArray:
+    """Log-spaced τ = mΔt, m = 1 … max_fraction·samples, about ``points_per_decade``."""
+    top = max(1, int(samples * max_fraction))
+    count = max(2, int(points_per_decade * math.log10(max(top, 10))) + 1)
+    m = np.unique(np.round(np.logspace(0.0, math.log10(top), count)).astype(np.int64))
+    return m * dt
+
+
+def allan_deviation(errors: ArrayLike, dt: float, *, sensor: str = 'gyroscope',
+                    kind: str = 'rate', taus: Optional[ArrayLike] = None) -> AllanResult:
+    """
+    Compute the overlapping Allan deviation (allantools.oadev) of errors, and its fit.
+
+    ``errors`` is published minus exact, (n,) or (n, axes): rates or samples in the sensor's
+    value unit (``kind='rate'``, allantools data_type 'freq'), or increments in rad or m/s
+    (``kind='increment'``, data_type 'phase' on [0, cumsum Δ]; the two agree to rounding).
+    ``dt`` is the sample period, s; ``sensor`` names the units of the table; ``taus`` are
+    averaging times in s (multiples of dt), by default ``default_taus``.
+    """
+    series = np.asarray(errors, dtype=float)
+    if series.ndim == 1:
+        series = series[:, None]
+    if series.ndim != 2 or series.shape[0] < 8:
+        raise ValueError(f'errors of shape {np.shape(errors)} is not allowed: must be (n,) or '
+                         '(n, axes) with n >= 8')
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f'dt = {dt!r} is not allowed: must be a finite number > 0 s')
+    if kind not in ('rate', 'increment'):
+        raise ValueError(f"kind = {kind!r} is not allowed: must be 'rate' or 'increment'")
+    n = series.shape[0]
+    wanted = default_taus(n, dt) if taus is None else np.asarray(taus, dtype=float)
+    rate_hz = 1.0 / dt
+    curves = []
+    for axis in range(series.shape[1]):
+        if kind == 'rate':
+            tau, adev, error, _ = allantools.oadev(series[:, axis], rate=rate_hz,
+                                                   data_type='freq', taus=wanted)
+        else:
+            phase = np.concatenate([[0.0], np.cumsum(series[:, axis])])
+            tau, adev, error, _ = allantools.oadev(phase, rate=rate_hz, data_type='phase',
+                                                   taus=wanted)
+        curves.append((tau, adev, error))
+    tau = curves[0][0]
+    adev = np.stack([c[1] for c in curves], axis=1)
+    error = np.stack([c[2] for c in curves], axis=1)
+    clusters = n * dt / tau
+    fit = fit_noise_terms(tau, adev, clusters)
+    return AllanResult(sensor=sensor, dt=float(dt), samples=n, tau=tau, adev=adev,
+                       adev_error=error, clusters=clusters, fit=fit)
+
+
+def fit_noise_terms(tau: ArrayLike, adev: ArrayLike, clusters: ArrayLike) -> NoiseTerms:
+    """
+    Weighted non-negative least squares of σ²(τ) for Q², N², B², K², R², per axis.
+
+    Row i is divided by 2σᵢ²/√(cᵢ − 1), cᵢ = ``clusters``; points with fewer than two
+    clusters carry no information and are dropped. Columns are scaled to unit norm for the
+    solve (their magnitudes span τ⁻² to τ²).
+    """
+    tau = np.asarray(tau, dtype=float)
+    adev = np.asarray(adev, dtype=float)
+    if adev.ndim == 1:
+        adev = adev[:, None]
+    clusters = np.asarray(clusters, dtype=float)
+    keep = clusters > 2.0
+    basis = _basis(tau[keep])
+    values = np.zeros((len(TERM_NAMES), adev.shape[1]))
+    for axis in range(adev.shape[1]):
+        variance = adev[keep, axis] ** 2
+        good = variance > 0.0
+        if not np.any(good):
+            continue
+        weight = np.sqrt(clusters[keep][good] - 1.0) / (2.0 * variance[good])
+        a = basis[good] * weight[:, None]
+        norm = np.linalg.norm(a, axis=0)
+        norm[norm == 0.0] = 1.0
+        solution, _ = nnls(a / norm, variance[good] * weight)
+        values[:, axis] = np.sqrt(solution / norm)
+    return NoiseTerms(**{name: values[i] for i, name in enumerate(TERM_NAMES)})
+
+
+def gauss_markov_adev(tau: ArrayLike, sigma: float, correlation_time: float) -> FloatArray:
+    """
+    σ(τ) of a first-order Gauss–Markov bias of steady-state σ and correlation time T.
+
+    σ²(τ) = σ²·(2x − 3 + 4e^{−x} − e^{−2x})/x², x = τ/T: K²τ/3 (K² = 2σ²/T) for τ ≪ T,
+    N²/τ (N² = 2σ²T) for τ ≫ T, a hump of about 0.62σ near τ ≈ 1.9T between.
+    """
+    x = np.asarray(tau, dtype=float) / correlation_time
+    small = x < 1e-3
+    bracket = np.where(small, 2.0 * x ** 3 / 3.0 - x ** 4 / 2.0,
+                       2.0 * x - 3.0 + 4.0 * np.exp(-x) - np.exp(-2.0 * x))
+    return sigma * np.sqrt(bracket) / x
+
+
+@dataclass(frozen=True)
+class ConfiguredNoise:
+    """A sensor's configured terms in Allan form, for the table and the plot."""
+
+    quantization: float
+    """Q = q/√12 of the integrated value, q = resolution·Δt."""
+    noise_density: float
+    random_walk: float
+    rate_ramp: float
+    bias_stability: float
+    """σ_ss of the Gauss–Markov bias (its Allan curve is drawn exactly, not as B)."""
+    bias_correlation_time: float
+
+    @classmethod
+    def of(cls, term: SensorTermConfig, dt: float) -> ConfiguredNoise:
+        """Allan-form values of ``term`` at sample period ``dt``."""
+        return cls(quantization=term.resolution * dt / math.sqrt(12.0),
+                   noise_density=term.noise_density, random_walk=term.random_walk,
+                   rate_ramp=abs(term.rate_ramp), bias_stability=term.bias_stability,
+                   bias_correlation_time=term.bias_correlation_time)
+
+    def adev(self, tau: ArrayLike) -> FloatArray:
+        """Theoretical σ(τ) of the configured stochastic terms, (len(tau),)."""
+        tau = np.asarray(tau, dtype=float)
+        squares = np.array([self.quantization, self.noise_density, 0.0, self.random_walk,
+                            self.rate_ramp]) ** 2
+        variance = _basis(tau) @ squares
+        if self.bias_stability > 0.0:
+            variance = variance + gauss_markov_adev(tau, self.bias_stability,
+                                                    self.bias_correlation_time) ** 2
+        return np.sqrt(variance)
+
+
+def table_rows(result: AllanResult,
+               configured: Optional[ConfiguredNoise] = None) -> List[Dict[str, Any]]:
+    """One row per term: name, symbol, slope, unit, fitted per axis, configured (or None)."""
+    units = term_units(result.sensor)
+    rows = []
+    for name in TERM_NAMES:
+        value = None
+        if configured is not None and name != 'bias_instability':
+            value = getattr(configured, name)
+        rows.append({'term': name, 'symbol': TERM_SYMBOLS[name], 'slope': TERM_SLOPES[name],
+                     'unit': units[name], 'fitted': getattr(result.fit, name).tolist(),
+                     'configured': value})
+    return rows
+
+
+def plot_allan(result: AllanResult, path: str | Path,
+               configured: Optional[ConfiguredNoise] = None, title: str = '',
+               axis_names: Sequence[str] = ('x', 'y', 'z')) -> Path:
+    """
+    Write the log–log Allan plot to ``path`` (PNG, matplotlib Agg) and return the path.
+
+    Measured σ(τ) per axis with error bars, the fitted sum per axis (solid), the configured
+    model (dashed, when given), the slope guide of each fitted term on the axis mean (dotted,
+    labelled with its symbol and slope), and a box with the fitted and configured values.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(7.5, 6.6))
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    tau = result.tau
+    unit = unit_of(result.sensor, 'bias')
+    for axis in range(result.adev.shape[1]):
+        name = axis_names[axis] if axis < len(axis_names) else str(axis)
+        line = ax.errorbar(tau, result.adev[:, axis], yerr=result.adev_error[:, axis],
+                           fmt='o', markersize=3, label=f'measured {name}')
+        ax.plot(tau, result.fit.adev(tau)[:, axis], '-', color=line[0].get_color(),
+                linewidth=1.0)
+    mean_fit = NoiseTerms(**{name: np.array([float(np.mean(getattr(result.fit, name)))])
+                             for name in TERM_NAMES})
+    total = mean_fit.adev(tau)[:, 0]
+    units = term_units(result.sensor)
+    lines = ['term   fitted (axis mean)   configured']
+    for name in TERM_NAMES:
+        value = float(getattr(mean_fit, name)[0])
+        wanted = getattr(configured, name, None) if configured is not None else None
+        shown = '—' if wanted is None else f'{wanted:.3g}'
+        lines.append(f'{TERM_SYMBOLS[name]}  {value:10.3g}  {shown:>10}  {units[name]}')
+        if value <= 0.0:
+            continue
+        guide = mean_fit.term_adev(name, tau)[:, 0]
+        ax.plot(tau, guide, ':', color='0.45', linewidth=1.0)
+        where = int(np.argmax(guide / np.where(total > 0.0, total, 1.0)))
+        ax.annotate(f'{TERM_SYMBOLS[name]} ({TERM_SLOPES[name]:+g})', (tau[where], guide[where]),
+                    textcoords='offset points', xytext=(4, -10), fontsize=8, color='0.3')
+    if configured is not None and configured.bias_stability > 0.0:
+        lines.append(f'Gauss–Markov σ {configured.bias_stability:.3g} '
+                     f'{unit_of(result.sensor, "bias_stability")}, '
+                     f'T_c {configured.bias_correlation_time:.3g} s (in the dashed curve)')
+    if configured is not None:
+        ax.plot(tau, configured.adev(tau), '--', color='black', linewidth=1.2,
+                label='configured')
+    figure.subplots_adjust(bottom=0.27, top=0.93)
+    figure.text(0.1, 0.02, '\n'.join(lines), fontsize=8, family='monospace',
+                verticalalignment='bottom')
+    low = float(np.min(result.adev[result.adev > 0.0])) if np.any(result.adev > 0.0) else 1.0
+    high = float(np.max(result.adev)) if np.any(result.adev > 0.0) else 1.0
+    ax.set_xscale('log')
+    ax.set_yscale('log')
+    ax.set_ylim(low / 3.0, high * 3.0)
+    ax.set_xlabel('τ (s)')
+    ax.set_ylabel(f'Allan deviation σ(τ) ({unit})')
+    ax.grid(True, which='both', linewidth=0.3)
+    ax.set_title(title or f'{result.sensor}: overlapping Allan deviation, '
+                 f'{result.samples} samples at Δt = {result.dt:g} s (fit: solid)')
+    ax.legend(fontsize=8)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=110)
+    return out

@@ -1,0 +1,1 @@
+"""The rclpy adapters: the nodes, topics, environment checks, launch data, conversions."""

@@ -1,0 +1,235 @@
+"""
+``qref record``: the pipeline in one process, without DDS, writing the evaluator's bag.
+
+A loop feeds the three processors of the live nodes (EmulatorCore → IntegratorCore →
+EvaluatorCore) and the evaluator's Recorder, so every number in this bag is computed where
+the live pipeline computes it. Per tact n (stamp start + n·Δt, integer ns, used as log and
+publish time) the bag gets ``/imu/data_raw``, ``/imu/delta_angle``, ``/truth/orientation``
+(also tact 0, alone) and, at each completed update, ``/attitude/orientation``, ``/imu/data``
+and ``/drift/error``; ``/drift/status`` once per second of model time (and after the last
+tact) at the latest truth stamp (and ``/imu/mag`` per tact when asked for). With an IMU error
+model the sensor topics carry the corrupted values, which the integrator takes, and the truth
+stays exact. Differences from a live bag: the order is fixed (per tact as above, not receive
+order) and the status ticks follow model time, not the wall clock. The bag carries its run
+description (Recorder.describe), which ``reproduce_bag`` reads to write it again.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+import time
+from typing import Callable, Dict, List, Optional, TYPE_CHECKING
+
+import numpy as np
+from qref_ros.bag import QosProfile
+from qref_ros.bag.recorder import Recorder
+from qref_ros.core.algorithms import CoefficientAlgorithm
+from qref_ros.core.models import ReferenceModel
+from qref_ros.core.timegrid import NS_PER_S
+from qref_ros.ros import topics as t
+from qref_ros.stream.processors import EmulatorCore, EvaluatorCore, IntegratorCore
+from qref_ros.stream.processors.emulator import REFERENCE_FRAME
+
+if TYPE_CHECKING:
+    from qref_ros.imu.sensor_errors import ImuErrorConfig
+
+CHUNK_TACTS = 4096
+"""Most tacts fed through the processors per step."""
+QOS = QosProfile(depth=t.QOS_DEPTH, reliability=t.QOS_RELIABILITY)
+"""What the nodes offer by default."""
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class RecordResult:
+    """What ``record_bag`` wrote and how fast."""
+
+    path: Path
+    counts: Dict[str, int]
+    messages: int
+    elapsed_s: float
+    messages_per_s: float
+    status: Dict[str, object]
+    """The last drift/status values."""
+    tacts: int = 0
+    """Increments written (all ``steps`` unless stopped)."""
+    steps: int = 0
+    """Increments of the whole run."""
+    dt_ns: int = 0
+    """Δt, ns."""
+
+    @property
+    def stopped(self) -> bool:
+        """Whether the run was stopped before its last tact (``record_bag``'s ``stop``)."""
+        return self.tacts < self.steps
+
+
+def _pieces(first: int, last: int, dt_ns: int, chunk: int) -> List[int]:
+    """
+    Return the ends of the pieces of tacts first … last.
+
+    A piece ends at each whole model second crossed, at the chunk size, and at the last tact
+    (a status goes out after each second and after the last).
+    """
+    ends = []
+    start = first
+    while start <= last:
+        second_end = (((start - 1) * dt_ns) // NS_PER_S + 1) * NS_PER_S
+        crossing = -(-second_end // dt_ns)  # first tact at or past the next whole second
+        end = min(last, start + chunk - 1, crossing)
+        ends.append(end)
+        start = end + 1
+    return ends
+
+
+def _due(index: int, dt_ns: int, last: int) -> bool:
+    """Tell whether a status goes out after tact ``index`` (a second crossed, or the last)."""
+    return index == last or index * dt_ns // NS_PER_S > (index - 1) * dt_ns // NS_PER_S
+
+
+def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAlgorithm,
+               dt: float, duration: float, *, frame: str = 'inertial', start_ns: int,
+               overwrite: bool = False, compression: str = 'none',
+               chunk_tacts: int = CHUNK_TACTS,
+               progress: Optional[Progress] = None,
+               imu_errors: Optional[ImuErrorConfig] = None, magnetometer: bool = False,
+               command_line: str = '',
+               stop: Optional[Callable[[], bool]] = None) -> RecordResult:
+    """
+    Write the pipeline's bag for ``model`` and ``algorithm`` over ``duration`` s at ``dt``.
+
+    ``imu_errors`` corrupts the sensor topics (None: an ideal sensor); ``magnetometer`` also
+    records ``/imu/mag``; ``command_line`` goes into the run description. Raises ValueError
+    (BagError included) naming what is wrong; an existing bag is refused unless ``overwrite``.
+    ``stop`` is asked after each piece of tacts (at most ``chunk_tacts``, or one model
+    second): when it returns true, the bag is finalised with the tacts written so far (each
+    with its status, updates and error) and the result says how many (``tacts``,
+    ``stopped``). A signal handler that only notes the signal and a ``stop`` that reads the
+    note end a run without cutting the bag.
+    """
+    emulator = EmulatorCore(model, dt, duration, start_ns=start_ns, imu_errors=imu_errors)
+    steps = int(emulator.steps or 0)
+    if steps // algorithm.samples_per_update < 1:
+        raise ValueError(f'duration = {duration!r} is not allowed: gives no update of '
+                         f'{algorithm.name!r} at dt = {dt!r}')
+    integrator = IntegratorCore(algorithm, frame_id=REFERENCE_FRAME)
+    evaluator = EvaluatorCore(frame)
+    recorded = t.recorded_topics(t.TRUTH, t.ATTITUDE, t.PIPELINE_TOPICS[t.ATTITUDE],
+                                 t.DEFAULT_BAG_TOPICS + ((t.MAGNETIC_FIELD,) if magnetometer
+                                                         else ()))
+    begin = time.perf_counter()
+    recorder = Recorder(path, recorded, QOS, resolve=t.absolute, overwrite=overwrite,
+                        compression=compression, flush_period_s=3600.0)
+    status = evaluator.status()
+    written = 0
+    try:
+        recorder.describe(emulator.description(
+            algorithm=algorithm.name, normalize=algorithm.normalize, frame=frame,
+            command_line=command_line))
+        stamp0 = emulator.stamp_ns(0)
+        q0 = emulator.stream.initial_truth()[None]
+        recorder.write(t.TRUTH, stamp0, emulator.initial_truth())
+        integrator.take_truth([stamp0], q0)
+        evaluator.add_truth([stamp0], q0)
+        first = 1
+        for last in _pieces(1, steps, emulator.dt_ns, chunk_tacts):
+            batch = emulator.batch(first, last - first + 1)
+            stamps = batch.tacts.stamp_ns
+            integrator.take_truth(stamps, batch.tacts.truth)
+            out = integrator.take_increments(stamps, batch.increment,
+                                             [emulator.sensor_frame] * stamps.size)
+            evaluator.add_truth(stamps, batch.tacts.truth)
+            evaluator.add_estimate(out.stamps, out.quaternions)
+            errors = evaluator.error_messages(evaluator.flush())
+            _write_tacts(recorder, stamps.tolist(), batch.imu, batch.delta, batch.truth,
+                         np.searchsorted(stamps, out.stamps).tolist(), out.attitude, out.imu,
+                         errors, batch.mag if magnetometer else None)
+            stopping = stop is not None and last < steps and stop()
+            if stopping or _due(last, emulator.dt_ns, steps):
+                status = evaluator.status(recorded=recorder.counts)
+                recorder.write(t.DRIFT_STATUS, int(stamps[-1]),
+                               status.cdr(int(stamps[-1])))
+            if recorder.error:
+                raise ValueError(recorder.error)
+            written = last
+            if progress is not None:
+                progress(last, steps)
+            first = last + 1
+            if stopping:
+                break
+    finally:
+        recorder.close()
+    if recorder.error:
+        raise ValueError(recorder.error)
+    elapsed = time.perf_counter() - begin
+    counts = recorder.counts
+    total = sum(counts.values())
+    return RecordResult(Path(path), counts, total, elapsed, total / elapsed, status.values(),
+                        written, steps, emulator.dt_ns)
+
+
+def _write_tacts(recorder: Recorder, stamps: List[int], raw: List[bytes], delta: List[bytes],
+                 truth: List[bytes], update_rows: List[int], attitude: List[bytes],
+                 imu: List[bytes], error: List[bytes],
+                 mag: Optional[List[bytes]] = None) -> None:
+    """Write one piece in pipeline order: each tact's sensor and truth, then its update."""
+    ch = recorder.channels
+    c_raw, c_delta, c_truth = ch[t.IMU_RAW], ch[t.DELTA_ANGLE], ch[t.TRUTH]
+    c_att, c_imu, c_err = ch[t.ATTITUDE], ch[t.IMU_DATA], ch[t.DRIFT_ERROR]
+    c_mag = ch.get(t.MAGNETIC_FIELD, -1)
+    updates = iter(zip(update_rows, attitude, imu, error))
+    row, att, imu_data, err = next(updates, (-1, b'', b'', b''))
+    with recorder.guard() as write:
+        for i, s in enumerate(stamps):
+            write(c_raw, s, raw[i], s)
+            write(c_delta, s, delta[i], s)
+            if mag is not None:
+                write(c_mag, s, mag[i], s)
+            write(c_truth, s, truth[i], s)
+            if i == row:
+                write(c_att, s, att, s)
+                write(c_imu, s, imu_data, s)
+                write(c_err, s, err, s)
+                row, att, imu_data, err = next(updates, (-1, b'', b'', b''))
+
+
+def reproduce_settings(source: str | Path) -> Dict[str, object]:
+    """
+    Return the ``record_bag`` arguments that regenerate bag ``source`` from its description.
+
+    Model and parameters, Δt, start stamp, duration (from the bag's last stamp when the
+    description says 0, a live run stopped by hand), the error model with its seed, the
+    algorithm and frame (the default algorithm when the description names none), and
+    whether ``/imu/mag`` was recorded. Raises ValueError naming what is missing.
+    """
+    from qref_ros.bag import read_bag_info
+    from qref_ros.bag.description import bag_description
+    from qref_ros.core.algorithms import DEFAULT_ALGORITHM, make_algorithm
+    from qref_ros.imu.sensor_errors import ImuErrorConfig
+
+    description = bag_description(source)
+    if description is None:
+        raise ValueError(f'reproduce = {str(source)!r} is not allowed: the bag has no run '
+                         'description (custom_data qref_ros); only bags written by this '
+                         'version describe themselves')
+    defaults = EmulatorCore.__init__.__kwdefaults__ or {}
+    for key in ('gravity', 'sensor_frame', 'reference_frame'):
+        if getattr(description, key) != defaults[key]:
+            raise ValueError(f'reproduce = {str(source)!r} is not allowed: its {key} is '
+                             f'{getattr(description, key)!r}; qref record writes '
+                             f'{defaults[key]!r} only')
+    info = read_bag_info(source)
+    duration = description.duration
+    dt_ns = round(description.dt * NS_PER_S)
+    if duration <= 0.0:
+        duration = (info.end_ns - description.start_ns) // dt_ns * description.dt
+    errors = description.imu_errors
+    return {
+        'model': description.reference_model(), 'dt': description.dt, 'duration': duration,
+        'start_ns': description.start_ns,
+        'algorithm': make_algorithm(description.algorithm or DEFAULT_ALGORITHM,
+                                    normalize=description.normalize),
+        'frame': description.frame,
+        'imu_errors': None if errors is None else ImuErrorConfig.from_mapping(errors),
+        'magnetometer': t.absolute(t.MAGNETIC_FIELD) in info.topics}

@@ -1,0 +1,1 @@
+"""The message stream: CDR, status layout, stamp bookkeeping, pacing and the processors."""

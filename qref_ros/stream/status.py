@@ -1,0 +1,234 @@
+"""
+Typed status of the three processors, and their DiagnosticArray key/value form.
+
+Every node publishes its status as diagnostic_msgs/DiagnosticArray (one DiagnosticStatus,
+values as text); ``qref run`` and the tests read them back with ``from_pairs``. The keys are
+written here only. A value is the repr of a Python int or float, so it parses exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+import math
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+
+from qref_ros.stream.cdr import encode_diagnostic_array
+
+LEVEL_OK = 0
+LEVEL_WARN = 1
+LEVEL_ERROR = 2
+"""diagnostic_msgs/DiagnosticStatus levels."""
+HARDWARE_ID = 'qref_ros'
+
+Pairs = List[Tuple[str, str]]
+RECORDED = 'recorded '
+PUBLISHERS = 'publishers '
+DRIFT_KEYS = ('drift_rate_x_rad_s', 'drift_rate_y_rad_s', 'drift_rate_z_rad_s',
+              'drift_rate_deg_h', 'max_error_rad')
+ATTITUDE_KEYS = ('tilt_error_rad', 'tilt_error_max_rad', 'heading_error_rad',
+                 'heading_error_max_rad', 'error_angle_max_rad', 'estimate_rate_hz')
+"""The error split (core.drift.tilt_heading) over the whole run, and the estimate rate."""
+LATENCY_KEYS = ('latency_p50_ms', 'latency_p99_ms', 'latency_max_ms')
+"""Arrival − stamp of the estimates (live only)."""
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+@dataclass
+class EvaluatorStatus:
+    """What drift_evaluator reports on drift/status (and ``qref record`` writes alike)."""
+
+    matched: int = 0
+    unmatched_truth: int = 0
+    unmatched_estimate: int = 0
+    pending_truth: int = 0
+    pending_estimate: int = 0
+    restarts: int = 0
+    missing_truth_tacts: int = 0
+    missing_estimate_tacts: int = 0
+    segment_samples: int = 0
+    estimates: int = 0
+    """Estimate messages received."""
+    outside_span: int = 0
+    """Estimates stamped outside the truth's span (a clock mismatch), not judged."""
+    drift: Optional[Dict[str, float]] = None
+    """``DRIFT_KEYS`` → value once the segment has 2 samples: rad/s, deg/h, rad."""
+    attitude: Optional[Dict[str, float]] = None
+    """``ATTITUDE_KEYS`` → value once a pair was judged: rad, Hz."""
+    latency: Optional[Dict[str, float]] = None
+    """``LATENCY_KEYS`` → value once estimates with an arrival time came: ms."""
+    recorded: Dict[str, int] = field(default_factory=dict)
+    """Absolute topic → messages recorded in the bag so far."""
+    publishers: Dict[str, int] = field(default_factory=dict)
+    """Subscribed topic → matched publishers (live only)."""
+
+    NAME = 'drift_evaluator'
+    COUNTS = ('matched', 'unmatched_truth', 'unmatched_estimate', 'pending_truth',
+              'pending_estimate', 'restarts', 'missing_truth_tacts', 'missing_estimate_tacts',
+              'segment_samples', 'estimates', 'outside_span')
+
+    @property
+    def lost(self) -> int:
+        """Messages that found no partner (or a clock that does not match the truth's)."""
+        return self.unmatched_truth + self.unmatched_estimate + self.outside_span
+
+    @property
+    def level(self) -> int:
+        """OK when nothing was lost, else WARN."""
+        return LEVEL_OK if self.lost == 0 else LEVEL_WARN
+
+    @property
+    def message(self) -> str:
+        """Return the drift rate as text, or that the evaluator still waits."""
+        if self.drift is None:
+            return 'waiting for matches'
+        return '%.6g deg/h' % self.drift['drift_rate_deg_h']
+
+    def values(self) -> Dict[str, object]:
+        """Key → value (int or float) in the order drift/status carries them."""
+        values: Dict[str, object] = {k: getattr(self, k) for k in self.COUNTS}
+        values.update(self.drift or {})
+        values.update(self.attitude or {})
+        values.update(self.latency or {})
+        values.update({RECORDED + t: n for t, n in self.recorded.items()})
+        values.update({PUBLISHERS + t: n for t, n in self.publishers.items()})
+        return values
+
+    def pairs(self) -> Pairs:
+        """Key/value text in the order drift/status carries them."""
+        return [(k, repr(v)) for k, v in self.values().items()]
+
+    def cdr(self, stamp_ns: int) -> bytes:
+        """Return the DiagnosticArray CDR of this status, stamped ``stamp_ns``."""
+        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
+
+    @classmethod
+    def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> EvaluatorStatus:
+        """Parse what ``pairs`` wrote (unknown keys are ignored)."""
+        values = dict(pairs)
+        status = cls(**{k: int(_number(values[k])) for k in cls.COUNTS if k in values})
+        for name, keys in (('drift', DRIFT_KEYS), ('attitude', ATTITUDE_KEYS),
+                           ('latency', LATENCY_KEYS)):
+            if all(k in values for k in keys):
+                setattr(status, name, {k: _number(values[k]) for k in keys})
+        status.recorded = {k[len(RECORDED):]: int(_number(v)) for k, v in values.items()
+                           if k.startswith(RECORDED)}
+        status.publishers = {k[len(PUBLISHERS):]: int(_number(v)) for k, v in values.items()
+                             if k.startswith(PUBLISHERS)}
+        return status
+
+
+@dataclass
+class IntegratorStatus:
+    """What attitude_integrator reports on attitude/status."""
+
+    algorithm: str = ''
+    updates: int = 0
+    realignments: int = 0
+    missing_tacts: int = 0
+    stamps: Dict[str, int] = field(default_factory=dict)
+    """Stamp kind (next, first, gap, duplicate, reordered, restart) → count."""
+
+    NAME = 'attitude_integrator'
+
+    @property
+    def problems(self) -> int:
+        """Stamps that were not in sequence."""
+        return sum(self.stamps.get(k, 0) for k in ('gap', 'duplicate', 'reordered', 'restart'))
+
+    def pairs(self) -> Pairs:
+        """Key/value text of attitude/status."""
+        values: List[Tuple[str, object]] = [
+            ('algorithm', self.algorithm), ('updates', self.updates),
+            ('realignments', self.realignments), ('missing_tacts', self.missing_tacts)]
+        values += [(f'{k}_stamps', n) for k, n in self.stamps.items()]
+        return [(k, v if isinstance(v, str) else repr(v)) for k, v in values]
+
+    def cdr(self, stamp_ns: int) -> bytes:
+        """Return the DiagnosticArray CDR of this status."""
+        ok = self.problems == 0
+        return status_cdr(stamp_ns, self.NAME, LEVEL_OK if ok else LEVEL_WARN,
+                          'ok' if ok else 'stamp problems seen', self.pairs())
+
+    @classmethod
+    def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> IntegratorStatus:
+        """Parse what ``pairs`` wrote."""
+        values = dict(pairs)
+        return cls(values.get('algorithm', ''),
+                   *(int(_number(values.get(k, '0')))
+                     for k in ('updates', 'realignments', 'missing_tacts')),
+                   {k[:-len('_stamps')]: int(_number(v)) for k, v in values.items()
+                    if k.endswith('_stamps')})
+
+
+@dataclass
+class EmulatorStatus:
+    """What gyro_emulator reports on emulator/status, and in its report file at exit."""
+
+    clock: str = ''
+    published_tacts: int = 0
+    """Increments published (tacts 1 … n)."""
+    truths: int = 0
+    """Truth quaternions published (tact 0 too)."""
+    finished: bool = False
+    span_s: float = 0.0
+    """Wall seconds from tact 0 to the last tact published."""
+    waiting_for: str = ''
+    """What the emulator waits for before tact 0 (empty once publishing)."""
+    lateness: Dict[str, float] = field(default_factory=dict)
+    """Realtime only: lateness figures (µs and counts), see stream.lateness."""
+    scheduling: str = ''
+
+    NAME = 'gyro_emulator'
+    SCALARS = ('clock', 'published_tacts', 'truths', 'finished', 'span_s', 'waiting_for')
+
+    def pairs(self) -> Pairs:
+        """Key/value text of emulator/status."""
+        values: List[Tuple[str, object]] = [(k, getattr(self, k)) for k in self.SCALARS]
+        values += list(self.lateness.items())
+        if self.scheduling:
+            values.append(('scheduling', self.scheduling))
+        return [(k, v if isinstance(v, str) else repr(v)) for k, v in values]
+
+    def cdr(self, stamp_ns: int) -> bytes:
+        """Return the DiagnosticArray CDR of this status."""
+        message = ('finished' if self.finished else
+                   f'waiting for {self.waiting_for}' if self.waiting_for else 'publishing')
+        return status_cdr(stamp_ns, self.NAME, LEVEL_OK, message, self.pairs())
+
+    def exit_line(self) -> str:
+        """Return the emulator's last line: what it published, or what it waited for."""
+        if self.truths:
+            return (f'published {self.published_tacts} tacts ({self.truths} truths) in '
+                    f'{self.span_s:.3f} s from tact 0')
+        return f'published 0 tacts (0 truths): was waiting for {self.waiting_for or "nothing"}'
+
+    def as_dict(self) -> Dict[str, object]:
+        """Plain dict (for the report file)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, object]) -> EmulatorStatus:
+        """Inverse of ``as_dict`` (unknown keys are ignored)."""
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in known})  # type: ignore[arg-type]
+
+    @classmethod
+    def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> EmulatorStatus:
+        """Parse what ``pairs`` wrote."""
+        values = dict(pairs)
+        scalars = set(cls.SCALARS) | {'scheduling'}
+        return cls(values.get('clock', ''), int(_number(values.get('published_tacts', '0'))),
+                   int(_number(values.get('truths', '0'))), values.get('finished') == 'True',
+                   _number(values.get('span_s', '0')), values.get('waiting_for', ''),
+                   {k: _number(v) for k, v in values.items() if k not in scalars},
+                   values.get('scheduling', ''))
+
+
+def status_cdr(stamp_ns: int, name: str, level: int, message: str, pairs: Pairs) -> bytes:
+    """diagnostic_msgs/DiagnosticArray CDR with one status of ``name``."""
+    return encode_diagnostic_array(stamp_ns, '', [(level, name, message, HARDWARE_ID, pairs)])

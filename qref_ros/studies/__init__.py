@@ -1,0 +1,1 @@
+"""Offline studies: the paper's cases and figures, sweeps, the worst-case search, executors."""
