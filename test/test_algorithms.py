@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from qref_ros.core import quaternion as quat
-from qref_ros.core.algorithms import (algorithm_names, KIND_EXP, KIND_FIRST, KIND_SECOND,
-                                      KIND_THIRD, make_algorithm, reference_integrate,
+from qref_ros.core.algorithms import (algorithm_names, make_algorithm, reference_integrate,
                                       tact_quaternions)
+from qref_ros.core.codes import KIND_EXP, KIND_FIRST, KIND_SECOND, KIND_THIRD
 from qref_ros.core.models import make_model
 
 EPS = np.finfo(float).eps

@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 from qref_ros.core import _kernels
 from qref_ros.core import quaternion as quat
-from qref_ros.core.drift import (drift_rate, DriftAccumulator, error_vector, FRAME_CODES,
-                                 RAD_S_TO_DEG_H, summarize)
+from qref_ros.core.codes import FRAME_CODES
+from qref_ros.core.drift import (drift_rate, DriftAccumulator, error_vector, RAD_S_TO_DEG_H,
+                                 summarize)
 
 EPS = np.finfo(float).eps
 

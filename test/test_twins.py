@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from qref_ros.core import _kernels, quaternion as quat
-from qref_ros.core.drift import DriftAccumulator, error_vector, FRAME_CODES
+from qref_ros.core.codes import FRAME_CODES
+from qref_ros.core.drift import DriftAccumulator, error_vector
 from qref_ros.core.experiment import kernel_model, PHASE_TABLE_SIZE
 from qref_ros.core.models import make_model, pack
 

@@ -21,7 +21,8 @@ from qref_ros.checks import refuse, relabel, show
 from qref_ros.config import load_parameter_file, ros_scalar
 from qref_ros.core.algorithms import (ALGORITHMS, CoefficientAlgorithm, DEFAULT_ALGORITHM,
                                       make_algorithm)
-from qref_ros.core.drift import check_frame, FRAMES
+from qref_ros.core.codes import FRAMES
+from qref_ros.core.drift import check_frame
 from qref_ros.core.models import make_model, MODELS, PARAMETERS, ReferenceModel
 from qref_ros.core.timegrid import (check_end, check_stamps, stamp_ns_from_seconds, steps_for,
                                     tact_ns)

@@ -19,9 +19,8 @@ import tempfile
 
 import numba
 from numba import njit
-from qref_ros.core.algorithms import KIND_FIRST, KIND_SECOND, KIND_THIRD
-from qref_ros.core.drift import FRAME_CODES
-from qref_ros.core.models import KERNEL_CONING, KERNEL_THREE_FREQUENCY
+from qref_ros.core.codes import (FRAME_CODES, KERNEL_CONING, KERNEL_THREE_FREQUENCY, KIND_FIRST,
+                                 KIND_SECOND, KIND_THIRD)
 
 FRAME_INERTIAL = FRAME_CODES['inertial']
 FRAME_BODY = FRAME_CODES['body']

@@ -33,14 +33,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from qref_ros.checks import refuse
 from qref_ros.core import quaternion as quat
+from qref_ros.core.codes import KIND_EXP, KIND_FIRST, KIND_SECOND, KIND_THIRD
 
 FloatArray = NDArray[np.float64]
-
-KIND_FIRST = 0
-KIND_SECOND = 1
-KIND_THIRD = 2
-KIND_EXP = 3
-"""Tact-quaternion forms (the kernels switch on these codes)."""
 
 
 @dataclass(frozen=True)

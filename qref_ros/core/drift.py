@@ -17,6 +17,7 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from qref_ros.core import quaternion as quat
+from qref_ros.core.codes import FRAMES
 
 FloatArray = NDArray[np.float64]
 
@@ -26,9 +27,6 @@ RAD_S_TO_DEG_H = 180.0 / math.pi * 3600.0
 WRAP_WARNING_RAD = 0.9 * math.pi
 """A max error above this is near the wrap of φ at π: the LS fit means nothing."""
 
-FRAMES: Tuple[str, ...] = ('inertial', 'body')
-FRAME_CODES: Dict[str, int] = {'inertial': 0, 'body': 1}
-"""Error frame → its code in the compiled kernels."""
 
 SUMS_SIZE = 10
 """Layout of the LS sums: n, Στ, Στ², Σφ (3), Στφ (3), max |φ|²; τ = t − t_center."""

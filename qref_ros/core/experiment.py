@@ -34,7 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 from qref_ros.core import _kernels
 from qref_ros.core.algorithms import AttitudeAlgorithm, CoefficientAlgorithm, make_algorithm
-from qref_ros.core.drift import check_frame, DriftAccumulator, DriftSummary, FRAME_CODES
+from qref_ros.core.codes import FRAME_CODES
+from qref_ros.core.drift import check_frame, DriftAccumulator, DriftSummary
 from qref_ros.core.ideal_imu import STANDARD_GRAVITY
 from qref_ros.core.models import pack, PackedModel, ReferenceModel
 from qref_ros.core.timegrid import steps_for

@@ -30,6 +30,7 @@ from typing import Callable, Dict, Mapping, Optional, Protocol, Tuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from qref_ros.checks import count, finite_real, positive, refuse
+from qref_ros.core.codes import KERNEL_CONING, KERNEL_PRECESSION, KERNEL_THREE_FREQUENCY
 
 FloatArray = NDArray[np.float64]
 
@@ -209,13 +210,6 @@ class PackedModel:
     k: FloatArray
     """Frequencies whose e^{i k t} the kernel builds on, rad/s."""
     params: FloatArray
-
-
-KERNEL_ARRAY = 0
-KERNEL_PRECESSION = 1
-KERNEL_THREE_FREQUENCY = 2
-KERNEL_CONING = 3
-"""Kernel codes of qref_ros.core._kernels: given arrays, or a model formula."""
 
 
 class PrecessionModel(HarmonicModel):
