@@ -26,6 +26,7 @@ import numpy as np
 from qref_ros.core.drift import DriftAccumulator, error_vector
 from qref_ros.core.experiment import run_experiment, STORED_UPDATES_LIMIT
 from qref_ros.core.models import make_model
+from qref_ros.imu.chain import GyroErrorChain
 from qref_ros.imu.files import load_imu_errors
 from qref_ros.imu.sensor_errors import ImuErrorConfig
 
@@ -97,7 +98,8 @@ Gauss–Markov, ramp, saturation, quantisation with carry."""
 def compiled_chain(steps: int, errors: ImuErrorConfig | None = None, dt: float = DT) -> float:
     """Run the chain with run_experiment (with gyro ``errors``); return elapsed seconds."""
     model = make_model('precession', **PARAMS)
-    return run_experiment(model, 'third_order', dt, steps * dt, imu_errors=errors).elapsed_s
+    chain = GyroErrorChain(errors) if errors is not None else None
+    return run_experiment(model, 'third_order', dt, steps * dt, gyro_errors=chain).elapsed_s
 
 
 def main() -> None:

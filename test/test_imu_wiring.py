@@ -22,6 +22,8 @@ from qref_ros.cli import main as cli
 from qref_ros.core import experiment
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.models import make_model
+from qref_ros.imu import chain as chain_module
+from qref_ros.imu.chain import GyroErrorChain
 from qref_ros.imu.files import load_imu_errors, parameters_from_config
 from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
 from qref_ros.runs.record import record_bag
@@ -134,18 +136,18 @@ def test_the_magnetometer_reads_the_reference_field_in_the_body():
 def test_offline_chain_with_errors_prunes_its_second_pass_to_the_same_bits(monkeypatch):
     model = _model()
     config = ImuErrorConfig(seed=3, gyroscope=EVERY_GYRO_TERM)
-    one_pass = experiment.run_experiment(model, 'two_sample', 0.01, 600.0, imu_errors=config,
-                                         chunk_steps=1000)
+    one_pass = experiment.run_experiment(model, 'two_sample', 0.01, 600.0,
+                                         gyro_errors=GyroErrorChain(config), chunk_steps=1000)
     assert one_pass.passes == 1
     monkeypatch.setattr(experiment, 'STORED_UPDATES_LIMIT', 2000)
-    monkeypatch.setattr(experiment, 'SEGMENTS_LIMIT', 7)  # segments of several chunks
-    pruned = experiment.run_experiment(model, 'two_sample', 0.01, 600.0, imu_errors=config,
-                                       chunk_steps=1000)
+    monkeypatch.setattr(chain_module, 'SEGMENTS_LIMIT', 7)  # segments of several chunks
+    pruned = experiment.run_experiment(model, 'two_sample', 0.01, 600.0,
+                                       gyro_errors=GyroErrorChain(config), chunk_steps=1000)
     assert pruned.passes == 2
     assert pruned.summary == one_pass.summary
     ideal = experiment.run_experiment(model, 'two_sample', 0.01, 600.0)
     zero = experiment.run_experiment(model, 'two_sample', 0.01, 600.0,
-                                     imu_errors=load_imu_errors('ideal'))
+                                     gyro_errors=GyroErrorChain(load_imu_errors('ideal')))
     assert zero.summary == ideal.summary
     assert one_pass.summary.drift_rate_deg_h > 1e3 * ideal.summary.drift_rate_deg_h
 
@@ -154,7 +156,8 @@ def test_offline_chain_integrates_the_emulators_gyro_bytes():
     """Numpy sampling path (the emulator's increments) against integrating those bytes."""
     model, dt, steps = _model(), 0.01, 3000
     config = ImuErrorConfig(seed=3, gyroscope=EVERY_GYRO_TERM)
-    chain = experiment.run_experiment(model, 'third_order', dt, steps * dt, imu_errors=config,
+    chain = experiment.run_experiment(model, 'third_order', dt, steps * dt,
+                                      gyro_errors=GyroErrorChain(config),
                                       compiled=False, series_points=steps)
     core = EmulatorCore(model, dt, steps * dt, start_ns=START, imu_errors=config)
     batch = core.batch(1, steps)

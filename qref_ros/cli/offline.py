@@ -67,6 +67,7 @@ def eval_command(args: argparse.Namespace) -> int:
     and the sensor's part (their difference).
     """
     from qref_ros.core.experiment import check_run_length, run_experiment
+    from qref_ros.imu.chain import GyroErrorChain
 
     run = resolve_run(args)
     errors = resolve_imu(args)
@@ -79,8 +80,9 @@ def eval_command(args: argparse.Namespace) -> int:
     for label, config in runs + [('ideal sensor', None)]:
         bar = progress(args, 'eval' if config is None else 'eval (sensor errors)')
         try:
+            chain = GyroErrorChain(config) if config is not None else None
             results.append(run_experiment(run.model, run.algorithm, run.dt, run.duration,
-                                          frame=run.frame, progress=bar, imu_errors=config))
+                                          frame=run.frame, progress=bar, gyro_errors=chain))
         finally:
             if bar is not None:
                 bar.close()

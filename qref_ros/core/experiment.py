@@ -17,10 +17,10 @@ For the models of qref_ros.core.models (precession, three_frequency, coning) the
 Λ(t) are computed by compiled kernels with the same formulas (tests hold them equal to the numpy
 models to rounding); any other model is sampled through its numpy interface.
 
-With an IMU error model (``imu_errors``, docs/imu-errors.md) the chain samples the exact
-increments and Λ(t_j) of a chunk (``_kernels.sample``), corrupts the increments with the
-gyroscope's errors (``SensorErrorModel.apply_gyro``, the emulator's gyro bytes), runs the
-compiled recursion on them (``_kernels.advance``) and measures the error against the exact Λ.
+With gyroscope errors (``gyro_errors``: qref_ros.imu.chain.GyroErrorChain, docs/imu-errors.md)
+the chain samples the exact increments and Λ(t_j) of a chunk (``_kernels.sample``), corrupts
+the increments with the gyroscope's errors (the emulator's gyro bytes), runs the compiled
+recursion on them (``_kernels.advance``) and measures the error against the exact Λ.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import math
 import numbers
 import time
-from typing import Any, Callable, List, Optional, Tuple, TYPE_CHECKING, Union
+from typing import Any, Callable, List, Optional, Protocol, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,9 +39,6 @@ from qref_ros.core.drift import check_frame, DriftAccumulator, DriftSummary
 from qref_ros.core.ideal_imu import STANDARD_GRAVITY
 from qref_ros.core.models import pack, PackedModel, ReferenceModel
 from qref_ros.core.timegrid import steps_for
-
-if TYPE_CHECKING:
-    from qref_ros.imu.sensor_errors import ImuErrorConfig
 
 FloatArray = NDArray[np.float64]
 
@@ -59,6 +56,37 @@ Progress = Callable[[int, int], None]
 
 KernelModel = Tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 """The ``model`` argument group of the kernels: code, k, params, table, half, anchor."""
+
+
+class ErrorChain(Protocol):
+    """
+    Gyroscope errors on the exact increments, as ``run_experiment`` drives them.
+
+    qref_ros.imu.chain.GyroErrorChain is the one implementation (the emulator's error model,
+    the same bytes for the same seed); the core only drives it, so it imports no IMU code.
+    """
+
+    def prepare(self, dt: float, gravity: float) -> None:
+        """Set the tact and the gravity its g-sensitivity sees; load its compiled loop."""
+
+    def restart(self, chunk: int, chunks: int = 0) -> None:
+        """Start the error streams afresh; keep restart points when ``chunks`` > 0."""
+
+    def keep(self, start: int, state: Any) -> None:
+        """At a segment's first step: keep the algorithm's state."""
+
+    def advance(self, alg: CoefficientAlgorithm, state: Any, model: ReferenceModel,
+                source: Optional[KernelModel], start: int, n: int,
+                out: FloatArray) -> Tuple[FloatArray, FloatArray]:
+        """Run steps start+1 … start+n; return Λ_est and the exact Λ_ref at each update."""
+
+    def bound(self, first: int, step_time: float, phi: FloatArray) -> None:
+        """Add a chunk's φ to its segment's bounds."""
+
+    def residual_peak(self, alg: CoefficientAlgorithm, model: ReferenceModel,
+                      source: Optional[KernelModel], used: int, frame: int,
+                      step_time: float, t_center: float, line: FloatArray) -> float:
+        """Largest ‖φ − line‖² of the run (a pruned second pass)."""
 
 
 @dataclass(frozen=True)
@@ -117,7 +145,7 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
                    chunk_steps: int = DEFAULT_CHUNK_STEPS, series_points: Optional[int] = None,
                    progress: Optional[Progress] = None,
                    compiled: bool = True,
-                   imu_errors: Optional[ImuErrorConfig] = None,
+                   gyro_errors: Optional[ErrorChain] = None,
                    gravity: float = STANDARD_GRAVITY) -> ExperimentResult:
     """
     Run ``algorithm`` on ``model``'s increments over ``duration`` s at tact ``dt`` s.
@@ -125,10 +153,10 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     ``algorithm`` is an algorithm object or a registry name. ``series_points`` asks for a
     decimated error series of about that many samples (every ⌈updates/series_points⌉-th update
     and the last). ``compiled=False`` samples even the known models through their numpy
-    methods (for tests). ``imu_errors`` corrupts the increments with that gyroscope error
-    model (the emulator's bytes for the same seed; ``gravity`` sets the specific force its
-    g-sensitivity sees); the error is still taken against the exact Λ. Raises ValueError
-    naming a bad parameter.
+    methods (for tests). ``gyro_errors`` (qref_ros.imu.chain.GyroErrorChain) corrupts the
+    increments with a gyroscope error model (the emulator's bytes for the same seed;
+    ``gravity`` sets the specific force its g-sensitivity sees); the error is still taken
+    against the exact Λ. Raises ValueError naming a bad parameter.
     """
     alg = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
     if not isinstance(alg, CoefficientAlgorithm):
@@ -150,11 +178,13 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     packed = pack(model, dt) if compiled else None
     source = kernel_model(packed, dt) if packed is not None else None
     stride = max(1, -(-updates // series_points)) if series_points else 0
-    gyro = _GyroErrors(imu_errors, dt, gravity) if imu_errors is not None else None
+    gyro = gyro_errors
+    if gyro is not None:
+        gyro.prepare(dt, gravity)
     store = updates <= STORED_UPDATES_LIMIT
     passes = 1 if store else 2
     # Progress counts the first pass only for a run with IMU errors: its second pass runs
-    # again only the segments that can hold the largest residual (_GyroErrors).
+    # again only the segments that can hold the largest residual (the ErrorChain).
     total = used * (1 if store or gyro is not None else 2)
 
     begin = time.perf_counter()
@@ -232,141 +262,3 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
         error=np.concatenate(series_e) if stride else None,
         elapsed_s=elapsed, steps_per_s=steps / elapsed if elapsed > 0 else math.inf,
         passes=passes)
-
-
-SEGMENTS_LIMIT = 4096
-"""Most restart points a run with IMU errors keeps for its pruned second pass."""
-
-
-class _GyroErrors:
-    """
-    The chain's gyroscope errors: exact chunk → corrupted increments → the recursion.
-
-    A run too long to store its error series needs the fitted line before it can measure the
-    harmonic amplitude. Regenerating the whole run would draw every error again (most of the
-    cost), so the first pass keeps, per segment of chunks, a restart point (the algorithm's and
-    the gyroscope's state, a few hundred bytes) and the box and extreme rows of its φ. With the
-    line known, a segment whose box cannot hold a residual as large as an extreme row's is
-    skipped; the others are run again from their restart points. The largest residual is then
-    the one the full second pass finds, to the bit: it lies in a segment that is run again.
-    """
-
-    def __init__(self, config: ImuErrorConfig, dt: float, gravity: float) -> None:
-        from qref_ros.imu.sensor_errors import COMPILED_DRAW_TACTS, SensorErrorModel
-
-        self.model = SensorErrorModel.from_config(config)
-        self.dt = dt
-        self.up = np.array([0.0, 0.0, float(gravity)])
-        self.needs_force = any(v != 0.0 for v in config.gyroscope.g_sensitivity)
-        # Load the compiled error kernels (numba's cache) before the run is timed: a chunk
-        # this long draws through them too.
-        rows = np.zeros((COMPILED_DRAW_TACTS, 3))
-        self.model.apply_gyro(self.model.start(), 1, dt, rows, rows)
-        self.state: Any = None
-        self.every = 0
-        self.chunk = 1
-        self.restarts: List[Tuple[int, Tuple[Any, ...]]] = []
-        self.boxes: List[List[Any]] = []
-
-    def restart(self, chunk: int, chunks: int = 0) -> None:
-        """Start the error streams afresh; keep restart points when ``chunks`` > 0."""
-        self.state = self.model.start()
-        self.buffers = (np.empty((chunk, 3)), np.empty((chunk, 4)))
-        self.chunk = chunk
-        self.every = -(-chunks // SEGMENTS_LIMIT) if chunks else 0
-        self.restarts, self.boxes = [], []
-
-    def _segment_start(self, start: int) -> bool:
-        return bool(self.every) and (start // self.chunk) % self.every == 0
-
-    def keep(self, start: int, state: Any) -> None:
-        """At a segment's first step: keep the algorithm's state (``advance`` the errors')."""
-        if self._segment_start(start):
-            self.restarts.append((start, (state.quaternion.copy(), state.history.copy(),
-                                          state.pending, state.updates)))
-            self.boxes.append([])
-
-    def advance(self, alg: CoefficientAlgorithm, state: Any, model: ReferenceModel,
-                source: Optional[KernelModel], start: int, n: int,
-                out: FloatArray) -> Tuple[FloatArray, FloatArray]:
-        """Run steps start+1 … start+n; return Λ_est and the exact Λ_ref at each update."""
-        from qref_ros.imu.sensor_errors import body_magnetic_field
-
-        dt = self.dt
-        increments, truth = self.buffers[0][:n], self.buffers[1][:n]
-        if source is not None:
-            _kernels.sample(source, start, n, dt, increments, truth)
-        else:
-            increments[:] = model.increments(dt, n, start=start)
-            truth[:] = model.quaternion(np.arange(start + 1, start + n + 1) * dt)
-        if self._segment_start(start):
-            self.restarts[-1] = (start, (*self.restarts[-1][1], self._saved()))
-        # f_b = Λ̃ ∘ (0, 0, g) ∘ Λ, the emulator's specific force (body_magnetic_field gives
-        # the same bytes as core.ideal_imu.specific_force), needed only by a g-sensitivity.
-        force = body_magnetic_field(truth, self.up) if self.needs_force else None
-        corrupted = self.model.apply_gyro(self.state, start + 1, dt, increments, force)
-        window = alg.samples_per_update
-        q_est = alg.advance(state, corrupted.increment, out=out[:n // window])
-        return q_est, np.ascontiguousarray(truth[window - 1::window])
-
-    def bound(self, first: int, step_time: float, phi: FloatArray) -> None:
-        """Add a chunk's φ to its segment's box: (τ range, min, max, extreme rows, their τ)."""
-        if not self.every:
-            return
-        columns = np.ascontiguousarray(phi.T)  # reductions along contiguous rows are fast
-        rows = np.concatenate([np.argmin(columns, axis=1), np.argmax(columns, axis=1)])
-        times = (first + 1 + rows) * step_time
-        self.boxes[-1].append(((first + 1) * step_time, (first + len(phi)) * step_time,
-                               columns.min(axis=1), columns.max(axis=1), phi[rows].copy(),
-                               times))
-
-    def residual_peak(self, alg: CoefficientAlgorithm, model: ReferenceModel,
-                      source: Optional[KernelModel], used: int, frame: int,
-                      step_time: float, t_center: float, line: FloatArray) -> float:
-        """Largest ‖φ − line‖² of the run: the boxes prune, the kept segments run again."""
-        slope, offset = line[0], line[1]
-        upper, lower = [], 0.0
-        for boxes in self.boxes:
-            t0 = np.array([b[0] for b in boxes]) - t_center
-            t1 = np.array([b[1] for b in boxes]) - t_center
-            lo = np.array([b[2] for b in boxes])
-            hi = np.array([b[3] for b in boxes])
-            ends = np.stack([offset + slope * t0[:, None], offset + slope * t1[:, None]])
-            reach = np.maximum(hi - ends.min(axis=0), ends.max(axis=0) - lo)
-            upper.append(float(np.max(np.sum(reach * reach, axis=1))))
-            for box in boxes:
-                r = box[4] - offset - np.outer(box[5] - t_center, slope)
-                lower = max(lower, float(np.max(np.sum(r * r, axis=1))))
-        window, chunk = alg.samples_per_update, self.chunk
-        peak = 0.0
-        every, self.every = self.every, 0
-        for (begin, saved), bound in zip(self.restarts, upper):
-            if bound * (1.0 + 1e-9) < lower:  # rounding margin: never skip the largest
-                continue
-            state = alg.start(saved[0])
-            state.history[:] = saved[1]
-            state.pending, state.updates = saved[2], saved[3]
-            self._restore(saved[4])
-            end = min(used, begin + every * chunk)
-            for start in range(begin, end, chunk):
-                n = min(chunk, end - start)
-                q_est, q_ref = self.advance(alg, state, model, source, start, n,
-                                            np.empty((n // window, 4)))
-                peak = max(peak, _kernels.residual_peak(q_est, q_ref, frame, start // window,
-                                                        step_time, t_center, line))
-        return peak
-
-    def _saved(self) -> Tuple[Any, ...]:
-        gyro = self.state.gyroscope
-        return (gyro.last_index, gyro.turn_on_bias.copy(), gyro.walk_bias.copy(),
-                gyro.markov_bias.copy(), gyro.remainder.copy(),
-                *(g.bit_generator.state for g in (gyro.white, gyro.walk, gyro.markov)))
-
-    def _restore(self, saved: Tuple[Any, ...]) -> None:
-        self.state = self.model.start()
-        gyro = self.state.gyroscope
-        gyro.last_index = saved[0]
-        gyro.turn_on_bias[:], gyro.walk_bias[:] = saved[1], saved[2]
-        gyro.markov_bias[:], gyro.remainder[:] = saved[3], saved[4]
-        for generator, bits in zip((gyro.white, gyro.walk, gyro.markov), saved[5:]):
-            generator.bit_generator.state = bits
