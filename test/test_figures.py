@@ -6,14 +6,14 @@ import matplotlib.image
 import numpy as np
 from qref_ros.cli import main as cli
 from qref_ros.core.algorithms import algorithm_names
-from qref_ros.core.drift import DriftSummary
+from qref_ros.core.drift import DriftSummary, growth_ratio
 from qref_ros.core.experiment import run_experiment
-from qref_ros.studies import figures
+from qref_ros.studies import figures, paper
 
 
 def test_rate_figure_plots_the_body_rate_of_eq_6():
     """The three curves of figure 3 are ω1..3(t) of the model, sample for sample."""
-    case = figures.paper_case(3)
+    case = paper.paper_case(3)
     fig = figures.rate_figure(case, 0.1, 2000.0)
     t = np.linspace(0.0, 2000.0, figures.RATE_SAMPLES)
     want = case.model().angular_velocity(t)
@@ -26,7 +26,7 @@ def test_rate_figure_plots_the_body_rate_of_eq_6():
 
 def test_drift_figure_plots_the_run_series_and_its_norm():
     """Figure 7's curves are the decimated φ of run_experiment and |φ|; the title its verdict."""
-    case = figures.paper_case(7)
+    case = paper.paper_case(7)
     result = run_experiment(case.model(), 'third_order', 1.0, 400.0, series_points=50)
     fig = figures.drift_figure(case, result, 1.0)
     lines = fig.axes[0].get_lines()
@@ -35,7 +35,7 @@ def test_drift_figure_plots_the_run_series_and_its_norm():
         np.testing.assert_array_equal(lines[axis].get_xdata(), result.t)
         np.testing.assert_array_equal(lines[axis].get_ydata(), result.error[:, axis])
     np.testing.assert_array_equal(lines[3].get_ydata(), np.linalg.norm(result.error, axis=1))
-    assert figures.verdict(result.summary) in fig.axes[0].get_title()
+    assert paper.verdict(result.summary) in fig.axes[0].get_title()
 
 
 def test_figures_command_writes_everything(tmp_path, capsys):
@@ -54,7 +54,7 @@ def test_figures_command_writes_everything(tmp_path, capsys):
     assert len(rows) == len(algorithm_names()) * 4
     assert {r['algorithm'] for r in rows} == set(algorithm_names())
     third = {int(r['drift_figure']): r for r in rows if r['algorithm'] == 'third_order'}
-    case = figures.paper_case(3)
+    case = paper.paper_case(3)
     ref = run_experiment(case.model(), 'third_order', 1.0, 400.0).summary
     assert float(third[7]['drift_rate_y_rad_s']) == ref.drift_rate_rad_s[1]
     assert float(third[7]['harmonic_amplitude_rad']) == ref.harmonic_amplitude_rad
@@ -72,15 +72,15 @@ def _summary(rate: float, amplitude: float, duration: float = 100.0) -> DriftSum
 
 
 def test_verdicts():
-    assert figures.verdict(_summary(1e-3, 1e-3)) == 'growing'
-    assert figures.verdict(_summary(1e-6, 1e-3)) == 'harmonic'
-    assert figures.verdict(_summary(3e-5, 1e-3)) == 'mixed'
-    assert math.isinf(figures.growth_ratio(_summary(1.0, 0.0)))
+    assert paper.verdict(_summary(1e-3, 1e-3)) == 'growing'
+    assert paper.verdict(_summary(1e-6, 1e-3)) == 'harmonic'
+    assert paper.verdict(_summary(3e-5, 1e-3)) == 'mixed'
+    assert math.isinf(growth_ratio(_summary(1.0, 0.0)))
 
 
 def test_paper_cases_match_config():
-    cases = figures.paper_cases()
+    cases = paper.paper_cases()
     assert [c.figure for c in cases] == [1, 2, 3, 4]
     assert cases[1].params['xi'] == 40 / 41 and cases[3].params['k3'] == -0.025
-    assert figures.paper_case(8).params == cases[3].params
+    assert paper.paper_case(8).params == cases[3].params
     assert max(figures.rate_periods_s(cases[0])) == 2 * math.pi / abs(2 * -0.015 - 0.025 + 0.045)

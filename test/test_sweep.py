@@ -23,7 +23,7 @@ import pytest
 from qref_ros.cli import main as cli
 from qref_ros.cli.ui import Progress
 from qref_ros.core.models import make_model
-from qref_ros.studies.figures import paper_cases, PAPER_MAX_RATE_RAD_S
+from qref_ros.studies.paper import paper_cases, PAPER_MAX_RATE_RAD_S
 from qref_ros.studies.sweep import COLUMNS, parse_grid, peak_rate
 from qref_ros.studies.worst import DEFAULT_BOUNDS
 from qref_ros.studies.worst_report import find_worst, WorstSettings

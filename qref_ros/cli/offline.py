@@ -28,7 +28,7 @@ STAGING_PREFIX = '.qref-figures-'
 
 def register(commands: Any) -> None:
     """Add the offline subcommands to the ``qref`` parser."""
-    from qref_ros.studies.figures import DEFAULT_DT_S, DEFAULT_DURATION_S
+    from qref_ros.studies.paper import DEFAULT_DT_S, DEFAULT_DURATION_S
 
     rates = commands.add_parser('rates', help='body rates of the paper figures 1-4')
     rates.add_argument('--duration', type=positive, default=2000.0, help='model time, s')
@@ -162,7 +162,7 @@ def _rate_times(duration: float, step: float) -> Any:
 
 def rates_command(args: argparse.Namespace) -> int:
     """Print the body rates of the paper's figures 1–4 as tables."""
-    from qref_ros.studies.figures import paper_case
+    from qref_ros.studies.paper import paper_case
 
     times = _rate_times(args.duration, args.step)
     for figure in PAPER_FIGURES:
@@ -181,19 +181,20 @@ def rates_command(args: argparse.Namespace) -> int:
 
 def table_command(args: argparse.Namespace) -> int:
     """Print the drift table of the four paper cases for one algorithm."""
-    from qref_ros.studies import figures
+    from qref_ros.core.drift import growth_ratio
+    from qref_ros.studies import paper
 
     if args.algorithm not in algorithm_names():
         raise refuse('--algorithm', args.algorithm,
                      f'must be one of {", ".join(algorithm_names())}')
     _span(args)
-    rows = figures.drift_table([args.algorithm], args.dt, args.duration)
+    rows = paper.drift_table([args.algorithm], args.dt, args.duration)
     if args.json:
         print(json.dumps([{'figure': r.case.figure + 4, 'model': r.case.model_name,
                            'params': r.case.params, 'algorithm': r.algorithm, 'dt': r.dt,
                            'duration': r.duration, **r.summary.as_dict(),
-                           'growth_ratio': figures.growth_ratio(r.summary),
-                           'looks': figures.verdict(r.summary)} for r in rows]))
+                           'growth_ratio': growth_ratio(r.summary),
+                           'looks': paper.verdict(r.summary)} for r in rows]))
         return 0
     print(f'Drift of {args.algorithm} on the paper cases, dt = {args.dt:g} s, '
           f'duration = {args.duration:g} s, inertial error vector φ')
@@ -204,10 +205,10 @@ def table_command(args: argparse.Namespace) -> int:
         rate = ' '.join(f'{x:12.4e}' for x in s.drift_rate_rad_s)
         print(f'{r.case.figure + 4:>3}  {rate}  {s.drift_rate_deg_h:12.4e}  '
               f'{s.harmonic_amplitude_rad:12.4e}  {s.max_error_rad:11.4e}  '
-              f'{figures.growth_ratio(s):7.3g}  {figures.verdict(s)}')
+              f'{growth_ratio(s):7.3g}  {paper.verdict(s)}')
     print('growth = |drift rate|·duration / harmonic amplitude: > '
-          f'{figures.GROWING_RATIO:g} growing, < {figures.HARMONIC_RATIO:g} harmonic. Cases: '
-          + '; '.join(f'{c.figure + 4}: {c.label()}' for c in figures.paper_cases()))
+          f'{paper.GROWING_RATIO:g} growing, < {paper.HARMONIC_RATIO:g} harmonic. Cases: '
+          + '; '.join(f'{c.figure + 4}: {c.label()}' for c in paper.paper_cases()))
     return 0
 
 
@@ -219,11 +220,11 @@ def figures_command(args: argparse.Namespace) -> int:
     the end, so a failure or a signal leaves --out as it was (SIGINT/SIGTERM during the move
     let it finish).
     """
-    from qref_ros.studies import figures
+    from qref_ros.studies import figures, paper
 
     _span(args)
     out = output_directory('--out', args.out)
-    _refuse_in_the_way(args.out, out, figures.output_names(figures.paper_cases()))
+    _refuse_in_the_way(args.out, out, figures.output_names(paper.paper_cases()))
     created = _first_missing(out)
     out.mkdir(parents=True, exist_ok=True)
     staging: Optional[Path] = None

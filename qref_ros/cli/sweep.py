@@ -50,7 +50,7 @@ def _add_engine_options(parser: argparse.ArgumentParser) -> None:
 
 def register(commands: Any) -> None:
     """Add the sweep subcommands to the ``qref`` parser."""
-    from qref_ros.studies.figures import DEFAULT_DT_S, DEFAULT_DURATION_S
+    from qref_ros.studies.paper import DEFAULT_DT_S, DEFAULT_DURATION_S
     from qref_ros.studies.worst import DEFAULT_BOUNDS
 
     sweep = commands.add_parser('sweep', help='drift over a grid of models, algorithms and Δt')

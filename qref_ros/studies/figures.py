@@ -1,110 +1,33 @@
 """
-The paper's figures 1–8 and the drift table of its four cases (Plaksiy 2013, docs/model.md).
+The paper's figures 1–8 as PNG, and summary.md / summary.csv (Plaksiy 2013, docs/model.md).
 
 Figures 1–4: body rates ω1..3(t), eq. (6). Figures 5–8: drift error φ(t) of the third-order
-algorithm (9), (10) on the same four cases, from run_experiment's decimated series.
-The paper gives neither Δt nor the span; ``DEFAULT_DT_S`` and ``DEFAULT_DURATION_S`` are
-chosen below from the numbers (see ``summary.md``, written by ``write_figures``).
+algorithm (9), (10) on the same four cases (studies.paper), from run_experiment's decimated
+series. summary.md says why the reproduction's Δt and span were chosen.
 """
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
 import math
 from pathlib import Path
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
-from qref_ros.config import load_parameter_file, PAPER_CONFIG_DIR
-from qref_ros.core.algorithms import algorithm_names, make_algorithm
+from qref_ros.core.algorithms import algorithm_names
 from qref_ros.core.drift import DriftSummary, growth_ratio
 from qref_ros.core.experiment import ExperimentResult, run_experiment
-from qref_ros.core.models import make_model, model_parameter_names, ReferenceModel
+from qref_ros.studies.paper import (DEFAULT_DT_S, DEFAULT_DURATION_S, drift_table, GROWING_RATIO,
+                                    HARMONIC_RATIO, PAPER_ALGORITHM, paper_cases,
+                                    PAPER_MAX_RATE_RAD_S, PaperCase, ratio_verdict, TableRow,
+                                    verdict)
 
-DEFAULT_DT_S = 0.1
-"""Tact of the reproduction, s (why: summary.md)."""
-DEFAULT_DURATION_S = 2000.0
-"""Span, s: a few periods of the slowest rate harmonic (628 s)."""
-PAPER_ALGORITHM = 'third_order'
 SERIES_POINTS = 2000
-GROWING_RATIO = 5.0
-"""drift·T / harmonic amplitude above this: the error grows (drift dominates the plot)."""
-HARMONIC_RATIO = 2.0
-"""drift·T / harmonic amplitude below this: the error looks harmonic."""
 DT_SCAN_S = (0.01, 0.1, 1.0, 2.0, 5.0)
-PAPER_MAX_RATE_RAD_S = 0.04
-"""Peak |ω| of the cases of figures 7 and 8: the rate bound of the worst-case search."""
 WORST_EVALUATIONS = 4000
 WORST_SEED = 0
 SPAN_SCAN_S = (500.0, 2000.0, 20000.0, 200000.0)
 
 Progress = Callable[[str], None]
-
-
-@dataclass(frozen=True)
-class PaperCase:
-    """One parameter set of the paper: rate figure ``figure`` and drift figure ``figure + 4``."""
-
-    figure: int
-    model_name: str
-    params: Dict[str, float]
-
-    def model(self) -> ReferenceModel:
-        """Return the reference model of this case."""
-        return make_model(self.model_name, **self.params)
-
-    def label(self) -> str:
-        """Parameters as text, e.g. ``k1=-0.015, …, ξ=0.6, η=0.8``."""
-        names = {'xi': 'ξ', 'eta': 'η'}
-        return ', '.join(f'{names.get(k, k)}={v:.6g}' for k, v in self.params.items())
-
-
-def paper_case(figure: int) -> PaperCase:
-    """Return the case of paper figure 1–8 (5–8 reuse 1–4) from config/paper_figN.yaml."""
-    number = (figure - 1) % 4 + 1
-    values = load_parameter_file(PAPER_CONFIG_DIR / f'paper_fig{number}.yaml')
-    name = str(values['model'])
-    return PaperCase(number, name, {k: float(values[k]) for k in model_parameter_names(name)})
-
-
-def paper_cases() -> List[PaperCase]:
-    """Return the four cases of figures 1–4."""
-    return [paper_case(figure) for figure in (1, 2, 3, 4)]
-
-
-def verdict(summary: DriftSummary) -> str:
-    """Return 'growing', 'harmonic' or 'mixed' from the growth ratio."""
-    return ratio_verdict(growth_ratio(summary))
-
-
-def ratio_verdict(ratio: float) -> str:
-    """Return 'growing', 'harmonic' or 'mixed' for a growth ratio."""
-    if ratio > GROWING_RATIO:
-        return 'growing'
-    return 'harmonic' if ratio < HARMONIC_RATIO else 'mixed'
-
-
-@dataclass(frozen=True)
-class TableRow:
-    """Drift of one algorithm on one paper case."""
-
-    case: PaperCase
-    algorithm: str
-    dt: float
-    duration: float
-    summary: DriftSummary
-
-
-def drift_table(algorithms: Sequence[str], dt: float, duration: float,
-                cases: Optional[Sequence[PaperCase]] = None) -> List[TableRow]:
-    """Run every algorithm on every case; raise ValueError for bad dt or duration."""
-    rows = []
-    for case in cases or paper_cases():
-        model = case.model()
-        for name in algorithms:
-            result = run_experiment(model, make_algorithm(name), dt, duration)
-            rows.append(TableRow(case, name, dt, duration, result.summary))
-    return rows
 
 
 def _pyplot():

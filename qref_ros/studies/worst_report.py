@@ -14,6 +14,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 from qref_ros.checks import refuse
 from qref_ros.core.algorithms import ALGORITHMS
 from qref_ros.core.experiment import check_run_length
+from qref_ros.studies.paper import paper_cases
 from qref_ros.studies.sweep import Case, CaseResult, run_case
 from qref_ros.studies.worst import (Map, MODEL, Objective, plan, Progress, Search, search,
                                     SEARCH_NAMES)
@@ -72,8 +73,6 @@ def find_worst(settings: WorstSettings, map_fn: Map = map,
     5–8, parameters, the same results, inside_bounds, admissible, worst_to_case) and the
     settings. ``map_fn`` is an executor's map (default: this process, one case at a time).
     """
-    from qref_ros.studies.figures import paper_cases
-
     settings.check()
     objective = settings.objective()
     cases = [c for c in paper_cases() if c.model_name == MODEL]
