@@ -1,4 +1,11 @@
-"""Checks of user-given values: one ValueError naming the parameter, the value and the rule."""
+"""
+Checks of user-given values, and the one way a value is refused (``Refusal``).
+
+Every check of the package raises a Refusal: the name as the user gave it, the value, and what
+is allowed, formatted in one place (``name = value is not allowed: rule``). A front end that
+spells a name otherwise (``dt`` is ``--dt`` on the command line, or a key of a --config file)
+renames the refusal (``named``, ``within``); no message is ever parsed or rewritten.
+"""
 from __future__ import annotations
 
 import array
@@ -6,8 +13,7 @@ import math
 import numbers
 import os
 from pathlib import Path
-import re
-from typing import Mapping, Optional
+from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -27,27 +33,59 @@ def show(value: object) -> str:
     return repr(value)
 
 
-def refuse(name: str, value: object, rule: str) -> ValueError:
-    """Return the error ``name = value is not allowed: rule``."""
-    return ValueError(f'{name} = {show(value)} is not allowed: {rule}')
+NO_VALUE = object()
+"""A refusal that names no value: ``name is not allowed: rule`` (e.g. an option with another)."""
 
 
-def relabel(error: ValueError, labels: Mapping[str, str]) -> ValueError:
+class Refusal(ValueError):
     """
-    Return ``error`` with each ``name = `` it starts with spelled as the user gave it.
+    A value that is not allowed: ``name = value is not allowed: rule``.
 
-    Refusals read ``name = value is not allowed: …`` (``refuse``); a refusal of two values
-    joins them with ``, ``. Only those places are renamed, so a name inside the rule
-    (``… steps of dt = 0.1 s``) stays as it is. ``labels`` maps a name to its spelling,
-    e.g. ``{'dt': '--dt'}``.
+    A ValueError, so code that catches ValueError still catches it. ``shown`` replaces the
+    value's text where the user's own text is exact (a number as typed); ``source`` says where
+    the name lives (``--config 'fig.yaml'``, a file read as an IMU description).
     """
-    names = [re.escape(name) for name in sorted(labels, key=len, reverse=True)
-             if labels[name] != name]
-    if not names:
-        return error
-    pattern = re.compile(r'(^|, )(' + '|'.join(names) + r') = ')
-    text = pattern.sub(lambda m: f'{m.group(1)}{labels[m.group(2)]} = ', str(error))
-    return ValueError(text)
+
+    def __init__(self, name: str, value: object = NO_VALUE, rule: str = '', *,
+                 shown: Optional[str] = None, source: str = '') -> None:
+        super().__init__(name, rule)
+        self.name, self.value, self.rule = name, value, rule
+        self.shown, self.source = shown, source
+
+    def __str__(self) -> str:
+        """Return the refusal as one line."""
+        if self.shown is not None:
+            head = f'{self.name} = {self.shown}'
+        elif self.value is NO_VALUE:
+            head = self.name
+        else:
+            head = f'{self.name} = {show(self.value)}'
+        line = f'{head} is not allowed: {self.rule}'
+        return f'{self.source}: {line}' if self.source else line
+
+    def __reduce__(self) -> Tuple[Any, ...]:
+        """Pickle every field (a refusal may cross a process pool)."""
+        return _rebuild, (self.name, self.value, self.rule, self.shown, self.source)
+
+    def named(self, labels: Mapping[str, str]) -> Refusal:
+        """Return this refusal with its name as ``labels`` spell it (``dt`` → ``--dt``)."""
+        if labels.get(self.name, self.name) == self.name:
+            return self
+        return _rebuild(labels[self.name], self.value, self.rule, self.shown, self.source)
+
+    def within(self, source: str) -> Refusal:
+        """Return this refusal said of ``source`` (a file and the key in it)."""
+        return _rebuild(self.name, self.value, self.rule, self.shown, source)
+
+
+def _rebuild(name: str, value: object, rule: str, shown: Optional[str],
+             source: str) -> Refusal:
+    return Refusal(name, value, rule, shown=shown, source=source)
+
+
+def refuse(name: str, value: object, rule: str, shown: Optional[str] = None) -> Refusal:
+    """Return the refusal ``name = value is not allowed: rule``."""
+    return Refusal(name, value, rule, shown=shown)
 
 
 def finite_real(name: str, value: object) -> float:

@@ -18,6 +18,7 @@ import re
 import sys
 from typing import Any, Dict, Hashable, Optional, Union
 
+from qref_ros.checks import refuse
 import yaml
 
 PAPER_CONFIG_DIR = Path(__file__).resolve().parents[1] / 'config'
@@ -198,11 +199,9 @@ def load_yaml(path: str | Path, what: str = '--config') -> Any:
     try:
         text = _decode(Path(path).read_bytes())
     except UnicodeDecodeError as error:
-        raise ValueError(f'{what} = {name!r} is not allowed: not UTF-8 text (byte '
-                         f'{error.start})') from None
+        raise refuse(what, name, f'not UTF-8 text (byte {error.start})') from None
     except IsADirectoryError:
-        raise ValueError(f'{what} = {name!r} is not allowed: it is a directory, not a YAML '
-                         'file') from None
+        raise refuse(what, name, 'it is a directory, not a YAML file') from None
     except OSError as error:
         raise ValueError(f'{what} = {name!r} cannot be read: {error.strerror}') from None
     try:
@@ -211,8 +210,7 @@ def load_yaml(path: str | Path, what: str = '--config') -> Any:
         reason = str(error).splitlines()[0]
         raise ValueError(f'{what} = {name!r} is not valid YAML: {reason}') from None
     except RecursionError:
-        raise ValueError(f'{what} = {name!r} is not allowed: nested too deeply to be a '
-                         'parameter file') from None
+        raise refuse(what, name, 'nested too deeply to be a parameter file') from None
 
 
 def load_parameter_file(path: str | Path, what: str = '--config') -> Dict[str, Any]:
@@ -224,13 +222,12 @@ def load_parameter_file(path: str | Path, what: str = '--config') -> Dict[str, A
     """
     document = load_yaml(find_config(path), what)
     if not isinstance(document, dict) or not document:
-        raise ValueError(f'{what} = {str(path)!r} is not allowed: must map node names to '
-                         "'ros__parameters' (a ROS 2 parameter file)")
+        raise refuse(what, str(path),
+                     "must map node names to 'ros__parameters' (a ROS 2 parameter file)")
     merged: Dict[str, Any] = {}
     for node in sorted(document, key=lambda name: name != '/**'):
         section = document[node]
         if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
-            raise ValueError(f'{what} = {str(path)!r} is not allowed: section {node!r} has no '
-                             "'ros__parameters' mapping")
+            raise refuse(what, str(path), f"section {node!r} has no 'ros__parameters' mapping")
         merged.update(section['ros__parameters'])
     return merged

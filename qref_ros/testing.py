@@ -21,8 +21,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Dict, Iterator, Optional
 
-from qref_ros.cli.settings import make_run
 from qref_ros.runs.hil import HilOptions, HilReport, HilSession
+from qref_ros.runs.settings import make_run
 
 __all__ = ['HilReport', 'HilSession', 'hil_session']
 

@@ -36,8 +36,8 @@ def test_bad_names_and_options() -> None:
     with pytest.raises(ValueError, match=r"^algorithm = 'x' is not allowed: must be one of "
                        r'first_order, second_order, third_order, rotation_vector, '):
         make_algorithm('x')
-    with pytest.raises(ValueError, match=r'^renorm = True is not allowed for algorithm '
-                       r"'two_sample': its options are normalize$"):
+    with pytest.raises(ValueError, match=r"^renorm = True is not allowed: algorithm 'two_sample' "
+                       r'has no such option \(its options are normalize\)$'):
         make_algorithm('two_sample', renorm=True)
     with pytest.raises(ValueError, match=r'^normalize = 1 is not allowed: must be true or false'):
         make_algorithm('two_sample', normalize=1)

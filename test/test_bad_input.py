@@ -135,7 +135,7 @@ NODE_CASES = [
     ('attitude_integrator', {'alignment': 'given', 'initial_orientation': [0.0, 0.0, 0.0, 0.0]},
      ['initial_orientation', 'not all zero']),
     ('drift_evaluator', {'bag': '{existing}'}, ['bag', 'existing_bag', 'exists']),
-    ('drift_evaluator', {'bag': '{unwritable}'}, ['bag', 'a_file', 'cannot create']),
+    ('drift_evaluator', {'bag': '{unwritable}'}, ['bag', 'a_file', 'cannot be created']),
     ('drift_evaluator', {'frame': 'sideways'}, ["frame = 'sideways'", 'inertial, body']),
     ('drift_evaluator', {'flush_period': 0.0}, ['flush_period = 0.0', '[0.01, 3600]']),
     ('drift_evaluator', {'bag': '{new_bag}', 'bag_topics': ['/tf']},
@@ -270,7 +270,9 @@ def test_every_domain_fast_dds_can_open_is_accepted(value):
 def test_a_domain_fast_dds_cannot_open_is_named_in_one_line(value):
     from qref_ros.ros.environment import domain_id_problem
 
-    problem = domain_id_problem({'ROS_DOMAIN_ID': value})
-    assert problem is not None and '\n' not in problem
+    refusal = domain_id_problem({'ROS_DOMAIN_ID': value})
+    assert refusal is not None
+    problem = str(refusal)
+    assert '\n' not in problem
     assert f'ROS_DOMAIN_ID = {value!r} is not allowed' in problem
     assert 'from 0 to 232' in problem

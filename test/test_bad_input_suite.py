@@ -250,10 +250,10 @@ NUMBER_CASES = [
     c('eval', '--model', 'coning', '--half-angle', 'nan', words=('--half-angle = nan',)),
     c('eval', '--model', 'coning', '--coning-rate', '1e5', words=('--coning-rate = 100000.0',
                                                                   '[-10000, 10000]')),
-    c('eval', '--model', 'coning', '--k1', '1', words=('--k1 = 1.0 is not allowed for model',
+    c('eval', '--model', 'coning', '--k1', '1', words=('--k1 = 1.0 is not allowed: model',
                                                        'half_angle, coning_rate')),
-    c('eval', '--model', 'three_frequency', '--xi', '0', words=('--xi = 0.0 is not allowed '
-                                                                'for model',)),
+    c('eval', '--model', 'three_frequency', '--xi', '0', words=('--xi = 0.0 is not allowed: '
+                                                                "model 'three_frequency'",)),
     c('eval', '--model', '', words=("--model = '' is not allowed", 'precession')),
     c('eval', '--model', 'spinning_top', words=("--model = 'spinning_top'", 'precession')),
     c('eval', '--algorithm', 'rk99', words=("--algorithm = 'rk99'", 'third_order')),

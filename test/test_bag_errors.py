@@ -63,7 +63,7 @@ def test_overwrite_never_deletes_a_foreign_directory(tmp_path):
 def test_refuses_parent_that_is_a_file(tmp_path):
     parent = tmp_path / 'file'
     parent.write_text('')
-    with pytest.raises(BagError, match=f'cannot create bag directory {parent / "bag"}'):
+    with pytest.raises(BagError, match=f'{parent / "bag"} cannot be created: '):
         BagWriter(parent / 'bag')
 
 
@@ -71,13 +71,13 @@ def test_refuses_parent_that_is_a_file(tmp_path):
 def test_refuses_read_only_parent(tmp_path):
     parent = tmp_path / 'ro'
     parent.mkdir(mode=0o500)
-    with pytest.raises(BagError, match=f'cannot create bag directory {parent / "bag"}'):
+    with pytest.raises(BagError, match=f'{parent / "bag"} cannot be created: '):
         BagWriter(parent / 'bag')
 
 
 @pytest.mark.skipif(not os.path.isdir('/sys/kernel'), reason='needs sysfs')
 def test_refuses_unwritable_filesystem():
-    with pytest.raises(BagError, match='cannot create bag directory /sys/qref_bag'):
+    with pytest.raises(BagError, match='/sys/qref_bag cannot be created: '):
         BagWriter('/sys/qref_bag')
 
 

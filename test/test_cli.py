@@ -115,7 +115,7 @@ BAD = [
     (['eval', '--k1', 'nan'], 'k1 = nan is not allowed'),
     (['eval', '--xi', '0.5'], 'xi² + eta²'),
     (['eval', '--dt', '1', '--duration', '10.5'], 'must be a whole number of dt'),
-    (['eval', '--model', 'coning', '--xi', '1'], "xi = 1.0 is not allowed for model 'coning'"),
+    (['eval', '--model', 'coning', '--xi', '1'], "xi = 1.0 is not allowed: model 'coning' has no"),
     (['eval', '--frame', 'up'], "frame = 'up' is not allowed: must be one of inertial, body"),
     (['eval', '--config', '/nonexistent/qref.yaml'], 'cannot be read'),
     (['eval', '--dt', '1', '--duration', '1'], 'at least 2'),

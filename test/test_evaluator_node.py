@@ -14,12 +14,12 @@ from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped, Quaternio
 from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
+from qref_ros.checks import Refusal
 from qref_ros.core import quaternion as quat
 from qref_ros.core.description import RunDescription
 from qref_ros.core.models import make_model
 from qref_ros.ros.nodes.common import LATCHED
 from qref_ros.ros.nodes.drift_evaluator import DriftEvaluator
-from qref_ros.ros.nodes.parameters import StartupError
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -114,7 +114,7 @@ def test_every_estimate_type_is_judged_at_its_own_stamp(context, type_name):
 
 @pytest.mark.parametrize('topic', ['truth/orientation', 'imu/data_raw', 'imu/delta_angle'])
 def test_the_truth_or_the_sensor_is_refused_as_an_estimate(context, topic):
-    with pytest.raises((ValueError, StartupError),
+    with pytest.raises(Refusal,
                        match=f"^estimate_topic = '{topic}' is not allowed: it is the truth or "
                        'the sensor'):
         DriftEvaluator(context=context, parameter_overrides=[

@@ -309,7 +309,7 @@ def test_make_model_registry_and_errors() -> None:
     with pytest.raises(ValueError, match="^model = 'spin' is not allowed: must be one of "
                                          'precession, three_frequency, coning$'):
         make_model('spin')
-    with pytest.raises(ValueError, match='^k4 = 1 is not allowed for model'):
+    with pytest.raises(ValueError, match="^k4 = 1 is not allowed: model 'three_frequency' has"):
         make_model('three_frequency', k1=1, k2=2, k3=3, k4=1)
     with pytest.raises(ValueError, match="^coning_rate is missing: model 'coning' needs"):
         make_model('coning', half_angle=0.1)

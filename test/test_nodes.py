@@ -15,6 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
+from qref_ros.checks import Refusal
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import drift_rate, error_vector, RAD_S_TO_DEG_H
 from qref_ros.core.models import make_model
@@ -23,7 +24,6 @@ from qref_ros.ros.nodes import attitude_integrator, drift_evaluator, gyro_emulat
 from qref_ros.ros.nodes.attitude_integrator import AttitudeIntegrator
 from qref_ros.ros.nodes.drift_evaluator import DriftEvaluator
 from qref_ros.ros.nodes.gyro_emulator import GyroEmulator
-from qref_ros.ros.nodes.parameters import StartupError
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -371,9 +371,9 @@ def test_three_nodes_drift_error_equals_the_core(graph, estimate_topic, estimate
 
 
 def test_bad_parameters_are_refused_at_start_and_at_run_time(graph):
-    with pytest.raises(StartupError, match=r'^dt = -0\.1 is not allowed: must be a double in'):
+    with pytest.raises(Refusal, match=r'^dt = -0\.1 is not allowed: must be a double in'):
         graph.make(GyroEmulator, {'dt': -0.1})
-    with pytest.raises(StartupError, match=r"^algorithm = 'nope' is not allowed: must be one"):
+    with pytest.raises(Refusal, match=r"^algorithm = 'nope' is not allowed: must be one"):
         graph.make(AttitudeIntegrator, {'algorithm': 'nope'})
     with pytest.raises(ValueError, match=r"^bag_topics = 'x' is not allowed"):
         graph.make(DriftEvaluator, {'bag': '/tmp/never_written', 'bag_topics': ['x']})

@@ -581,15 +581,15 @@ def test_apply_refuses_gaps_another_dt_and_bad_shapes():
     ('gyroscope', {'noise_density': True}, 'gyroscope.noise_density = True is not allowed'),
     ('gyroscope', {'noise_density': math.nan}, 'gyroscope.noise_density = nan is not allowed'),
     ('gyroscope', {'scale_misalignment': (0.0,) * 8}, 'gyroscope.scale_misalignment = '
-     '(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) is not allowed: must be a list of 9 finite '
+     '[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] is not allowed: must be a list of 9 finite '
      'numbers (dimensionless, row-major 3×3)'),
-    ('magnetometer', {'bias': (1.0, 2.0)}, 'magnetometer.bias = (1.0, 2.0) is not allowed: '
+    ('magnetometer', {'bias': (1.0, 2.0)}, 'magnetometer.bias = [1.0, 2.0] is not allowed: '
      'must be a list of 3 finite numbers (T)'),
     ('gyroscope', {'resolution': 0.1, 'measurement_range': 0.01}, 'gyroscope.resolution = 0.1 '
      'is not allowed: must be <= gyroscope.measurement_range = 0.01 (rad/s)'),
     ('gyroscope', {'bias_stability': 1e-4}, 'gyroscope.bias_correlation_time = 0.0 is not '
      'allowed: must be > 0 s when gyroscope.bias_stability > 0'),
-    ('accelerometer', {'g_sensitivity': (1.0,) * 9}, 'accelerometer.g_sensitivity = (1.0,'),
+    ('accelerometer', {'g_sensitivity': (1.0,) * 9}, 'accelerometer.g_sensitivity = [1.0,'),
     ('gyroscope', {'rate_ramp': 'fast'}, "gyroscope.rate_ramp = 'fast' is not allowed: must be "
      'a finite number (rad/s²)'),
 ])

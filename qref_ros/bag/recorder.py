@@ -8,6 +8,7 @@ from typing import Any, Callable, Dict, Iterator, Optional, Sequence, TYPE_CHECK
 from qref_ros.bag.errors import BagError
 from qref_ros.bag.qos import QosProfile
 from qref_ros.bag.writer import BagWriter
+from qref_ros.checks import refuse
 
 if TYPE_CHECKING:
     from qref_ros.core.description import RunDescription
@@ -43,7 +44,7 @@ class Recorder:
         try:
             return cls(path, topics, qos, **options)
         except BagError as error:
-            raise ValueError(f'bag = {str(path)!r} is not allowed: {error}') from None
+            raise refuse('bag', str(path), str(error)) from None
 
     @property
     def counts(self) -> Dict[str, int]:

@@ -21,7 +21,7 @@ from qref_ros.bag.mcap_file import COMPRESSIONS, McapFile, MESSAGE_FIXED_BYTES
 from qref_ros.bag.msgdef import message_definition, normalize_type, type_hash
 from qref_ros.bag.qos import qos_yaml, QosProfile
 from qref_ros.bag.recovery.scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
-from qref_ros.checks import directory_problem
+from qref_ros.checks import directory_problem, Refusal, refuse
 
 LIBRARY_NAME = 'qref_ros'
 LIBRARY = f'{LIBRARY_NAME}/{__version__}'
@@ -128,9 +128,14 @@ def _is_repair_leftover(entry: os.DirEntry) -> bool:
             _is_bag_file(e, set()) or e.name.endswith('.mcap')) for e in inner)
 
 
-def _bag_contents(path: Path) -> list[os.DirEntry]:
+def _entries(path: Path) -> list[os.DirEntry]:
+    with os.scandir(path) as it:
+        return sorted(it, key=lambda e: e.name)
+
+
+def _foreign_entries(path: Path) -> str | None:
     """
-    Return the entries of ``path`` when it is a rosbag2 bag that may go; else raise BagError.
+    Say what in ``path`` is not part of a rosbag2 bag (so it may not go), or None.
 
     A bag is a directory with a valid metadata.yaml whose listed files, plus metadata.yaml,
     are all that is there, or one holding only MCAP files this package wrote; our own
@@ -138,22 +143,20 @@ def _bag_contents(path: Path) -> list[os.DirEntry]:
     temporary directory) are tolerated. Symbolic links are never followed.
     """
     listed = _listed_names(path)
-    with os.scandir(path) as it:
-        entries = sorted(it, key=lambda e: e.name)
+    entries = _entries(path)
     foreign = [e for e in entries if not (_is_bag_file(e, listed or set())
                                           or _is_repair_leftover(e))]
     ours = listed is not None or any(
         e.name.endswith('.mcap') and _written_here(Path(e.path)) for e in entries
         if e.is_file(follow_symlinks=False))
-    if foreign or (entries and not ours):
-        names = [e.name + ('/' if e.is_dir(follow_symlinks=False) else '')
-                 for e in (foreign or entries)]
-        more = f' and {len(names) - NAMES_SHOWN} more' if len(names) > NAMES_SHOWN else ''
-        raise BagError(f'{shown(path)} exists and is not a bag directory (it holds '
-                       f'{", ".join(names[:NAMES_SHOWN])}{more}, which '
-                       f'{"are" if len(names) > 1 else "is"} not part of a bag); not '
-                       'deleting it')
-    return entries
+    if not foreign and (not entries or ours):
+        return None
+    names = [e.name + ('/' if e.is_dir(follow_symlinks=False) else '')
+             for e in (foreign or entries)]
+    more = f' and {len(names) - NAMES_SHOWN} more' if len(names) > NAMES_SHOWN else ''
+    return (f'exists and is not a bag directory (it holds {", ".join(names[:NAMES_SHOWN])}'
+            f'{more}, which {"are" if len(names) > 1 else "is"} not part of a bag); not '
+            'deleting it')
 
 
 def _clear(path: Path, entries: list[os.DirEntry]) -> None:
@@ -168,8 +171,42 @@ def _clear(path: Path, entries: list[os.DirEntry]) -> None:
             else:
                 os.unlink(entry.path)
     except OSError as err:
-        raise BagError(f'cannot replace bag directory {shown(path)}: {err.strerror} '
+        raise BagError(f'{shown(path)} cannot be replaced: {err.strerror} '
                        f'({err.filename})') from None
+
+
+def directory_reason(path: Path, overwrite: bool,
+                     overwrite_hint: str = 'overwrite=True') -> str | None:
+    """
+    Say why a bag directory cannot be written at ``path`` (``<path> <reason>``), or None.
+
+    ``overwrite_hint`` is how the caller's user allows replacing a bag (``--overwrite``,
+    ``-p overwrite:=true``). Nothing is created or deleted.
+    """
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            return (f'already exists; choose another directory or pass {overwrite_hint} to '
+                    'replace a bag there')
+        if path.is_symlink():
+            return 'is a symbolic link; not replacing it (give the directory itself)'
+        if not path.is_dir():
+            return 'exists and is a file, not a bag directory; not deleting it'
+        foreign = _foreign_entries(path)
+        if foreign:
+            return foreign
+        problem = directory_problem(path)
+        if problem:
+            return f'cannot be replaced: {problem}'
+        live = [e.name for e in _entries(path) if e.is_file(follow_symlinks=False)
+                and being_written(Path(e.path))]
+        if live:
+            return (f'cannot be replaced: {live[0]} is being written by a running recorder; '
+                    'not deleting it')
+        return None
+    problem = directory_problem(path)
+    if problem:
+        return f'cannot be created: {problem.removeprefix("it cannot be created: ")}'
+    return None
 
 
 def check_directory(path: Path, overwrite: bool) -> list[os.DirEntry]:
@@ -178,63 +215,30 @@ def check_directory(path: Path, overwrite: bool) -> list[os.DirEntry]:
 
     Return the entries an overwrite would delete (none for a new directory).
     """
-    if path.exists() or path.is_symlink():
-        if not overwrite:
-            raise BagError(f'bag directory {shown(path)} already exists; choose another path '
-                           'or allow overwriting it')
-        if path.is_symlink():
-            raise BagError(f'{shown(path)} is a symbolic link; not replacing it (give the '
-                           'directory itself)')
-        if not path.is_dir():
-            raise BagError(f'{shown(path)} exists and is a file, not a bag directory; not '
-                           'deleting it')
-        entries = _bag_contents(path)
-        problem = directory_problem(path)
-        if problem:
-            raise BagError(f'cannot replace bag directory {shown(path)}: {problem}')
-        live = [e.name for e in entries if e.is_file(follow_symlinks=False)
-                and being_written(Path(e.path))]
-        if live:
-            raise BagError(f'cannot replace bag directory {shown(path)}: {live[0]} is being '
-                           'written by a running recorder; not deleting it')
-        return entries
-    problem = directory_problem(path)
-    if problem:
-        reason = problem.removeprefix('it cannot be created: ')
-        raise BagError(f'cannot create bag directory {shown(path)}: {reason}')
-    return []
+    reason = directory_reason(path, overwrite)
+    if reason:
+        raise BagError(f'{shown(path)} {reason}')
+    return _entries(path) if path.is_dir() and not path.is_symlink() else []
 
 
 def refusal(option: str, path: str | os.PathLike[str], overwrite: bool,
-            overwrite_hint: str) -> str | None:
-    """
-    Return the one line refusing a bag directory at ``path``, or None when one can be written.
-
-    For a command-line user: ``option = 'path' is not allowed: it …``, naming the option as
-    given (``--bag``, ``bag``) and how to allow replacing a bag (``--overwrite``,
-    ``-p overwrite:=true``). Nothing is created or deleted.
-    """
+            overwrite_hint: str) -> Refusal | None:
+    """Return the refusal of a bag directory at ``path`` as ``option``, or None when it may go."""
     path = Path(path)
+    reason = directory_reason(path, overwrite, overwrite_hint)
+    if reason is None:
+        return None
     named = shown(path)
-    value = repr(os.fspath(path)) + (named[len(str(path)):] if named != str(path) else '')
-    if os.path.lexists(path) and not overwrite:
-        return (f'{option} = {value} is not allowed: it exists; choose another directory or '
-                f'pass {overwrite_hint} to replace a bag there')
-    try:
-        check_directory(path, overwrite)
-    except BagError as error:
-        text = str(error).replace(f'bag directory {named}', 'it')
-        if text.startswith(named + ' '):
-            text = 'it' + text[len(named):]
-        return f'{option} = {value} is not allowed: {text}'
-    return None
+    extra = named[len(str(path)):] if named != str(path) else ''
+    return refuse(option, os.fspath(path), f'it {reason}',
+                  shown=repr(os.fspath(path)) + extra)
 
 
 def prepare_directory(path: Path, overwrite: bool) -> None:
     """
     Create an empty bag directory; with ``overwrite``, reuse an empty one or clear a bag.
 
-    Only a rosbag2 bag is ever cleared (see _bag_contents); anything else is refused with a
+    Only a rosbag2 bag is ever cleared (see _foreign_entries); anything else is refused with a
     BagError that names what is in the way. Everything is checked (check_directory) before
     anything is deleted or created.
     """
@@ -247,7 +251,7 @@ def prepare_directory(path: Path, overwrite: bool) -> None:
         probe.touch()
         probe.unlink()
     except OSError as err:
-        raise BagError(f'cannot create bag directory {shown(path)}: {err.strerror}') from None
+        raise BagError(f'{shown(path)} cannot be created: {err.strerror}') from None
 
 
 class BagWriter:

@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
+from qref_ros.checks import Refusal, refuse
 from qref_ros.cli.settings import add_imu_options, add_model_options, number, resolve_imu
 
 SENSORS = ('gyroscope', 'accelerometer')
@@ -101,12 +102,12 @@ def offline_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
 
     config = resolve_imu(args)
     if config is None:
-        raise ValueError('imu = None is not allowed: an offline run needs --imu FILE|PRESET '
-                         '(or a bag to read)')
+        raise Refusal('BAG or --imu',
+                      rule='give a bag to read, or --imu FILE|PRESET for an offline run')
     file = load_parameter_file(args.config) if args.config else {}
     name = args.model or file.get('model', 'precession')
     if name not in MODELS:
-        raise ValueError(f'model = {name!r} is not allowed: must be one of {", ".join(MODELS)}')
+        raise refuse('model', name, f'must be one of {", ".join(MODELS)}')
     entry = MODELS[name]
     given = {k: getattr(args, k) for k in PARAMETERS if getattr(args, k, None) is not None}
     params = {**entry.defaults(), **{k: file[k] for k in entry.parameter_names if k in file},
@@ -140,12 +141,13 @@ def bag_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
     offline = [k for k in ('imu', 'seed', 'model', 'config', 'dt', 'duration')
                if getattr(args, k, None) is not None]
     if offline:
-        raise ValueError(f'--{offline[0]} is not allowed with a bag: its run description '
-                         'says what produced it')
+        raise Refusal(f'--{offline[0]}',
+                      rule="a bag's run description says what produced it")
     description = bag_description(args.bag)
     if description is None:
-        raise ValueError(f'bag = {args.bag!r} is not allowed: it has no run description '
-                         '(custom_data qref_ros), so its exact values cannot be regenerated')
+        raise refuse('bag', args.bag,
+                     'it has no run description (custom_data qref_ros), so its exact values '
+                     'cannot be regenerated')
     needs_raw = 'accelerometer' in sensors or args.gyro_topic == 'data_raw'
     topics = ['/' + TOPICS[args.gyro_topic]] + (['/imu/data_raw'] if needs_raw else [])
     messages: Dict[str, List[bytes]] = {t: [] for t in topics}
@@ -155,7 +157,7 @@ def bag_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
     decoded = {}
     for topic, items in messages.items():
         if not items:
-            raise ValueError(f'bag = {args.bag!r} is not allowed: it holds no {topic} messages')
+            raise refuse('bag', args.bag, f'it holds no {topic} messages')
         kind = ('geometry_msgs/msg/Vector3Stamped' if topic == '/imu/delta_angle'
                 else 'sensor_msgs/msg/Imu')
         stamps, rows = cdr.decode(items, kind)
@@ -187,6 +189,7 @@ def _tacts(stamps: NDArray[np.int64], start_ns: int, dt_ns: int, bag: str,
     offset = stamps - start_ns
     index = offset // dt_ns
     if np.any(offset % dt_ns) or np.any(np.diff(index) != 1) or index[0] < 1:
-        raise ValueError(f'bag = {bag!r} is not allowed: {topic} is not one gap-free run of '
-                         "tacts on its description's time grid (a lossy or restarted run)")
+        raise refuse('bag', bag,
+                     f"{topic} is not one gap-free run of tacts on its description's time grid "
+                     '(a lossy or restarted run)')
     return index

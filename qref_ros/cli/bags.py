@@ -9,6 +9,7 @@ import sys
 import time
 from typing import Any, Dict, List, Tuple
 
+from qref_ros.checks import Refusal, refuse
 from qref_ros.cli.settings import (add_imu_options, add_run_options, resolve_imu, resolve_run,
                                    run_start_ns)
 from qref_ros.cli.ui import progress, summary_lines
@@ -56,7 +57,7 @@ def check_bag_option(bag: str, overwrite: bool) -> None:
 
     refused = refusal('--bag', bag, overwrite, '--overwrite')
     if refused:
-        raise ValueError(refused)
+        raise refused
 
 
 def record_command(args: argparse.Namespace) -> int:
@@ -138,10 +139,10 @@ def reproduce_arguments(args: argparse.Namespace) -> Dict[str, object]:
 
     given = [k for k in (*REPRODUCE_FIXED, *PARAMETERS) if getattr(args, k, None) is not None]
     if given:
-        raise ValueError(f'--{given[0].replace("_", "-")} is not allowed with --reproduce: the '
-                         "source bag's run description fixes it")
+        raise Refusal(f'--{given[0].replace("_", "-")}',
+                      rule="--reproduce takes it from the source bag's run description")
     if os.path.abspath(args.reproduce) == os.path.abspath(args.bag):
-        raise ValueError(f'bag = {args.bag!r} is not allowed: it is the --reproduce source')
+        raise refuse('bag', args.bag, 'it is the --reproduce source')
     settings = reproduce_settings(args.reproduce)
     settings['magnetometer'] = bool(settings['magnetometer'] or args.mag)
     if args.algorithm is not None or args.normalize is not None:

@@ -7,6 +7,7 @@ import signal
 import sys
 from typing import Any, Dict, Optional, Tuple, TYPE_CHECKING
 
+from qref_ros.checks import refuse
 from qref_ros.cli.bags import add_bag_output
 from qref_ros.cli.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
                                    resolve_run, RunSettings)
@@ -78,8 +79,7 @@ def hil_command(args: argparse.Namespace) -> int:
         overwrite=args.overwrite, recorder_idle=args.recorder_idle,
         thresholds={k: getattr(args, k) for k in THRESHOLDS if getattr(args, k) is not None})
     if options.alignment not in ALIGNMENTS:
-        raise ValueError(f'--alignment = {options.alignment!r} is not allowed: must be one of '
-                         f'{", ".join(ALIGNMENTS)}')
+        raise refuse('--alignment', options.alignment, f'must be one of {", ".join(ALIGNMENTS)}')
     previous = {s: signal.signal(s, lambda signum, frame: pipeline.SIGNALS.append(signum))
                 for s in (signal.SIGINT, signal.SIGTERM)}
     try:

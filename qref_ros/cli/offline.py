@@ -11,7 +11,7 @@ import tempfile
 from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
-from qref_ros.checks import output_directory, refuse, relabel
+from qref_ros.checks import output_directory, Refusal, refuse
 from qref_ros.cli.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
                                    resolve_run)
 from qref_ros.cli.ui import progress, summary_lines, warn_wrap
@@ -143,8 +143,8 @@ def _span(args: argparse.Namespace) -> int:
 
     try:
         return steps_for(args.dt, args.duration)
-    except ValueError as error:
-        raise relabel(error, {'dt': '--dt', 'duration': '--duration'}) from None
+    except Refusal as error:
+        raise error.named({'dt': '--dt', 'duration': '--duration'}) from None
 
 
 def _rate_times(duration: float, step: float) -> Any:

@@ -11,26 +11,24 @@ drives an emulator (eval, record, run, a hardware-in-the-loop command) adds them
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field
 import math
 import sys
 import time
 from typing import Any, Callable, Collection, Dict, Optional, TYPE_CHECKING
 
-from qref_ros.checks import refuse, relabel, show
+from qref_ros.checks import refuse
 from qref_ros.config import load_parameter_file, ros_scalar
-from qref_ros.core.algorithms import (ALGORITHMS, CoefficientAlgorithm, DEFAULT_ALGORITHM,
-                                      make_algorithm)
+from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, make_algorithm
 from qref_ros.core.codes import FRAMES
 from qref_ros.core.drift import check_frame
-from qref_ros.core.models import make_model, MODELS, PARAMETERS, ReferenceModel
+from qref_ros.core.models import make_model, MODELS, PARAMETERS
 from qref_ros.core.timegrid import (check_end, check_stamps, stamp_ns_from_seconds, steps_for,
                                     tact_ns)
+from qref_ros.runs.settings import DEFAULT_MODEL, RunSettings, Spelling
 
 if TYPE_CHECKING:
     from qref_ros.imu.sensor_errors import ImuErrorConfig
 
-DEFAULT_MODEL = 'precession'
 RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
 """Run settings a --config file may set besides the model parameters."""
 SEED_MAX = 2 ** 63 - 1
@@ -126,47 +124,6 @@ def add_run_options(parser: argparse.ArgumentParser, dt: float, duration: float,
                                       'normalize': False})
 
 
-@dataclass(frozen=True)
-class Spelling:
-    """How the user gave each run setting: an option, a --config file, or not at all."""
-
-    options: Dict[str, str] = field(default_factory=dict)
-    """Setting → its option (``dt`` → ``--dt``), for every setting not from the file."""
-    config: Optional[str] = None
-    """The --config file, when one was given."""
-    from_config: frozenset = frozenset()
-    """Settings taken from the --config file."""
-
-    def label(self, name: str) -> str:
-        """Return how the user gives ``name``: ``--dt``, or ``dt`` when it came from the file."""
-        return self.options.get(name, name)
-
-    def error(self, error: ValueError) -> ValueError:
-        """Return ``error`` naming each setting as the user gave it (options, the file)."""
-        spelled = relabel(error, self.options)
-        text = str(spelled)
-        lead = text.split(' = ', 1)[0]
-        if self.config is not None and lead in self.from_config:
-            return ValueError(f'--config {self.config!r}: {text}')
-        return spelled
-
-
-@dataclass(frozen=True)
-class RunSettings:
-    """Resolved and validated run options."""
-
-    model_name: str
-    params: Dict[str, float]
-    model: ReferenceModel
-    algorithm: CoefficientAlgorithm
-    dt: float
-    duration: float
-    frame: str
-    steps: int
-    spelling: Spelling = field(default_factory=Spelling)
-    """How each setting was given, to name it so in a later refusal (qref run's nodes)."""
-
-
 def resolve_run(args: argparse.Namespace, stamped: bool = False) -> RunSettings:
     """
     Resolve the run options (defaults < --config < command line); ValueError if bad.
@@ -198,8 +155,9 @@ def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, 
     entry = MODELS[name]
     foreign = sorted(k for k in PARAMETERS if k in given and k not in entry.parameter_names)
     if foreign:
-        raise ValueError(f'{foreign[0]} = {show(given[foreign[0]])} is not allowed for model '
-                         f'{name!r}: its parameters are {", ".join(entry.parameter_names)}')
+        raise refuse(foreign[0], given[foreign[0]],
+                     f'model {name!r} has no such parameter (its parameters are '
+                     f'{", ".join(entry.parameter_names)})')
     params = {**entry.defaults(), **{k: config[k] for k in entry.parameter_names if k in config},
               **{k: given[k] for k in entry.parameter_names if k in given}}
     model = make_model(name, **params)
@@ -218,26 +176,6 @@ def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, 
         raise refuse('frame', frame, f'must be one of {", ".join(FRAMES)}')
     return RunSettings(str(name), dict(model.params), model, algorithm, float(dt),
                        float(duration), check_frame(frame), steps, spelling)
-
-
-def make_run(model: str = DEFAULT_MODEL, params: Optional[Dict[str, float]] = None,
-             dt: float = 0.01, duration: float = 10.0, algorithm: str = DEFAULT_ALGORITHM,
-             normalize: bool = False, frame: str = FRAMES[0]) -> RunSettings:
-    """Build RunSettings from Python values (registry defaults for parameters not given)."""
-    if model not in MODELS:
-        raise refuse('model', model, f'must be one of {", ".join(MODELS)}')
-    values = {**MODELS[model].defaults(), **(params or {})}
-    built = make_model(model, **values)
-    tact_ns(dt)
-    return RunSettings(model, dict(built.params), built,
-                       make_algorithm(algorithm, normalize=normalize), float(dt),
-                       float(duration), check_frame(frame), steps_for(dt, duration))
-
-
-def start_stamp_ns(text: Optional[str], name: str = '--start-time') -> int:
-    """Stamp of tact 0 in ns from seconds since the epoch as text (0 or None: now)."""
-    stamp = 0 if text is None else stamp_ns_from_seconds(name, text)
-    return stamp if stamp > 0 else time.time_ns()
 
 
 def seed_number(text: str) -> int:

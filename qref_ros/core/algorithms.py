@@ -31,7 +31,7 @@ from typing import Dict, Mapping, Optional, Protocol, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.core import quaternion as quat
 from qref_ros.core.codes import KIND_EXP, KIND_FIRST, KIND_SECOND, KIND_THIRD
 
@@ -176,8 +176,8 @@ class CoefficientAlgorithm:
         if out is None:
             out = np.empty(shape)
         elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
-            raise ValueError(f'out of shape {out.shape} is not allowed: must be a C-contiguous '
-                             f'float64 array of shape {shape}')
+            raise Refusal(f'out of shape {out.shape}',
+                          rule=f'must be a C-contiguous float64 array of shape {shape}')
         count, state.pending = _kernels.advance(self.kernel_args, state.quaternion,
                                                 state.history, state.pending, x, out)
         state.updates += count
@@ -244,8 +244,9 @@ def make_algorithm(name: str, **options: object) -> CoefficientAlgorithm:
         raise refuse('algorithm', name, f'must be one of {", ".join(ALGORITHMS)}') from None
     unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
-        raise ValueError(f'{unknown[0]} = {options[unknown[0]]!r} is not allowed for algorithm '
-                         f'{name!r}: its options are {", ".join(OPTIONS)}')
+        raise refuse(unknown[0], options[unknown[0]],
+                     f'algorithm {name!r} has no such option (its options are '
+                     f'{", ".join(OPTIONS)})')
     normalize = options.get('normalize', False)
     if not isinstance(normalize, (bool, np.bool_)):
         raise refuse('normalize', normalize, 'must be true or false')

@@ -1,4 +1,5 @@
-"""The integer codes the compiled kernels switch on: tact forms, model formulas, error frames.
+"""
+The integer codes the compiled kernels switch on: tact forms, model formulas, error frames.
 
 A leaf: the algorithm and model registries, the drift module and the kernels all read these,
 so the kernels need none of them and no import circle forms.

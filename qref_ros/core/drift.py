@@ -16,6 +16,7 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import refuse
 from qref_ros.core import quaternion as quat
 from qref_ros.core.codes import FRAMES
 
@@ -37,7 +38,7 @@ SMALL_BATCH = 16
 def check_frame(frame: str) -> str:
     """Return ``frame`` or raise ValueError listing the allowed frames."""
     if frame not in FRAMES:
-        raise ValueError(f'frame = {frame!r} is not allowed: must be one of {", ".join(FRAMES)}')
+        raise refuse('frame', frame, f'must be one of {", ".join(FRAMES)}')
     return frame
 
 

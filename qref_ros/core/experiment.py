@@ -32,6 +32,7 @@ from typing import Any, Callable, List, Optional, Protocol, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
+from qref_ros.checks import refuse
 from qref_ros.core import _kernels
 from qref_ros.core.algorithms import AttitudeAlgorithm, CoefficientAlgorithm, make_algorithm
 from qref_ros.core.codes import FRAME_CODES
@@ -109,8 +110,7 @@ class ExperimentResult:
 def _check_chunk(chunk_steps: object, n_window: int) -> int:
     if (isinstance(chunk_steps, bool) or not isinstance(chunk_steps, numbers.Integral)
             or chunk_steps < 1):
-        raise ValueError(f'chunk_steps = {chunk_steps!r} is not allowed: must be an integer '
-                         '>= 1')
+        raise refuse('chunk_steps', chunk_steps, 'must be an integer >= 1')
     return max(n_window, int(chunk_steps) // n_window * n_window)
 
 
@@ -135,8 +135,9 @@ def check_run_length(algorithm: Union[str, CoefficientAlgorithm], dt: float,
     alg = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
     updates = steps_for(dt, duration) // alg.samples_per_update
     if updates < 2:
-        raise ValueError(f'duration = {duration!r} is not allowed: gives {updates} updates of '
-                         f'{alg.name!r} at dt = {dt!r}; the drift fit needs at least 2')
+        raise refuse('duration', duration,
+                     f'gives {updates} updates of {alg.name!r} at dt = {dt!r}; the drift fit '
+                     'needs at least 2')
     return updates
 
 
@@ -160,8 +161,8 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     """
     alg = make_algorithm(algorithm) if isinstance(algorithm, str) else algorithm
     if not isinstance(alg, CoefficientAlgorithm):
-        raise ValueError(f'algorithm = {algorithm!r} is not allowed: must be a registry name '
-                         'or an object from make_algorithm')
+        raise refuse('algorithm', algorithm,
+                     'must be a registry name or an object from make_algorithm')
     updates = check_run_length(alg, dt, duration)
     steps = steps_for(dt, duration)
     dt = float(dt)
@@ -170,8 +171,7 @@ def run_experiment(model: ReferenceModel, algorithm: Union[str, AttitudeAlgorith
     chunk = _check_chunk(chunk_steps, n_window)
     if series_points is not None and (isinstance(series_points, bool) or not isinstance(
             series_points, numbers.Integral) or series_points < 1):
-        raise ValueError(f'series_points = {series_points!r} is not allowed: must be an '
-                         'integer >= 1 or None')
+        raise refuse('series_points', series_points, 'must be an integer >= 1 or None')
     used = updates * n_window
     step_time = n_window * dt
     t_center = 0.5 * (1 + updates) * step_time

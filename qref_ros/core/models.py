@@ -481,8 +481,9 @@ def make_model(name: str, **params: float) -> ReferenceModel:
     names = entry.parameter_names
     unknown = sorted(set(params) - set(names))
     if unknown:
-        raise ValueError(f'{unknown[0]} = {params[unknown[0]]!r} is not allowed for model '
-                         f'{name!r}: its parameters are {", ".join(names)}')
+        raise refuse(unknown[0], params[unknown[0]],
+                     f'model {name!r} has no such parameter (its parameters are '
+                     f'{", ".join(names)})')
     missing = [key for key in names if key not in params]
     if missing:
         raise ValueError(f'{missing[0]} is missing: model {name!r} needs {", ".join(names)}')

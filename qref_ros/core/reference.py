@@ -12,6 +12,7 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import refuse
 from qref_ros.core import quaternion as quat
 from qref_ros.core.description import RunDescription
 from qref_ros.core.timegrid import NS_PER_S, tact_ns
@@ -62,8 +63,7 @@ class Alignment:
 
     def __init__(self, kind: str = 'none') -> None:
         if kind not in ALIGNMENTS:
-            raise ValueError(f'alignment = {kind!r} is not allowed: must be one of '
-                             f'{", ".join(ALIGNMENTS)}')
+            raise refuse('alignment', kind, f'must be one of {", ".join(ALIGNMENTS)}')
         self.kind = kind
         self.offset: Optional[FloatArray] = None
         """C with Λ_aligned = C ∘ Λ_est, set at the first estimate (identity for none)."""

@@ -76,8 +76,9 @@ def stamp_ns_from_seconds(name: str, seconds: object) -> int:
     except InvalidOperation:
         raise refuse(name, seconds, rule) from None
     if not value.is_finite() or value < 0 or value > ROS_TIME_MAX_S:
-        raise ValueError(f'{name} = {text} is not allowed: must be a finite number in '
-                         f'[0, {ROS_TIME_MAX_S}] s since the epoch (builtin_interfaces/Time)')
+        raise refuse(name, text,
+                     f'must be a finite number in [0, {ROS_TIME_MAX_S}] s since '
+                     'the epoch (builtin_interfaces/Time)', shown=str(text))
     return int((value * NS_PER_S).to_integral_value())
 
 

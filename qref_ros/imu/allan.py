@@ -22,6 +22,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import allantools
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import Refusal, refuse
 from qref_ros.imu.sensor_errors import SensorTermConfig, unit_of
 from scipy.optimize import nnls
 
@@ -140,12 +141,12 @@ def allan_deviation(errors: ArrayLike, dt: float, *, sensor: str = 'gyroscope',
     if series.ndim == 1:
         series = series[:, None]
     if series.ndim != 2 or series.shape[0] < 8:
-        raise ValueError(f'errors of shape {np.shape(errors)} is not allowed: must be (n,) or '
-                         '(n, axes) with n >= 8')
+        raise Refusal(f'errors of shape {np.shape(errors)}',
+                      rule='must be (n,) or (n, axes) with n >= 8')
     if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f'dt = {dt!r} is not allowed: must be a finite number > 0 s')
+        raise refuse('dt', dt, 'must be a finite number > 0 s')
     if kind not in ('rate', 'increment'):
-        raise ValueError(f"kind = {kind!r} is not allowed: must be 'rate' or 'increment'")
+        raise refuse('kind', kind, "must be 'rate' or 'increment'")
     n = series.shape[0]
     wanted = default_taus(n, dt) if taus is None else np.asarray(taus, dtype=float)
     rate_hz = 1.0 / dt

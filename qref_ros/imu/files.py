@@ -13,6 +13,7 @@ from pathlib import Path
 import sys
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
+from qref_ros.checks import refuse
 from qref_ros.config import parse_yaml
 from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfig,
                                         NONNEGATIVE_KEYS, sensor_keys, SENSORS, SensorTermConfig,
@@ -59,8 +60,7 @@ def preset_path(name: str) -> Path:
             path = directory / f'{name}.yaml'
             if path.is_file():
                 return path
-    raise ValueError(f'imu = {name!r} is not allowed: no such file, and not a preset (one of '
-                     + ', '.join(PRESETS) + ')')
+    raise refuse('imu', name, f'no such file, and not a preset (one of {", ".join(PRESETS)})')
 
 
 def load_imu_errors(source: str | Path, seed: Optional[int] = None) -> ImuErrorConfig:
@@ -77,8 +77,8 @@ def load_imu_errors(source: str | Path, seed: Optional[int] = None) -> ImuErrorC
     elif isinstance(source, str) and os.sep not in source and not source.endswith('.yaml'):
         config = load_error_file(preset_path(source))
     else:
-        raise ValueError(f'imu = {str(source)!r} is not allowed: no such file, and not a '
-                         'preset (one of ' + ', '.join(PRESETS) + ')')
+        raise refuse('imu', str(source),
+                     f'no such file, and not a preset (one of {", ".join(PRESETS)})')
     return config if seed is None else config.with_seed(seed)
 
 
@@ -132,8 +132,7 @@ def kalibr_config(document: Mapping[str, Any], seed: int = 0) -> ImuErrorConfig:
         elif key == 'update_rate':
             rate = value if not isinstance(value, bool) else None
             if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-                raise ValueError(f'update_rate = {value!r} is not allowed: must be a finite '
-                                 'number > 0 (Hz)')
+                raise refuse('update_rate', value, 'must be a finite number > 0 (Hz)')
         elif key not in KALIBR_OTHER_KEYS:
             raise ValueError(f'{key} is not a key of a Kalibr imu.yaml: the keys are '
                              + ', '.join(tuple(KALIBR_KEYS) + KALIBR_OTHER_KEYS))

@@ -15,6 +15,7 @@ from typing import Any, Callable, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import Refusal, refuse
 from qref_ros.core import quaternion as quat
 from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD
 
@@ -140,17 +141,14 @@ def check_value(name: str, sensor: str, key: str, value: Any) -> Any:
             items = [_number(v) for v in value]
         if items is None or len(items) != size or any(v is None for v in items):
             shape = ', row-major 3×3' if size == 9 else ''
-            raise ValueError(f'{name} = {_shown(value)} is not allowed: must be a list of '
-                             f'{size} finite numbers ({unit}{shape})')
+            raise refuse(name, value, f'must be a list of {size} finite numbers ({unit}{shape})')
         return tuple(items)
     number = _number(value)
     if key in NONNEGATIVE_KEYS:
         if number is None or number < 0.0:
-            raise ValueError(f'{name} = {_shown(value)} is not allowed: must be a finite '
-                             f'number >= 0 ({unit})')
+            raise refuse(name, value, f'must be a finite number >= 0 ({unit})')
     elif number is None:
-        raise ValueError(f'{name} = {_shown(value)} is not allowed: must be a finite number '
-                         f'({unit})')
+        raise refuse(name, value, f'must be a finite number ({unit})')
     return number
 
 
@@ -169,8 +167,7 @@ def checked_term(sensor: str, term: SensorTermConfig,
     Kalibr file's error names ``gyroscope_noise_density``.
     """
     if sensor not in SENSORS:
-        raise ValueError(f'sensor {sensor!r} is not allowed: must be one of '
-                         + ', '.join(SENSORS))
+        raise refuse('sensor', sensor, f'must be one of {", ".join(SENSORS)}')
     names = dict(names or {})
 
     def name(key: str) -> str:
@@ -182,28 +179,27 @@ def checked_term(sensor: str, term: SensorTermConfig,
         if f.name not in _UNITS[sensor]:  # g_sensitivity of another sensor: zeros only
             if not (isinstance(value, (list, tuple))
                     and all(_number(v) == 0.0 for v in value)):
-                raise ValueError(f'{name(f.name)} = {_shown(value)} is not allowed: only the '
-                                 'gyroscope has a g-sensitivity')
+                raise refuse(name(f.name), value, 'only the gyroscope has a g-sensitivity')
             values[f.name] = (0.0,) * VECTOR_KEYS[f.name]
             continue
         values[f.name] = check_value(name(f.name), sensor, f.name, value)
     if values['bias_stability'] > 0.0 and values['bias_correlation_time'] <= 0.0:
         correlation, stability = name('bias_correlation_time'), name('bias_stability')
-        raise ValueError(f'{correlation} = {_shown(term.bias_correlation_time)} is not allowed: '
-                         f'must be > 0 s when {stability} > 0')
+        raise refuse(correlation, term.bias_correlation_time,
+                     f'must be > 0 s when {stability} > 0')
     low, high = values['resolution'], values['measurement_range']
     if low > 0.0 and high > 0.0 and low > high:
         resolution, limit = name('resolution'), name('measurement_range')
-        raise ValueError(f'{resolution} = {_shown(term.resolution)} is not allowed: must be <= '
-                         f"{limit} = {high!r} ({unit_of(sensor, 'resolution')})")
+        raise refuse(resolution, term.resolution,
+                     f"must be <= {limit} = {high!r} ({unit_of(sensor, 'resolution')})")
     return SensorTermConfig(**values)
 
 
 def term_from_mapping(sensor: str, mapping: Mapping[str, Any]) -> SensorTermConfig:
     """Build ``sensor``'s terms from a section of an error file; unknown keys are refused."""
     if not isinstance(mapping, Mapping):
-        raise ValueError(f'{sensor} = {_shown(mapping)} is not allowed: must be a mapping of '
-                         'error keys (' + ', '.join(sensor_keys(sensor)) + ')')
+        raise refuse(sensor, mapping,
+                     f'must be a mapping of error keys ({", ".join(sensor_keys(sensor))})')
     values = {}
     for key, value in mapping.items():
         check_value(f'{sensor}.{key}', sensor, str(key), value)
@@ -227,19 +223,18 @@ class ImuErrorConfig:
         """Check every value; raise ValueError naming the first bad one."""
         seed = self.seed
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-            raise ValueError(f'seed = {seed!r} is not allowed: must be an integer >= 0')
+            raise refuse('seed', seed, 'must be an integer >= 0')
         object.__setattr__(self, 'seed', int(seed))
         for sensor in SENSORS:
             term = getattr(self, sensor)
             if not isinstance(term, SensorTermConfig):
-                raise ValueError(f'{sensor} = {term!r} is not allowed: must be a '
-                                 'SensorTermConfig')
+                raise refuse(sensor, term, 'must be a SensorTermConfig')
             object.__setattr__(self, sensor, checked_term(sensor, term))
         values = self.magnetic_field
         items = [_number(v) for v in values] if isinstance(values, (list, tuple)) else None
         if items is None or len(items) != 3 or any(v is None for v in items):
-            raise ValueError(f'magnetic_field = {_shown(values)} is not allowed: must be a '
-                             'list of 3 finite numbers (T, reference frame)')
+            raise refuse('magnetic_field', values,
+                         'must be a list of 3 finite numbers (T, reference frame)')
         object.__setattr__(self, 'magnetic_field', tuple(items))
 
     @property
@@ -268,8 +263,8 @@ class ImuErrorConfig:
         Missing sections and keys are zero (ideal); unknown keys raise ValueError naming them.
         """
         if not isinstance(mapping, Mapping):
-            raise ValueError(f'{_shown(mapping)} is not allowed: an error model is a mapping '
-                             'with seed, magnetic_field, ' + ', '.join(SENSORS))
+            raise refuse('error model', mapping,
+                         f'must be a mapping with seed, magnetic_field, {", ".join(SENSORS)}')
         known = ('seed', 'magnetic_field') + SENSORS
         for key in mapping:
             if key not in known:
@@ -486,7 +481,7 @@ class SensorErrorModel:
     def __init__(self, config: ImuErrorConfig, compiled: bool = True) -> None:
         """Model of ``config``; ``compiled=False`` runs the numpy twin (same bytes, slower)."""
         if not isinstance(config, ImuErrorConfig):
-            raise ValueError(f'config = {config!r} is not allowed: must be an ImuErrorConfig')
+            raise refuse('config', config, 'must be an ImuErrorConfig')
         self.config = config
         self._compiled = bool(compiled)
         kernels = _kernels()
@@ -652,7 +647,7 @@ def _normals(draw: Callable[[np.random.Generator, FloatArray], FloatArray],
 def _checked_dt(dt: Any) -> float:
     value = _number(dt)
     if value is None or value <= 0.0:
-        raise ValueError(f'dt = {dt!r} is not allowed: must be a finite number > 0 s')
+        raise refuse('dt', dt, 'must be a finite number > 0 s')
     return value
 
 
@@ -661,8 +656,7 @@ def _rows(name: str, values: ArrayLike, width: int, count: Optional[int] = None)
     if array.ndim != 2 or array.shape[1] != width or (count is not None
                                                       and array.shape[0] != count):
         rows = 'k' if count is None else str(count)
-        raise ValueError(f'{name} of shape {array.shape} is not allowed: must be '
-                         f'({rows}, {width})')
+        raise Refusal(f'{name} of shape {array.shape}', rule=f'must be ({rows}, {width})')
     return array
 
 
@@ -670,14 +664,13 @@ def _check_next(channel_state: ChannelState, sensor: str, first_index: int) -> N
     expected = channel_state.last_index + 1
     if isinstance(first_index, bool) or not isinstance(first_index, numbers.Integral) \
             or int(first_index) != expected:
-        raise ValueError(f'first_index = {first_index!r} is not allowed: the {sensor} stream '
-                         f'is at tact {expected - 1}, so the batch must start at tact '
-                         f'{expected} (streams are contiguous)')
+        raise refuse('first_index', first_index,
+                     f'the {sensor} stream is at tact {expected - 1}, so the batch must start at '
+                     f'tact {expected} (streams are contiguous)')
 
 
 def _fix_dt(state: SensorErrorState, dt: float) -> None:
     if state.dt is None:
         state.dt = dt
     elif state.dt != dt:
-        raise ValueError(f'dt = {dt!r} is not allowed: this run started with dt = '
-                         f'{state.dt!r} s')
+        raise refuse('dt', dt, f'this run started with dt = {state.dt!r} s')

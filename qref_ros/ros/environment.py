@@ -12,6 +12,8 @@ from collections import Counter
 import os
 from typing import List, Mapping, Optional, Sequence, Tuple
 
+from qref_ros.checks import Refusal, refuse
+
 DOMAIN_ID_VARIABLE = 'ROS_DOMAIN_ID'
 PORT_BASE = 7400
 """RTPS well-known ports: PORT_BASE + DOMAIN_GAIN*domain (+ offsets) must stay below 65536."""
@@ -21,9 +23,9 @@ SAFE_DOMAIN_IDS = 101
 """0–101 never overlap Linux's ephemeral ports (the ROS 2 documentation's advice)."""
 
 
-def domain_id_problem(environ: Optional[Mapping[str, str]] = None) -> Optional[str]:
+def domain_id_problem(environ: Optional[Mapping[str, str]] = None) -> Optional[Refusal]:
     """
-    Return one line saying why ROS_DOMAIN_ID cannot be used, or None when it can.
+    Return the refusal of ROS_DOMAIN_ID, or None when it can be used.
 
     Unset or empty means rcl's default, domain 0. Otherwise it must be a whole number from 0
     to MAX_DOMAIN_ID; blanks around it are allowed, as rcl allows them.
@@ -34,16 +36,17 @@ def domain_id_problem(environ: Optional[Mapping[str, str]] = None) -> Optional[s
         return None
     if text.isascii() and text.isdigit() and int(text) <= MAX_DOMAIN_ID:
         return None
-    return (f'{DOMAIN_ID_VARIABLE} = {raw!r} is not allowed: it must be a whole number from 0 '
-            f'to {MAX_DOMAIN_ID} (DDS port {PORT_BASE} + {DOMAIN_GAIN}*id must stay below '
-            f'65536; 0-{SAFE_DOMAIN_IDS} never meet the ephemeral ports), or unset for 0')
+    return refuse(DOMAIN_ID_VARIABLE, raw,
+                  f'it must be a whole number from 0 to {MAX_DOMAIN_ID} (DDS port {PORT_BASE} + '
+                  f'{DOMAIN_GAIN}*id must stay below 65536; 0-{SAFE_DOMAIN_IDS} never meet the '
+                  'ephemeral ports), or unset for 0')
 
 
 def check_domain_id() -> None:
-    """Raise ValueError (the one-line refusal) when ROS_DOMAIN_ID cannot be used."""
+    """Raise the refusal of ROS_DOMAIN_ID when it cannot be used."""
     problem = domain_id_problem()
     if problem is not None:
-        raise ValueError(problem)
+        raise problem
 
 
 PIPELINE_NODES = ('qref_run_probe', 'gyro_emulator', 'attitude_integrator', 'drift_evaluator')

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from typing import Dict, List, Sequence
 
+from qref_ros.checks import refuse
+
 IMU_RAW = 'imu/data_raw'
 DELTA_ANGLE = 'imu/delta_angle'
 TRUTH = 'truth/orientation'
@@ -70,8 +72,9 @@ def recorded_topics(truth_topic: str, estimate_topic: str, estimate_type: str,
     for topic in bag_topics:
         if topic not in topics:
             if topic not in PIPELINE_TOPICS:
-                raise ValueError(f'bag_topics = {topic!r} is not allowed: must be pipeline '
-                                 f'topics ({", ".join(PIPELINE_TOPICS)}) or the estimate topic')
+                raise refuse('bag_topics', topic,
+                             f'must be pipeline topics ({", ".join(PIPELINE_TOPICS)}) or the '
+                             'estimate topic')
             topics[topic] = PIPELINE_TOPICS[topic]
     return topics
 

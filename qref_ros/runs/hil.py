@@ -19,11 +19,12 @@ import subprocess
 import time
 from typing import Any, Dict, List, Optional
 
-from qref_ros.cli.settings import RunSettings
+from qref_ros.checks import refuse
 from qref_ros.ros import topics
 from qref_ros.ros.environment import check_domain_id
 from qref_ros.runs.pipeline import (emulator_report, error_line, guard_domain, plot_bag,
                                     start_node, StatusProbe, stop_nodes, wait_until)
+from qref_ros.runs.settings import RunSettings
 from qref_ros.stream.pacing import START_SETTLE_S
 from qref_ros.stream.status import EvaluatorStatus
 
@@ -63,12 +64,11 @@ class HilOptions:
 
     def __post_init__(self) -> None:
         if self.estimate_type not in topics.ESTIMATE_TYPES:
-            raise ValueError(f'estimate_type = {self.estimate_type!r} is not allowed: must be '
-                             f'one of {", ".join(topics.ESTIMATE_TYPES)}')
+            raise refuse('estimate_type', self.estimate_type,
+                         f'must be one of {", ".join(topics.ESTIMATE_TYPES)}')
         for name, limit in self.thresholds.items():
             if name not in THRESHOLDS or not math.isfinite(limit) or limit < 0:
-                raise ValueError(f'--{name.replace("_", "-")} = {limit!r} is not allowed: must '
-                                 'be a finite number >= 0')
+                raise refuse(f'--{name.replace("_", "-")}', limit, 'must be a finite number >= 0')
 
 
 @dataclass
@@ -163,8 +163,7 @@ class HilSession:
     def __enter__(self) -> HilSession:
         check_domain_id()
         if self.bag.exists() and not self.options.overwrite:
-            raise ValueError(f'--bag = {str(self.bag)!r} is not allowed: it exists (use '
-                             '--overwrite)')
+            raise refuse('--bag', str(self.bag), 'it exists (use --overwrite)')
         self.logs.mkdir(parents=True, exist_ok=True)
         for path in (self.evaluator_report, self.emulator_report):
             path.unlink(missing_ok=True)

@@ -28,10 +28,10 @@ import sys
 import time
 from typing import Any, Callable, Dict, List, Optional
 
-from qref_ros.cli.settings import RunSettings
 from qref_ros.ros import topics
 from qref_ros.ros.environment import (check_domain_id, duplicates, LEASE_WAIT_S,
                                       shared_domain_line, SharedDomain)
+from qref_ros.runs.settings import RunSettings
 from qref_ros.stream.status import EmulatorStatus, EvaluatorStatus
 import yaml
 
@@ -329,7 +329,7 @@ def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
     and plot free to be written. ValueError names the option as the user gave it.
     """
     from qref_ros.bag.writer import refusal
-    from qref_ros.checks import directory_problem, refuse, relabel
+    from qref_ros.checks import directory_problem, refuse
     from qref_ros.core.timegrid import check_end, tact_ns
     from qref_ros.ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
     from qref_ros.ros.nodes.parameters import start_checks
@@ -346,18 +346,18 @@ def preflight(run: RunSettings, options: PipelineOptions) -> RunPaths:
                 raise ValueError(f'{name} = {value!r} is not a {node} parameter')
             reason = table[name].check(value)
             if reason:
-                raise run.spelling.error(relabel(ValueError(reason), labels))
+                raise run.spelling.error(reason.named(labels))
         reason = start_checks({k: v for k, v in values.items()
                                if k not in ('bag', 'report_file')})
         if reason:
-            raise ValueError(f'{node}: {reason}')
+            raise reason.within(node)
     now = time.time_ns()
     check_end(run.spelling.label('duration'), run.duration, now,
               now + run.steps * tact_ns(run.dt))
     shown = str(options.bag)
     refused = refusal('--bag', options.bag, options.overwrite, '--overwrite')
     if refused:
-        raise ValueError(refused)
+        raise refused
     if os.path.lexists(paths.logs) and not paths.logs.is_dir():
         raise refuse('--bag', shown, f'the node logs go to {paths.logs}, which exists and is '
                      'not a directory')

@@ -23,6 +23,7 @@ from typing import Callable, Dict, List, Optional, TYPE_CHECKING
 import numpy as np
 from qref_ros.bag import QosProfile
 from qref_ros.bag.recorder import Recorder
+from qref_ros.checks import refuse
 from qref_ros.core.algorithms import CoefficientAlgorithm
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.timegrid import NS_PER_S
@@ -111,8 +112,7 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     emulator = EmulatorCore(model, dt, duration, start_ns=start_ns, imu_errors=imu_errors)
     steps = int(emulator.steps or 0)
     if steps // algorithm.samples_per_update < 1:
-        raise ValueError(f'duration = {duration!r} is not allowed: gives no update of '
-                         f'{algorithm.name!r} at dt = {dt!r}')
+        raise refuse('duration', duration, f'gives no update of {algorithm.name!r} at dt = {dt!r}')
     integrator = IntegratorCore(algorithm, frame_id=REFERENCE_FRAME)
     evaluator = EvaluatorCore(frame)
     recorded = t.recorded_topics(t.TRUTH, t.ATTITUDE, t.PIPELINE_TOPICS[t.ATTITUDE],
@@ -210,15 +210,15 @@ def reproduce_settings(source: str | Path) -> Dict[str, object]:
 
     description = bag_description(source)
     if description is None:
-        raise ValueError(f'reproduce = {str(source)!r} is not allowed: the bag has no run '
-                         'description (custom_data qref_ros); only bags written by this '
-                         'version describe themselves')
+        raise refuse('reproduce', str(source),
+                     'the bag has no run description (custom_data qref_ros); only bags written '
+                     'by this version describe themselves')
     defaults = EmulatorCore.__init__.__kwdefaults__ or {}
     for key in ('gravity', 'sensor_frame', 'reference_frame'):
         if getattr(description, key) != defaults[key]:
-            raise ValueError(f'reproduce = {str(source)!r} is not allowed: its {key} is '
-                             f'{getattr(description, key)!r}; qref record writes '
-                             f'{defaults[key]!r} only')
+            raise refuse('reproduce', str(source),
+                         f'its {key} is {getattr(description, key)!r}; qref record writes '
+                         f'{defaults[key]!r} only')
     info = read_bag_info(source)
     duration = description.duration
     dt_ns = round(description.dt * NS_PER_S)

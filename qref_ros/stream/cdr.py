@@ -22,6 +22,7 @@ from typing import Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import Refusal
 from qref_ros.core.timegrid import NS_PER_S, ROS_TIME_MAX_S
 
 ENCAPSULATION = b'\x00\x01\x00\x00'
@@ -150,8 +151,8 @@ def split_stamps(stamp_ns: ArrayLike) -> Tuple[NDArray[np.int64], NDArray[np.int
     stamps = np.asarray(stamp_ns, dtype=np.int64).reshape(-1)
     sec, nanosec = np.divmod(stamps, NS_PER_S)
     if stamps.size and (sec.min() < 0 or sec.max() > INT32_MAX):
-        raise ValueError(f'stamp {int(stamps.max())} ns is not allowed: builtin_interfaces/Time '
-                         f'holds 0 … {INT32_MAX} s')
+        raise Refusal(f'stamp {int(stamps.max())} ns',
+                      rule=f'builtin_interfaces/Time holds 0 … {INT32_MAX} s')
     return sec, nanosec
 
 
@@ -241,7 +242,7 @@ def decode_trailing(messages: Sequence[bytes], doubles: int
     values = np.empty((n, doubles))
     lengths = {len(m) for m in messages}
     if any(m[:2] != ENCAPSULATION[:2] for m in messages):
-        raise ValueError('CDR message is not allowed: only little-endian CDR (00 01) is read')
+        raise Refusal('CDR message', rule='only little-endian CDR (00 01) is read')
     if len(lengths) == 1 and n:
         size = lengths.pop()
         dtype = np.dtype({'names': ['sec', 'nanosec', 'data'],

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Tuple
 
+from qref_ros.checks import refuse
+
 
 @dataclass
 class RealtimeSchedule:
@@ -76,12 +78,11 @@ class StartPolicy:
 
     def __post_init__(self) -> None:
         if self.start_on not in START_POLICIES:
-            raise ValueError(f'start_on = {self.start_on!r} is not allowed: must be one of '
-                             f'{", ".join(START_POLICIES)}')
+            raise refuse('start_on', self.start_on, f'must be one of {", ".join(START_POLICIES)}')
         need = list(self.min_subscribers)
         if len(need) != 3 or any(n < 0 for n in need):
-            raise ValueError(f'min_subscribers = {need} is not allowed: must be 3 integers >= 0 '
-                             f'({", ".join(SENSOR_TOPICS)})')
+            raise refuse('min_subscribers', need,
+                         f'must be 3 integers >= 0 ({", ".join(SENSOR_TOPICS)})')
 
     def waiting_for(self, matched: Tuple[int, ...], flow_topic: str = '',
                     flow_publishers: int = 1) -> str:

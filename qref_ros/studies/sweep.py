@@ -16,7 +16,7 @@ import math
 from typing import Callable, Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.core.algorithms import ALGORITHMS, make_algorithm
 from qref_ros.core.drift import check_frame, growth_ratio
 from qref_ros.core.experiment import check_run_length, run_experiment
@@ -184,8 +184,8 @@ def grid_cases(model: str, params: Mapping[str, float], axes: Mapping[str, Seque
     frame = check_frame(frame)
     for name in axes:
         if name != 'dt' and name not in entry.parameter_names:
-            raise ValueError(f'{name} is not allowed for model {model!r}: its parameters are '
-                             f'{", ".join(entry.parameter_names)}')
+            raise Refusal(name, rule=f'model {model!r} has no such parameter (its parameters '
+                                     f'are {", ".join(entry.parameter_names)})')
         if name == DERIVED_ETA:
             raise ValueError('eta is not swept: sweeping xi sets eta = +sqrt(1 - xi²)')
     for name, values in axes.items():

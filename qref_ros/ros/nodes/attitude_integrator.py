@@ -15,6 +15,7 @@ from __future__ import annotations
 from typing import Any, Dict, List, Optional
 
 import numpy as np
+from qref_ros.checks import refuse
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.description import RunDescription
 from qref_ros.core.timegrid import tact_ns
@@ -59,8 +60,8 @@ class AttitudeIntegrator(Node):
         v = self.values
         given = np.asarray(v['initial_orientation'], dtype=float)
         if given.shape != (4,) or not np.all(np.isfinite(given)) or np.linalg.norm(given) == 0:
-            raise ValueError(f'initial_orientation = {given.tolist()} is not allowed: must be '
-                             '4 finite numbers (x, y, z, w), not all zero')
+            raise refuse('initial_orientation', given,
+                         'must be 4 finite numbers (x, y, z, w), not all zero')
         self.core = IntegratorCore(
             make_algorithm(v['algorithm'], normalize=v['normalize']), input_kind=v['input'],
             alignment=v['alignment'], given_q0=cdr.from_ros_order(given / np.linalg.norm(given)),

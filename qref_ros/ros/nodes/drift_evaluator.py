@@ -17,6 +17,7 @@ from typing import Any, Callable, Dict, List, Optional
 
 from qref_ros.bag import QosProfile
 from qref_ros.bag.recorder import Recorder
+from qref_ros.checks import refuse
 from qref_ros.core.description import RunDescription
 from qref_ros.core.reference import ALIGNMENTS, ModelTruth
 from qref_ros.ros import topics
@@ -68,8 +69,8 @@ class DriftEvaluator(Node):
         v = self.values
         self.exit_code = 0
         if v['estimate_topic'] in (v['truth_topic'], topics.IMU_RAW, topics.DELTA_ANGLE):
-            raise ValueError(f'estimate_topic = {v["estimate_topic"]!r} is not allowed: it is '
-                             "the truth or the sensor; judge an estimator's output")
+            raise refuse('estimate_topic', v['estimate_topic'],
+                         "it is the truth or the sensor; judge an estimator's output")
         self.core = EvaluatorCore(v['frame'], v['buffer_limit'], round(v['restart_after'] * 1e9),
                                   reference=v['reference'], alignment=v['alignment'])
         self.estimate_type = topics.ESTIMATE_TYPES[v['estimate_type']]

@@ -17,7 +17,7 @@ import difflib
 import math
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
-from qref_ros.checks import output_file, show
+from qref_ros.checks import output_file, Refusal, refuse, show
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, OPTIONS
 from qref_ros.core.models import MODELS, PARAMETERS
 from qref_ros.ros import topics
@@ -31,10 +31,6 @@ from rclpy.validate_full_topic_name import validate_full_topic_name
 from rclpy.validate_topic_name import validate_topic_name
 
 EMPTY_LIST = 'ROS reads an empty list as no value'
-
-
-class StartupError(ValueError):
-    """A node cannot start with the parameters it was given."""
 
 
 @dataclass(frozen=True)
@@ -66,11 +62,11 @@ class Spec:
             return f'must be {_article(kind)} {kind} in {bracket}{low}, {high}{closing}'
         return f'must be {_article(kind)} {kind}'
 
-    def check(self, value: Any) -> Optional[str]:
-        """Return why ``value`` is refused, or None when it is allowed."""
+    def check(self, value: Any) -> Optional[Refusal]:
+        """Return the refusal of ``value``, or None when it is allowed."""
         if value is None:  # Type.NOT_SET: what rcl makes of `-p name:=[]`
-            return f'{self.name} = [] is not allowed: {self.allowed()} ({EMPTY_LIST})'
-        refused = f'{self.name} = {show(value)} is not allowed: {self.allowed()}'
+            return refuse(self.name, [], f'{self.allowed()} ({EMPTY_LIST})')
+        refused = refuse(self.name, value, self.allowed())
         expected = type(self.default)
         if isinstance(self.default, list):
             element = type(self.default[0])
@@ -82,7 +78,7 @@ class Spec:
             if not (expected is float and isinstance(value, int) and not isinstance(value, bool)):
                 return refused
         if expected is float and not math.isfinite(float(value)):
-            return f'{refused} (finite)'
+            return refuse(self.name, value, f'{self.allowed()} (finite)')
         if self.choices and value not in self.choices:
             return refused
         if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
@@ -137,23 +133,23 @@ def topic_problem(name: str, node_name: str = 'node', namespace: str = '/') -> O
 
 
 def start_checks(values: Dict[str, Any], node_name: str = 'node',
-                 namespace: str = '/') -> Optional[str]:
+                 namespace: str = '/') -> Optional[Refusal]:
     """Return why the declared ``values`` cannot start a node (names, paths), or None."""
     for name, value in values.items():
         if name.endswith('_topic') and value:
             problem = topic_problem(value, node_name, namespace)
             if problem:
-                return f'{name} = {show(value)} is not allowed: {problem}'
+                return refuse(name, value, problem)
         if name.endswith('_topics') and isinstance(value, list):
             for item in value:
                 problem = topic_problem(item, node_name, namespace)
                 if problem:
-                    return f'{name} = {show(value)} is not allowed: {show(item)} is {problem}'
+                    return refuse(name, value, f'{show(item)} is {problem}')
         if name.endswith('_file') and value:
             try:
                 output_file(name, value)
-            except ValueError as error:
-                return str(error)
+            except Refusal as refused:
+                return refused
     if values.get('bag'):
         from qref_ros.bag.writer import refusal
 
@@ -168,7 +164,7 @@ def declare(node: Node, specs: Sequence[Spec],
     Declare every parameter of ``specs`` and return their values.
 
     Overrides are checked before declaration so that a bad one gives our one-line reason
-    (StartupError); then the values together (``start_checks``: topic names, output files,
+    (a Refusal); then the values together (``start_checks``: topic names, output files,
     the bag directory); afterwards a set at run time is refused with the same reason.
     Accepted changes of writable parameters are passed to ``on_change``.
     """
@@ -178,7 +174,7 @@ def declare(node: Node, specs: Sequence[Spec],
         if spec.name in overrides:
             reason = spec.check(overrides[spec.name].value)
             if reason:
-                raise StartupError(reason)
+                raise reason
 
     def validate(parameters: List[Parameter]) -> SetParametersResult:
         for parameter in parameters:
@@ -187,7 +183,7 @@ def declare(node: Node, specs: Sequence[Spec],
                 continue
             reason = spec.check(parameter.value)
             if reason:
-                return SetParametersResult(successful=False, reason=reason)
+                return SetParametersResult(successful=False, reason=str(reason))
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(validate)
@@ -198,7 +194,7 @@ def declare(node: Node, specs: Sequence[Spec],
         values[spec.name] = float(value) if isinstance(spec.default, float) else value
     reason = start_checks(values, node.get_name(), node.get_namespace())
     if reason:
-        raise StartupError(reason)
+        raise reason
     if on_change is not None:
         def changed(parameters: List[Parameter]) -> None:
             updates = {p.name: p.value for p in parameters if p.name in table}

@@ -13,6 +13,7 @@ from typing import Any, List, Optional, Tuple, TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 from qref_ros import __version__
+from qref_ros.checks import refuse
 from qref_ros.core.description import RunDescription
 from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD, magnetic_field, STANDARD_GRAVITY
 from qref_ros.core.models import ReferenceModel
@@ -152,8 +153,9 @@ class EmulatorCore:
             field = magnetic_field(tacts.truth, self.field)
         else:
             if first != self._next:
-                raise ValueError(f'first = {first!r} is not allowed: the IMU error streams are '
-                                 f'at tact {self._next}, so the batch must start there')
+                raise refuse('first', first,
+                             f'the IMU error streams are at tact {self._next}, so the batch must '
+                             'start there')
             corrupted = self._errors.apply(self._error_state, first, self.stream.dt,
                                            tacts.increment, tacts.specific_force, tacts.truth)
             increment, rate = corrupted.increment, corrupted.rate

@@ -23,6 +23,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import refuse
 from qref_ros.core.drift import (check_frame, DriftAccumulator, error_vector, RAD_S_TO_DEG_H,
                                  tilt_heading)
 from qref_ros.core.reference import Alignment, ModelTruth
@@ -48,8 +49,7 @@ class EvaluatorCore:
                  alignment: str = 'none') -> None:
         self.frame = check_frame(frame)
         if reference not in REFERENCES:
-            raise ValueError(f'reference = {reference!r} is not allowed: must be one of '
-                             f'{", ".join(REFERENCES)}')
+            raise refuse('reference', reference, f'must be one of {", ".join(REFERENCES)}')
         self.reference = reference
         self.alignment = Alignment(alignment)
         self.model: Optional[ModelTruth] = None

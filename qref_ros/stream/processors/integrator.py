@@ -17,6 +17,7 @@ from typing import List, Optional, Sequence, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from qref_ros.checks import refuse
 from qref_ros.core.algorithms import check_quaternion, CoefficientAlgorithm, IntegratorState
 from qref_ros.stream import cdr
 from qref_ros.stream.sequence import FIRST, GAP, NEXT, RESTART, StampTracker
@@ -92,11 +93,9 @@ class IntegratorCore:
                  alignment: str = 'truth', given_q0: Optional[ArrayLike] = None,
                  frame_id: str = 'odom', publish_imu: bool = True) -> None:
         if input_kind not in INPUTS:
-            raise ValueError(f'input = {input_kind!r} is not allowed: must be one of '
-                             f'{", ".join(INPUTS)}')
+            raise refuse('input', input_kind, f'must be one of {", ".join(INPUTS)}')
         if alignment not in ALIGNMENTS:
-            raise ValueError(f'alignment = {alignment!r} is not allowed: must be one of '
-                             f'{", ".join(ALIGNMENTS)}')
+            raise refuse('alignment', alignment, f'must be one of {", ".join(ALIGNMENTS)}')
         self.algorithm = algorithm
         self.input_kind = input_kind
         self.alignment = alignment
