@@ -54,7 +54,7 @@ from qref_ros.cli import live
 from qref_ros.cli import main as cli
 from qref_ros.core.timegrid import steps_for
 from qref_ros.ros.nodes.realtime import REALTIME_SPECS
-from qref_ros.runs import pipeline
+from qref_ros.runs import pipeline, processes
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realtime_floor import floor_line, outside_ages, OUTSIDE_SUBSCRIBER, run_floor  # noqa: E402
@@ -254,7 +254,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--rates', default='200,1000,2000', help='Hz, comma separated')
     parser.add_argument('--seconds', type=float, default=60.0, help='model time per rate')
-    parser.add_argument('--priority', type=int, default=pipeline.REALTIME_PRIORITY,
+    parser.add_argument('--priority', type=int, default=processes.REALTIME_PRIORITY,
                         help='SCHED_FIFO priority of the emulator thread (0 = normal)')
     parser.add_argument('--spin-before', type=float, default=SPIN_BEFORE_S,
                         help='busy-wait before each due time, s')

@@ -32,7 +32,7 @@ from qref_ros.bag import read_bag_info
 from qref_ros.cli import live
 from qref_ros.cli import main as cli
 from qref_ros.core.timegrid import steps_for
-from qref_ros.runs import pipeline
+from qref_ros.runs import pipeline, processes
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realtime_floor import floor_line, run_floor  # noqa: E402
@@ -228,7 +228,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                       separate=args.separate_processes)
         print_report(result, args.minutes, args.dt)
         if args.floor_seconds > 0:
-            floor = run_floor(1.0 / args.dt, args.floor_seconds, pipeline.REALTIME_PRIORITY,
+            floor = run_floor(1.0 / args.dt, args.floor_seconds, processes.REALTIME_PRIORITY,
                               root, outside=False)
             window = max(result['window_s'], 1e-9)
             emulator = result['window_cpu_s'].get('gyro_emulator', 0.0) / window

@@ -13,6 +13,7 @@ import math
 import numbers
 import os
 from pathlib import Path
+import tempfile
 from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
@@ -117,7 +118,20 @@ def count(name: str, value: object, low: int = 0) -> int:
 
 
 def _writable(path: Path) -> bool:
-    return os.access(path, os.W_OK | os.X_OK, effective_ids=os.access in os.supports_effective_ids)
+    """
+    Tell whether entries can be created in the directory ``path``.
+
+    Permissions first; then, because they do not tell for root, a read-only mount or a
+    pseudo file system (/proc, /sys), a directory is made there and removed at once.
+    """
+    if not os.access(path, os.W_OK | os.X_OK,
+                     effective_ids=os.access in os.supports_effective_ids):
+        return False
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix='.qref-write-probe-', dir=path))
+    except OSError:
+        return False
+    return True
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -141,8 +155,9 @@ def directory_problem(path: Path) -> Optional[str]:
     """
     Tell why a directory could not be created or written at ``path``; None when it could.
 
-    Nothing is created: an existing ``path`` must be a writable directory; otherwise its
-    nearest existing ancestor must be one (every missing level is then created in it).
+    An existing ``path`` must be a writable directory; otherwise its nearest existing
+    ancestor must be one (every missing level is then created in it). Nothing is left behind
+    (``_writable`` makes and removes a probe directory).
     """
     if os.path.lexists(path):
         if not path.is_dir():
@@ -156,9 +171,16 @@ def directory_problem(path: Path) -> Optional[str]:
     return None
 
 
+def named_path(name: str, text: str) -> Path:
+    """Return the path the user named as ``name``; an empty or blank one is refused."""
+    if not str(text).strip():
+        raise refuse(name, text, 'must name a path (it is empty)')
+    return Path(text)
+
+
 def output_directory(name: str, path: os.PathLike[str] | str) -> Path:
     """Return ``path`` when a directory can be created or written there; else ValueError."""
-    problem = directory_problem(Path(path))
+    problem = directory_problem(named_path(name, os.fspath(path)))
     if problem:
         raise refuse(name, os.fspath(path), problem)
     return Path(path)
@@ -171,7 +193,7 @@ def output_file(name: str, path: os.PathLike[str] | str) -> Path:
     An existing regular file may be replaced; a directory, a missing or unwritable folder is
     refused. Nothing is created.
     """
-    target = Path(path)
+    target = named_path(name, os.fspath(path))
     if target.is_dir() or (os.path.lexists(target) and not target.is_file()):
         raise refuse(name, os.fspath(path), 'it exists and is not a regular file')
     folder = target.parent

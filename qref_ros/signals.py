@@ -1,9 +1,13 @@
 """
-SIGINT and SIGTERM in the ``qref`` commands: one line saying what was kept, exit 130 or 143.
+SIGINT and SIGTERM: the one interruption type and the one place that installs their handlers.
 
 A command with nothing to finish lets the signal raise ``Interrupted`` where it lands
-(``raising``); one that writes notes it (``noted``), stops at its next safe point, completes
-what it writes and then raises ``Interrupted`` saying what it kept.
+(``raising``). One that writes, or that talks to ROS (where an exception raised inside an
+rclpy call would come out as a RuntimeError), only notes the signal (``noted``), stops at its
+next safe point, completes what it writes and raises ``Interrupted`` saying what it kept. Node
+processes note signals the same way and end their spin loop. Process-pool workers ignore
+SIGINT (``ignore_interrupts``): the terminal's Ctrl-C reaches the whole process group, and the
+command that owns the pool decides what is kept.
 """
 from __future__ import annotations
 
@@ -73,3 +77,8 @@ def keeping(kept: str) -> Iterator[None]:
         yield
     except Interrupted as stop:
         raise Interrupted(stop.signum, kept) from None
+
+
+def ignore_interrupts() -> None:
+    """In a pool worker: ignore SIGINT (the command that owns the pool handles it)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

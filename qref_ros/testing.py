@@ -1,42 +1,116 @@
 """
-Judge your own attitude estimator from your own pytest suite, over real DDS.
+Judge your own attitude estimator from your own pytest suite, over real DDS: ``qref hil``.
 
     from qref_ros.testing import hil_session
 
     def test_my_filter_keeps_the_tilt(tmp_path):
-        with hil_session(bag=tmp_path / 'bag', duration=10.0, alignment='gravity') as session:
+        with hil_session(tmp_path / 'bag', duration=10.0, alignment='gravity',
+                         imu='consumer', seed=1) as session:
             filter_process = start_my_filter()          # publishes imu/data from imu/data_raw
             report = session.run()
-        assert report.tilt_error_deg_max < 0.5
+        assert report.passed, report.verdict()
 
-``session.run()`` waits for the estimator's publisher and sensor subscription, runs the exact
-reference model through gyro_emulator (real time by default) and returns a qref_ros.runs.hil
-HilReport: estimates, tilt and heading error, total error angle, drift rate, latency, and the
-verdict against ``thresholds``. The ROS domain is the environment's (ROS_DOMAIN_ID); set one
-of your test's own. ``qref hil`` is the same from the command line.
+``hil_session`` takes the options of ``qref hil`` under the same names (``--max-tilt-deg`` is
+``thresholds={'max_tilt_deg': …}``, ``--rate-factor`` is ``rate_factor``) and checks them the
+same way before anything starts (a Refusal, a ValueError, names the bad one). ``session.run()``
+waits for the estimator's publisher and sensor subscription, runs the exact reference model
+through gyro_emulator (real time by default) and returns the HilReport ``qref hil`` writes:
+the tacts answered, the error figures, the latency, and the verdict against the thresholds
+(``report.passed``, ``report.verdict()``). It raises HilFailed, whose message is the verdict,
+when nothing could be judged (no estimator came). The ROS domain is the environment's
+(ROS_DOMAIN_ID): give each test one of its own.
 """
 from __future__ import annotations
 
+import argparse
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Dict, Iterator, Optional
+from typing import Iterator, Mapping, Optional, Union
 
-from qref_ros.runs.hil import HilOptions, HilReport, HilSession
-from qref_ros.runs.settings import make_run
+from qref_ros.checks import named_path, Refusal
+from qref_ros.cli.settings import option, resolve_imu, resolve_run
+from qref_ros.core.algorithms import DEFAULT_ALGORITHM
+from qref_ros.core.codes import FRAMES
+from qref_ros.core.models import PARAMETERS
+from qref_ros.imu.files import parameters_from_config
+from qref_ros.imu.sensor_errors import ImuErrorConfig
+from qref_ros.runs.hil import DEFAULT_THRESHOLDS, HilFailed, HilOptions, HilReport, HilSession
+from qref_ros.runs.settings import DEFAULT_MODEL
 
-__all__ = ['HilReport', 'HilSession', 'hil_session']
+__all__ = ['HilFailed', 'HilReport', 'HilSession', 'hil_session']
+
+PathLike = Union[str, Path]
 
 
 @contextmanager
-def hil_session(bag: Path, *, estimate_topic: str = 'imu/data', estimate_type: str = 'Imu',
-                model: str = 'precession', params: Optional[Dict[str, float]] = None,
-                dt: float = 0.01, duration: float = 10.0, alignment: str = 'gravity',
-                clock: str = 'realtime', wait_s: float = 30.0,
-                thresholds: Optional[Dict[str, float]] = None,
-                overwrite: bool = False) -> Iterator[HilSession]:
-    """Start the evaluator; yield the session whose ``run()`` judges your estimator."""
-    options = HilOptions(estimate_topic=estimate_topic, estimate_type=estimate_type,
-                         alignment=alignment, wait_s=wait_s, clock=clock, bag=Path(bag),
-                         overwrite=overwrite, thresholds=dict(thresholds or {}))
-    with HilSession(make_run(model, params, dt, duration), options) as session:
+def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/data',
+                estimate_type: str = 'Imu', alignment: str = 'gravity', wait: float = 30.0,
+                clock: str = 'realtime', rate_factor: float = 1.0,
+                config: Optional[PathLike] = None, model: Optional[str] = None,
+                params: Optional[Mapping[str, float]] = None, dt: Optional[float] = None,
+                duration: Optional[float] = None, frame: Optional[str] = None,
+                imu: Union[None, str, ImuErrorConfig] = None, seed: Optional[int] = None,
+                thresholds: Optional[Mapping[str, float]] = None,
+                report: Optional[PathLike] = None, overwrite: bool = False,
+                recorder_idle: bool = False) -> Iterator[HilSession]:
+    """
+    Check everything, start the evaluator; yield the session whose ``run()`` judges yours.
+
+    ``bag`` None: a fresh bag under out/ (as ``qref hil``). ``config``: a ROS 2 parameter file
+    (a paper case: ``'paper_fig3'``); ``model``, ``params`` (k1 …), ``dt``, ``duration`` and
+    ``frame`` override it; defaults as ``qref hil`` (Δt 0.01 s here, 10 s of model time).
+    ``imu``: an error file, a preset name or an ImuErrorConfig; ``seed`` replaces its seed.
+    ``thresholds`` add to (or replace) the default ones (DEFAULT_THRESHOLDS).
+    """
+    settings = _run_settings(config, model, params, dt, duration, frame)
+    errors = _imu_errors(imu, seed, config)
+    names = {name: f'thresholds[{name!r}]' for name in (thresholds or {})}
+    try:
+        options = HilOptions(
+            estimate_topic=estimate_topic, estimate_type=estimate_type, alignment=alignment,
+            wait_s=wait, clock=clock, rate_factor=rate_factor,
+            bag=None if bag is None else named_path('bag', str(bag)), overwrite=overwrite,
+            thresholds={**DEFAULT_THRESHOLDS, **(thresholds or {})},
+            report=None if report is None else named_path('report', str(report)),
+            emulator_extra={} if errors is None else parameters_from_config(errors),
+            recorder_idle=recorder_idle)
+    except Refusal as refused:
+        raise refused.named({**names, 'wait_s': 'wait'}) from None
+    with HilSession(settings, options) as session:
         yield session
+
+
+def _run_settings(config: Optional[PathLike], model: Optional[str],
+                  params: Optional[Mapping[str, float]], dt: Optional[float],
+                  duration: Optional[float], frame: Optional[str]) -> object:
+    """Resolve the run as ``qref hil`` does (defaults < config < the values given)."""
+    unknown = sorted(set(params or {}) - set(PARAMETERS))
+    if unknown:
+        raise Refusal(f'params[{unknown[0]!r}]',
+                      rule=f'not a model parameter; they are {", ".join(PARAMETERS)}')
+    args = argparse.Namespace(
+        config=None if config is None else str(config), model=model, dt=dt, duration=duration,
+        frame=frame, algorithm=None, normalize=None, **dict.fromkeys(PARAMETERS))
+    for name, value in (params or {}).items():
+        setattr(args, name, value)
+    args.run_defaults = {'model': DEFAULT_MODEL, 'algorithm': DEFAULT_ALGORITHM, 'dt': 0.01,
+                         'duration': 10.0, 'frame': FRAMES[0], 'normalize': False}
+    try:
+        return resolve_run(args, stamped=True)
+    except Refusal as refused:
+        spelled = {option(name): f'params[{name!r}]' for name in PARAMETERS}
+        spelled.update({option(name): name for name in ('model', 'dt', 'duration', 'frame')})
+        raise refused.named(spelled) from None
+
+
+def _imu_errors(imu: Union[None, str, ImuErrorConfig], seed: Optional[int],
+                config: Optional[PathLike]) -> Optional[ImuErrorConfig]:
+    """Return the sensor's error model: ``imu`` itself, or what its file or preset says."""
+    if isinstance(imu, ImuErrorConfig):
+        return imu if seed is None else imu.with_seed(seed)
+    args = argparse.Namespace(imu=imu, seed=seed,
+                              config=None if config is None else str(config))
+    try:
+        return resolve_imu(args)
+    except Refusal as refused:
+        raise refused.named({'--imu': 'imu', '--seed': 'seed'}) from None

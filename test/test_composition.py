@@ -117,7 +117,7 @@ def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
 
 
 def test_recorder_idle_starts_a_node_and_all_its_threads_at_sched_idle(tmp_path, monkeypatch):
-    from qref_ros.runs.pipeline import start_node
+    from qref_ros.runs.processes import start_node
 
     for name, value in node_env(new_domain()).items():
         monkeypatch.setenv(name, value)

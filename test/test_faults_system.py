@@ -291,7 +291,10 @@ def test_qref_run_judges_the_bag_on_disk_not_only_the_recorders_count(tmp_path, 
             writer.add_topic(topic, 'geometry_msgs/msg/Vector3Stamped')
             for n in range(count - (topic == '/imu/data_raw')):
                 writer.write(topic, n, data)
-    assert pipeline._report(bag, 3, [0, 0], True, 0, 0.0, tmp_path) == 1
+    from qref_ros.runs.processes import RunPaths
+
+    paths = RunPaths(bag, tmp_path, tmp_path / 'plot.png')
+    assert pipeline._report(paths, 3, [0, 0], True, 0, 0.0) == 1
     err = capsys.readouterr().err
     assert err.count('\n') == 1 and 'holds 2 of the 3 /imu/data_raw messages' in err, err
-    assert pipeline._report(bag, 2, [0, 0], True, 0, 0.0, tmp_path) == 0
+    assert pipeline._report(paths, 2, [0, 0], True, 0, 0.0) == 0

@@ -130,9 +130,13 @@ def test_qref_hil_passes_madgwick_and_its_tilt_is_the_recorded_one(madgwick, tmp
 def test_qref_hil_without_a_stack_says_so(domain, tmp_path):
     run = _hil(tmp_path, 'nobody', '--wait', '2')
     assert run.returncode == 1
-    assert run.stderr.strip().splitlines() == [
-        'qref hil: error: no estimator within 2 s: nothing publishes imu/data or subscribes '
-        'to imu/data_raw / imu/delta_angle']
+    verdict = [line for line in run.stdout.splitlines() if line.startswith('qref hil: ')]
+    assert verdict == [
+        'qref hil: FAIL: no stack within 2 s: nothing publishes imu/data and subscribes to '
+        'imu/data_raw or imu/delta_angle (0 of 0 tacts answered and judged (0 % unanswered), '
+        'tilt max n/a deg, heading max n/a deg, drift n/a deg/h, latency p99 n/a ms)']
+    report = json.loads((tmp_path / 'nobody.json').read_text())
+    assert not report['passed'] and report['tacts'] == 0
 
 
 def test_the_testing_helper_judges_an_estimator_stamped_by_its_own_clock(madgwick, tmp_path):
@@ -141,7 +145,8 @@ def test_the_testing_helper_judges_an_estimator_stamped_by_its_own_clock(madgwic
         madgwick('--own-clock')
         report = run.run()
     assert report.passed, report.failures
-    assert report.estimates == 400 and report.outside_span == 0
+    assert report.estimates == report.estimates_judged == 400
+    assert report.not_judged['outside_span'] == 0 and report.unanswered_percent == 0.0
     status = report.status
     assert status['matched'] == 400 and status['unmatched_estimate'] == 0
     # Stamped on arrival at the filter: the evaluator's latency is only the last hop.

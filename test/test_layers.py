@@ -21,7 +21,7 @@ MAY_IMPORT: Dict[str, Tuple[str, ...]] = {
     'ros': ('core', 'imu', 'stream', 'bag'),
     'runs': ('core', 'imu', 'stream', 'bag', 'studies', 'ros'),
     'cli': ('core', 'imu', 'stream', 'bag', 'studies', 'ros', 'runs'),
-    'testing': ('core', 'imu', 'stream', 'bag', 'ros', 'runs'),
+    'testing': ('core', 'imu', 'stream', 'bag', 'ros', 'runs', 'cli'),
     '__main__': ('cli',),
 }
 """Layer → the layers below it that it may import (besides itself and the leaves)."""

@@ -7,18 +7,21 @@ import os
 import shlex
 import sys
 import time
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
-from qref_ros.checks import Refusal, refuse
+from qref_ros.checks import named_path, Refusal, refuse
 from qref_ros.cli.settings import (add_imu_options, add_run_options, resolve_imu, resolve_run,
                                    run_start_ns)
 from qref_ros.cli.ui import progress, summary_lines
 from qref_ros.signals import Interrupted, keeping, noted
 
 
-def add_bag_output(parser: argparse.ArgumentParser, required: bool) -> None:
-    """--bag and --overwrite."""
-    parser.add_argument('--bag', required=required, help='bag directory to write')
+def add_bag_output(parser: argparse.ArgumentParser, required: bool,
+                   default: Optional[str] = None) -> None:
+    """--bag and --overwrite (``default``: what an omitted --bag means, for the help)."""
+    parser.add_argument('--bag', required=required, metavar='DIR',
+                        help='bag directory to write' + (f' (default {default})' if default
+                                                         else ''))
     parser.add_argument('--overwrite', action='store_true',
                         help='replace an existing bag directory')
 
@@ -55,7 +58,7 @@ def check_bag_option(bag: str, overwrite: bool) -> None:
     """Refuse ``--bag`` before anything is created: what is there, and that it can be written."""
     from qref_ros.bag.writer import refusal
 
-    refused = refusal('--bag', bag, overwrite, '--overwrite')
+    refused = refusal('--bag', named_path('--bag', bag), overwrite, '--overwrite')
     if refused:
         raise refused
 

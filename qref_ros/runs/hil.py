@@ -1,12 +1,14 @@
 """
 ``qref hil`` and qref_ros.testing: an outside attitude stack judged against the exact truth.
 
-A HilSession starts drift_evaluator (recording the bag, the truth at any stamp from the
+A HilSession checks everything first (the nodes' parameters, the bag, the report file, the
+thresholds), starts drift_evaluator (recording the bag, the truth at any stamp from the
 emulator's description, the alignment the user chose); ``run()`` waits for a publisher on the
 estimate topic (the stack under test) and for its subscription to the sensor, starts
 gyro_emulator (real time by default) for the model time asked for, lets the last estimates
 arrive, stops the evaluator and turns its closing report into a HilReport with a verdict
-against the thresholds. Node logs and the evaluator's report go next to the bag.
+against the thresholds. Processes are started and watched by runs.processes, as for
+``qref run``; node logs and reports go next to the bag.
 """
 from __future__ import annotations
 
@@ -15,16 +17,21 @@ import json
 import math
 import os
 from pathlib import Path
+import signal
 import subprocess
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Mapping, Optional
 
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
+from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros import topics
-from qref_ros.ros.environment import check_domain_id
-from qref_ros.runs.pipeline import (emulator_report, error_line, guard_domain, plot_bag,
-                                    start_node, StatusProbe, stop_nodes, wait_until)
+from qref_ros.ros.environment import SharedDomain
+from qref_ros.runs.processes import (check_nodes, check_report, COMMAND_OPTIONS, default_bag,
+                                     emulator_parameters, emulator_report, error_line,
+                                     NODE_START_TIMEOUT_S, plot_bag, RunPaths, start_node,
+                                     StatusProbe, stop_nodes)
 from qref_ros.runs.settings import RunSettings
+from qref_ros.signals import Interrupted
 from qref_ros.stream.pacing import START_SETTLE_S
 from qref_ros.stream.status import EvaluatorStatus
 
@@ -33,19 +40,28 @@ THRESHOLDS = {
     'max_heading_deg': ('heading_error_deg_max', 'heading error, deg'),
     'max_error_deg': ('error_deg_max', 'total error angle, deg'),
     'max_drift_deg_h': ('drift_rate_deg_h', 'drift rate, deg/h'),
-    'max_latency_ms': ('latency_ms_p99', 'latency p99 (arrival − stamp), ms')}
-"""Threshold option → (the report figure it bounds, what that is)."""
+    'max_latency_ms': ('latency_ms_p99', 'latency p99 (arrival − stamp, real time only), ms'),
+    'max_missing_percent': ('unanswered_percent',
+                            'share of the tacts sent that the stack left unanswered, %')}
+"""Threshold → (the report figure it bounds, what that is)."""
+DEFAULT_THRESHOLDS = {'max_missing_percent': 1.0}
+"""A stack that answers each sample answers them all over reliable DDS; 1 % leaves room for a
+filter that takes its first samples to initialise. Give 100 for a stack that publishes at a
+rate of its own."""
 SETTLE_S = 1.5
 """After the emulator finished: this long without a new estimate ends the run (the
 evaluator's status, which counts them, comes once a second)."""
 DRAIN_LIMIT_S = 10.0
-NODE_START_TIMEOUT_S = 60.0
+EVALUATOR = 'drift_evaluator'
+EMULATOR = 'gyro_emulator'
 EVALUATOR_SENSOR_READERS = 2
+"""The evaluator's own subscriptions on imu/data_raw and imu/delta_angle (it records both)."""
+CLOCKS = ('realtime', 'fast')
 
 
 @dataclass(frozen=True)
 class HilOptions:
-    """How the stack under test is judged."""
+    """How the stack under test is judged; every value is checked here."""
 
     estimate_topic: str = topics.IMU_DATA
     estimate_type: str = 'Imu'
@@ -54,40 +70,72 @@ class HilOptions:
     """Seconds to wait for a publisher on the estimate topic."""
     clock: str = 'realtime'
     rate_factor: float = 1.0
-    bag: Path = Path('out/qref_hil')
+    bag: Optional[Path] = None
+    """The bag to record; None: a fresh one under out/ (``default_bag``)."""
     overwrite: bool = False
-    thresholds: Dict[str, float] = field(default_factory=dict)
+    thresholds: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_THRESHOLDS))
     """THRESHOLDS keys → limit; a figure above its limit fails the run."""
+    report: Optional[Path] = None
+    """Where the JSON report is written."""
     emulator_extra: Dict[str, object] = field(default_factory=dict)
+    """More gyro_emulator parameters (the IMU error model's, benchmarks')."""
     recorder_idle: bool = False
-    """The evaluator at SCHED_IDLE (runs.pipeline.RECORDER_IDLE_HELP)."""
+    """The evaluator at SCHED_IDLE (processes.RECORDER_IDLE_HELP)."""
 
     def __post_init__(self) -> None:
         if self.estimate_type not in topics.ESTIMATE_TYPES:
             raise refuse('estimate_type', self.estimate_type,
                          f'must be one of {", ".join(topics.ESTIMATE_TYPES)}')
+        if self.alignment not in ALIGNMENTS:
+            raise refuse('alignment', self.alignment, f'must be one of {", ".join(ALIGNMENTS)}')
+        if self.clock not in CLOCKS:
+            raise refuse('clock', self.clock, f'must be one of {", ".join(CLOCKS)}')
+        for name, value in (('wait_s', self.wait_s), ('rate_factor', self.rate_factor)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value <= 0:
+                raise refuse(name, value, 'must be a finite number > 0')
         for name, limit in self.thresholds.items():
-            if name not in THRESHOLDS or not math.isfinite(limit) or limit < 0:
-                raise refuse(f'--{name.replace("_", "-")}', limit, 'must be a finite number >= 0')
+            if name not in THRESHOLDS:
+                raise Refusal(str(name), rule=f'not a threshold; they are {", ".join(THRESHOLDS)}')
+            if isinstance(limit, bool) or not isinstance(limit, (int, float)) \
+                    or not math.isfinite(limit) or limit < 0:
+                raise refuse(name, limit, 'must be a finite number >= 0')
+        if self.clock == 'fast' and 'max_latency_ms' in self.thresholds:
+            raise refuse('max_latency_ms', self.thresholds['max_latency_ms'],
+                         'latency is arrival − stamp on the wall clock: only with clock realtime')
+        missing = self.thresholds.get('max_missing_percent', 0.0)
+        if missing > 100:
+            raise refuse('max_missing_percent', missing, 'must be a percentage, 0 to 100')
 
 
 @dataclass
 class HilReport:
-    """What ``qref hil`` reports (JSON with --report)."""
+    """What ``qref hil`` reports (JSON with --report); every figure over the judged window."""
 
-    estimates: int
-    tilt_error_deg_max: Optional[float]
-    heading_error_deg_max: Optional[float]
-    error_deg_max: Optional[float]
-    drift_rate_deg_h: Optional[float]
-    latency_ms_p50: Optional[float]
-    latency_ms_p99: Optional[float]
-    estimate_rate_hz: Optional[float]
     passed: bool
-    thresholds: Dict[str, float]
     failures: List[str]
-    outside_span: int = 0
+    thresholds: Dict[str, float]
     tacts: int = 0
+    """Samples the emulator sent."""
+    estimates: int = 0
+    """Estimates the evaluator received."""
+    estimates_judged: int = 0
+    unanswered_tacts: int = 0
+    """Tacts sent for which no estimate was judged: tacts − estimates_judged (at least 0)."""
+    unanswered_percent: float = 0.0
+    not_judged: Dict[str, float] = field(default_factory=dict)
+    """Estimates received but not judged, by reason (outside_span with its offset in s,
+    duplicates, unmatched)."""
+    tilt_error_deg_max: Optional[float] = None
+    heading_error_deg_max: Optional[float] = None
+    error_deg_max: Optional[float] = None
+    drift_rate_deg_h: Optional[float] = None
+    latency_ms_p50: Optional[float] = None
+    latency_ms_p99: Optional[float] = None
+    latency_ms_max: Optional[float] = None
+    estimate_rate_hz: Optional[float] = None
+    interrupted: Optional[str] = None
+    """The signal that ended the run early (SIGINT, SIGTERM), or None."""
     bag: str = ''
     plot: Optional[str] = None
     status: Dict[str, Any] = field(default_factory=dict)
@@ -98,42 +146,68 @@ class HilReport:
         return json.dumps(asdict(self), indent=1)
 
     def verdict(self) -> str:
-        """One line: PASS or FAIL and why."""
-        figures = (f'{self.estimates} estimates, tilt max {_show(self.tilt_error_deg_max)} deg, '
-                   f'heading max {_show(self.heading_error_deg_max)} deg, drift '
+        """One line: PASS or FAIL and why, with the figures."""
+        figures = (f'{self.estimates_judged} of {self.tacts} tacts answered and judged '
+                   f'({self.unanswered_percent:.3g} % unanswered), tilt max '
+                   f'{_show(self.tilt_error_deg_max)} deg, heading max '
+                   f'{_show(self.heading_error_deg_max)} deg, drift '
                    f'{_show(self.drift_rate_deg_h)} deg/h, latency p99 '
                    f'{_show(self.latency_ms_p99)} ms')
+        cut = f' (interrupted by {self.interrupted})' if self.interrupted else ''
         if self.passed:
-            return f'PASS: {figures}'
-        return f'FAIL: {"; ".join(self.failures)} ({figures})'
+            return f'PASS{cut}: {figures}'
+        return f'FAIL{cut}: {"; ".join(self.failures)} ({figures})'
+
+
+class HilFailed(RuntimeError):
+    """The stack could not be judged at all (none came, a node failed); the verdict says why."""
+
+    def __init__(self, report: HilReport) -> None:
+        super().__init__(report.verdict())
+        self.report = report
 
 
 def _show(value: Optional[float]) -> str:
     return 'n/a' if value is None else f'{value:.4g}'
 
 
-def report_from_status(values: Dict[str, Any], thresholds: Dict[str, float]) -> HilReport:
+def report_from_status(values: Mapping[str, Any], thresholds: Mapping[str, float],
+                       tacts: int, clock: str = 'realtime') -> HilReport:
     """Build the report and its verdict from the evaluator's closing status values."""
     status = EvaluatorStatus.from_pairs([(k, repr(v)) for k, v in values.items()])
     attitude, drift, latency = status.attitude or {}, status.drift or {}, status.latency or {}
     degrees = 180.0 / math.pi
+    latency = latency if clock == 'realtime' else {}
 
     def deg(key: str) -> Optional[float]:
         return attitude[key] * degrees if key in attitude else None
 
+    unanswered = max(0, tacts - status.matched)
     report = HilReport(
-        estimates=status.estimates, tilt_error_deg_max=deg('tilt_error_max_rad'),
+        passed=False, failures=[], thresholds=dict(thresholds), tacts=tacts,
+        estimates=status.estimates, estimates_judged=status.matched,
+        unanswered_tacts=unanswered,
+        unanswered_percent=100.0 * unanswered / tacts if tacts else 0.0,
+        not_judged={'outside_span': status.outside_span,
+                    'outside_span_offset_s': status.outside_span_offset_s,
+                    'duplicates': status.duplicate_estimates,
+                    'unmatched': status.unmatched_estimate + status.pending_estimate},
+        tilt_error_deg_max=deg('tilt_error_max_rad'),
         heading_error_deg_max=deg('heading_error_max_rad'),
         error_deg_max=deg('error_angle_max_rad'),
         drift_rate_deg_h=drift.get('drift_rate_deg_h'),
-        latency_ms_p50=latency.get('latency_p50_ms'), latency_ms_p99=latency.get('latency_p99_ms'),
-        estimate_rate_hz=attitude.get('estimate_rate_hz'), passed=False,
-        thresholds=dict(thresholds), failures=[], outside_span=status.outside_span,
-        status=dict(values))
+        latency_ms_p50=latency.get('latency_p50_ms'),
+        latency_ms_p99=latency.get('latency_p99_ms'),
+        latency_ms_max=latency.get('latency_max_ms'),
+        estimate_rate_hz=attitude.get('estimate_rate_hz'), status=dict(values))
     if not status.matched:
-        report.failures.append('no estimate was judged' + (
-            f" ({status.outside_span} stamped outside the truth's span)"
-            if status.outside_span else ''))
+        why = [f'{status.estimates} estimates received' if status.estimates
+               else 'no estimate received']
+        if status.outside_span:
+            where = 'after its end' if status.outside_span_offset_s > 0 else 'before its start'
+            why.append(f"{status.outside_span} stamped outside the truth's span (the latest "
+                       f'{abs(status.outside_span_offset_s):.6g} s {where}: a clock mismatch)')
+        report.failures.append(f'no estimate was judged ({"; ".join(why)})')
     for name, limit in thresholds.items():
         figure = THRESHOLDS[name][0]
         value = getattr(report, figure)
@@ -149,35 +223,50 @@ def report_from_status(values: Dict[str, Any], thresholds: Dict[str, float]) -> 
 class HilSession:
     """The emulator and the evaluator around a stack under test (a context manager)."""
 
-    def __init__(self, run: RunSettings, options: HilOptions) -> None:
+    def __init__(self, run: RunSettings, options: HilOptions,
+                 signals: Optional[List[int]] = None) -> None:
         self.run_settings = run
         self.options = options
-        self.bag = options.bag
-        self.logs = self.bag.parent / f'{self.bag.name}_logs'
-        self.evaluator_report = self.logs / 'drift_evaluator.json'
-        self.emulator_report = self.logs / 'gyro_emulator.json'
+        self.paths = RunPaths.of(options.bag if options.bag is not None
+                                 else default_bag('qref_hil'))
+        self.signals: List[int] = signals if signals is not None else []
+        """Signals noted by the caller (signals.noted); one ends the run with a report."""
         self.probe: Optional[StatusProbe] = None
         self.evaluator: Optional[subprocess.Popen] = None
         self.emulator: Optional[subprocess.Popen] = None
 
+    @property
+    def bag(self) -> Path:
+        """Return the bag this session records."""
+        return self.paths.bag
+
+    def node_parameters(self, sensor_readers: List[int]) -> Dict[str, Dict[str, object]]:
+        """Return the evaluator's and the emulator's parameters."""
+        o, run = self.options, self.run_settings
+        return {
+            EVALUATOR: {
+                'estimate_topic': o.estimate_topic, 'estimate_type': o.estimate_type,
+                'alignment': o.alignment, 'reference': 'auto', 'frame': run.frame,
+                'bag': str(self.paths.bag), 'overwrite': o.overwrite,
+                'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH,
+                               o.estimate_topic, topics.DRIFT_ERROR, topics.DRIFT_STATUS],
+                'report_file': str(self.paths.report(EVALUATOR))},
+            EMULATOR: emulator_parameters(run, o.clock, o.rate_factor, sensor_readers,
+                                          self.paths.report(EMULATOR), o.emulator_extra)}
+
+    def check(self) -> None:
+        """Refuse, before anything is created or started, what the run could not do."""
+        check_nodes(self.run_settings, self.node_parameters([0, 0, 0]), COMMAND_OPTIONS)
+        self.paths.check(self.options.overwrite)
+        check_report(None if self.options.report is None else str(self.options.report))
+
     def __enter__(self) -> HilSession:
-        check_domain_id()
-        if self.bag.exists() and not self.options.overwrite:
-            raise refuse('--bag', str(self.bag), 'it exists (use --overwrite)')
-        self.logs.mkdir(parents=True, exist_ok=True)
-        for path in (self.evaluator_report, self.emulator_report):
-            path.unlink(missing_ok=True)
+        self.check()
+        self.paths.create([EVALUATOR, EMULATOR])
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        self.probe = StatusProbe()
-        o = self.options
-        self.evaluator = start_node('drift_evaluator', {
-            'estimate_topic': o.estimate_topic, 'estimate_type': o.estimate_type,
-            'alignment': o.alignment, 'reference': 'auto', 'frame': self.run_settings.frame,
-            'bag': str(self.bag), 'overwrite': o.overwrite,
-            'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, o.estimate_topic,
-                           topics.DRIFT_ERROR, topics.DRIFT_STATUS],
-            'report_file': str(self.evaluator_report)}, self.logs / 'drift_evaluator.log',
-            idle=o.recorder_idle)
+        self.probe = StatusProbe(self.signals)
+        self.evaluator = start_node(EVALUATOR, self.node_parameters([0, 0, 0])[EVALUATOR],
+                                    self.paths.log(EVALUATOR), idle=self.options.recorder_idle)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -186,62 +275,95 @@ class HilSession:
     def close(self) -> List[Optional[int]]:
         """Stop what still runs (emulator first); return the exit codes."""
         codes = stop_nodes([p for p in (self.emulator, self.evaluator) if p is not None])
+        self.emulator = self.evaluator = None
         if self.probe is not None:
             self.probe.close()
             self.probe = None
         return codes
 
     def _sensor_subscribers(self) -> List[int]:
-        node = self.probe.node
-        return [node.count_subscribers(t) for t in (topics.IMU_RAW, topics.DELTA_ANGLE,
-                                                    topics.TRUTH)]
+        assert self.probe is not None
+        return self.probe.subscribers((topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH))
 
     def run(self) -> HilReport:
-        """Run the emulator past the stack; return the judged report (raises on no stack)."""
-        probe, o, evaluator = self.probe, self.options, self.evaluator
-        if not wait_until(probe, lambda: probe.status.publishers.get(topics.TRUTH, -1) >= 0,
-                          NODE_START_TIMEOUT_S, [evaluator]):
-            reason = error_line(self._log('drift_evaluator'))
-            raise RuntimeError(f'the evaluator did not start: {reason}')
-        # The evaluator records imu/data_raw and imu/delta_angle: one subscription on each;
-        # the stack under test adds at least one more. The evaluator itself must see the
-        # stack's publisher (its status says so), and discovery settle both ways.
-        if not wait_until(probe, lambda: probe.status.publishers.get(o.estimate_topic, 0) >= 1
-                          and sum(self._sensor_subscribers()[:2]) > EVALUATOR_SENSOR_READERS,
-                          o.wait_s, [evaluator]):
-            raise RuntimeError(f'no estimator within {o.wait_s:g} s: nothing publishes '
-                               f'{o.estimate_topic} or subscribes to {topics.IMU_RAW} / '
-                               f'{topics.DELTA_ANGLE}')
-        probe.spin(START_SETTLE_S)
-        guard_domain(probe, [evaluator], 'qref hil')
-        run = self.run_settings
-        self.emulator = start_node('gyro_emulator', {
-            'model': run.model_name, **run.params, 'dt': run.dt, 'duration': run.duration,
-            'clock': o.clock, 'rate_factor': o.rate_factor, 'start_on': 'min_subscribers',
-            'min_subscribers': self._sensor_subscribers(),
-            'report_file': str(self.emulator_report), **o.emulator_extra},
-            self._log('gyro_emulator'))
-        while self.emulator.poll() is None:
-            probe.spin(0.2)
-        self._settle()
+        """
+        Run the emulator past the stack; return the judged report (written to ``report``).
+
+        Raises HilFailed when the stack could not be judged at all (no stack came, the
+        evaluator did not start); a signal noted in ``signals`` ends the run early with the
+        report of what was judged, marked interrupted.
+        """
+        probe, o = self.probe, self.options
+        assert probe is not None and self.evaluator is not None, 'use the session in a with'
+        interrupted = ''
+        try:
+            self._start_emulator(probe, o)
+            while self.emulator is not None and self.emulator.poll() is None:
+                probe.spin(0.2)
+            self._settle()
+        except Interrupted as stop:
+            interrupted = signal.Signals(stop.signum).name
+        except SharedDomain as error:
+            return self._failed(f'{error}; stopped')
         last = probe.status.values()
         codes = self.close()
-        values = self._evaluator_values(last)
-        report = report_from_status(values, o.thresholds)
-        published = emulator_report(self.emulator_report)
-        report.tacts = published.published_tacts if published else 0
-        report.bag = str(self.bag)
+        report = report_from_status(self._evaluator_values(last), o.thresholds,
+                                    self._published(), o.clock)
+        report.bag = str(self.paths.bag)
+        report.interrupted = interrupted or None
         if any(code != 0 for code in codes):
-            reasons = [error_line(self._log(n)) for n in ('gyro_emulator', 'drift_evaluator')]
+            reasons = [error_line(self.paths.log(n)) for n in (EMULATOR, EVALUATOR)]
             report.failures.append(f'a node failed (exit codes {codes}): '
                                    + '; '.join(r for r in reasons if r))
             report.passed = False
-        plot = plot_bag(self.bag) if self.bag.exists() else None
+        if interrupted:
+            report.failures.append(f'interrupted by {interrupted}')
+            report.passed = False
+        plot = plot_bag(self.paths.bag) if self.paths.bag.exists() else None
         report.plot = str(plot) if plot else None
+        self._write(report)
         return report
+
+    def _start_emulator(self, probe: StatusProbe, o: HilOptions) -> None:
+        """Wait for the evaluator and the stack, then start the emulator."""
+        assert self.evaluator is not None
+        if not probe.wait_until(lambda: probe.status.publishers.get(topics.TRUTH, -1) >= 0,
+                                NODE_START_TIMEOUT_S, [self.evaluator]):
+            reason = error_line(self.paths.log(EVALUATOR)) or 'no status within ' \
+                f'{NODE_START_TIMEOUT_S:g} s'
+            self._failed(f'the evaluator did not start: {reason}', raise_it=True)
+        # The evaluator records imu/data_raw and imu/delta_angle: one subscription on each;
+        # the stack under test adds at least one more. The evaluator itself must see the
+        # stack's publisher (its status says so), and discovery settle both ways.
+        if not probe.wait_until(lambda: probe.status.publishers.get(o.estimate_topic, 0) >= 1
+                                and sum(self._sensor_subscribers()[:2])
+                                > EVALUATOR_SENSOR_READERS, o.wait_s, [self.evaluator]):
+            self._failed(f'no stack within {o.wait_s:g} s: nothing publishes '
+                         f'{o.estimate_topic} and subscribes to {topics.IMU_RAW} or '
+                         f'{topics.DELTA_ANGLE}', raise_it=True)
+        probe.spin(START_SETTLE_S)
+        probe.guard_domain([self.evaluator], 'qref hil')
+        self.emulator = start_node(EMULATOR, self.node_parameters(self._sensor_subscribers())[
+            EMULATOR], self.paths.log(EMULATOR))
+
+    def _failed(self, reason: str, raise_it: bool = False) -> HilReport:
+        """Stop everything; report a run that judged nothing because of ``reason``."""
+        self.close()
+        report = HilReport(passed=False, failures=[reason],
+                           thresholds=dict(self.options.thresholds), tacts=self._published(),
+                           bag=str(self.paths.bag))
+        self._write(report)
+        if raise_it:
+            raise HilFailed(report)
+        return report
+
+    def _published(self) -> int:
+        published = emulator_report(self.paths.report(EMULATOR))
+        return published.published_tacts if published else 0
 
     def _settle(self) -> None:
         """Let the last estimates arrive: until none came for SETTLE_S (at most a limit)."""
+        assert self.probe is not None
         deadline = time.monotonic() + DRAIN_LIMIT_S
         seen, quiet_since = -1, time.monotonic()
         while time.monotonic() < deadline and time.monotonic() - quiet_since < SETTLE_S:
@@ -252,9 +374,15 @@ class HilSession:
     def _evaluator_values(self, last: Dict[str, Any]) -> Dict[str, Any]:
         """Return the evaluator's closing report, or its last status if it wrote none."""
         try:
-            return json.loads(self.evaluator_report.read_text(encoding='utf-8'))
+            return json.loads(self.paths.report(EVALUATOR).read_text(encoding='utf-8'))
         except (OSError, ValueError):
             return last
 
-    def _log(self, node: str) -> Path:
-        return self.logs / f'{node}.log'
+    def _write(self, report: HilReport) -> None:
+        """Write the JSON report where asked, atomically."""
+        if self.options.report is None:
+            return
+        target = Path(self.options.report)
+        temporary = target.with_name(f'.{target.name}.tmp')
+        temporary.write_text(report.to_json() + '\n', encoding='utf-8')
+        os.replace(temporary, target)

@@ -55,6 +55,10 @@ class EvaluatorStatus:
     """Estimate messages received."""
     outside_span: int = 0
     """Estimates stamped outside the truth's span (a clock mismatch), not judged."""
+    duplicate_estimates: int = 0
+    """Estimates whose stamp repeats the one before."""
+    outside_span_offset_s: float = 0.0
+    """How far the latest estimate outside the span lay beyond it, s (+ after, − before)."""
     drift: Optional[Dict[str, float]] = None
     """``DRIFT_KEYS`` → value once the segment has 2 samples: rad/s, deg/h, rad."""
     attitude: Optional[Dict[str, float]] = None
@@ -69,7 +73,7 @@ class EvaluatorStatus:
     NAME = 'drift_evaluator'
     COUNTS = ('matched', 'unmatched_truth', 'unmatched_estimate', 'pending_truth',
               'pending_estimate', 'restarts', 'missing_truth_tacts', 'missing_estimate_tacts',
-              'segment_samples', 'estimates', 'outside_span')
+              'segment_samples', 'estimates', 'outside_span', 'duplicate_estimates')
 
     @property
     def lost(self) -> int:
@@ -91,6 +95,7 @@ class EvaluatorStatus:
     def values(self) -> Dict[str, object]:
         """Key → value (int or float) in the order drift/status carries them."""
         values: Dict[str, object] = {k: getattr(self, k) for k in self.COUNTS}
+        values['outside_span_offset_s'] = self.outside_span_offset_s
         values.update(self.drift or {})
         values.update(self.attitude or {})
         values.update(self.latency or {})
@@ -111,6 +116,7 @@ class EvaluatorStatus:
         """Parse what ``pairs`` wrote (unknown keys are ignored)."""
         values = dict(pairs)
         status = cls(**{k: int(_number(values[k])) for k in cls.COUNTS if k in values})
+        status.outside_span_offset_s = _number(values.get('outside_span_offset_s', '0.0'))
         for name, keys in (('drift', DRIFT_KEYS), ('attitude', ATTITUDE_KEYS),
                            ('latency', LATENCY_KEYS)):
             if all(k in values for k in keys):

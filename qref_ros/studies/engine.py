@@ -17,11 +17,11 @@ import multiprocessing
 import os
 from pathlib import Path
 import re
-import signal
 import socket
 from typing import Any, Iterator, Optional, Tuple
 
 from qref_ros.checks import refuse
+from qref_ros.signals import ignore_interrupts
 
 CONNECT_TIMEOUT_S = 4.0
 """How long to wait for a scheduler to answer, and then for its first worker."""
@@ -67,7 +67,7 @@ def _check_same_code(client: Any, address: str) -> None:
 
 def _start_local_worker() -> None:
     """Initialise a local pool worker: Ctrl-C is the parent's to handle, then warm up."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_interrupts()
     warm_kernels()
 
 

@@ -1,12 +1,12 @@
 """What the three nodes share: QoS from parameters, batched raw takes, decoding, main()."""
 from __future__ import annotations
 
+from contextlib import ExitStack
 import json
 import math
 import os
 from pathlib import Path
 import re
-import signal
 import sys
 import tempfile
 import time
@@ -18,6 +18,7 @@ from qref_ros.config import find_config
 from qref_ros.ros.conversions import ns_from_time, payload
 from qref_ros.ros.environment import domain_id_problem
 from qref_ros.ros.nodes.periodic import forget, periodic, process_work, spin
+from qref_ros.signals import noted
 from qref_ros.stream import cdr
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
@@ -327,7 +328,6 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
     created (upstream first: the integrator's last estimates reach a composed evaluator), each
     after its polled readers were drained; the context is shut down after them.
     """
-    stop: List[int] = []
     problem = domain_id_problem()
     if problem is not None:  # Fast DDS would end the process itself, with exit code 1
         print(f'{name}: error: {problem}', file=sys.stderr)
@@ -340,8 +340,8 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
         print(f'{name}: error: the ROS arguments are not allowed: {reason} (--params-file '
               'must be a ROS 2 parameter YAML file, -p must be name:=value)', file=sys.stderr)
         return 2
-    previous = {s: signal.signal(s, lambda signum, frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
+    handlers = ExitStack()
+    stop = handlers.enter_context(noted())
     nodes: List[Node] = []
 
     def code() -> int:
@@ -388,5 +388,4 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
         if nodes:
             forget(nodes[0])
         rclpy.try_shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        handlers.close()

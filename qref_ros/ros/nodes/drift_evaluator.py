@@ -17,7 +17,7 @@ from typing import Any, Callable, Dict, List, Optional
 
 from qref_ros.bag import QosProfile
 from qref_ros.bag.recorder import Recorder
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.core.description import RunDescription
 from qref_ros.core.reference import ALIGNMENTS, ModelTruth
 from qref_ros.ros import topics
@@ -60,6 +60,15 @@ SPECS: List[Spec] = [
 ]
 
 
+def check_values(values: Dict[str, Any]) -> Optional[Refusal]:
+    """Return the refusal of parameters that are each allowed but not together, or None."""
+    if values.get('estimate_topic') in (values.get('truth_topic', topics.TRUTH), topics.IMU_RAW,
+                                        topics.DELTA_ANGLE):
+        return refuse('estimate_topic', values['estimate_topic'],
+                      "it is the truth or the sensor; judge an estimator's output")
+    return None
+
+
 class DriftEvaluator(Node):
     """Matches, publishes the error, and records."""
 
@@ -68,9 +77,9 @@ class DriftEvaluator(Node):
         self.values: Dict[str, Any] = declare(self, SPECS)
         v = self.values
         self.exit_code = 0
-        if v['estimate_topic'] in (v['truth_topic'], topics.IMU_RAW, topics.DELTA_ANGLE):
-            raise refuse('estimate_topic', v['estimate_topic'],
-                         "it is the truth or the sensor; judge an estimator's output")
+        refused = check_values(v)
+        if refused:
+            raise refused
         self.core = EvaluatorCore(v['frame'], v['buffer_limit'], round(v['restart_after'] * 1e9),
                                   reference=v['reference'], alignment=v['alignment'])
         self.estimate_type = topics.ESTIMATE_TYPES[v['estimate_type']]

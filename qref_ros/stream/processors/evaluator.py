@@ -30,7 +30,7 @@ from qref_ros.core.reference import Alignment, ModelTruth
 from qref_ros.core.timegrid import NS_PER_S
 from qref_ros.stream import cdr
 from qref_ros.stream.lateness import LatenessStats
-from qref_ros.stream.sequence import RESTART, StampTracker
+from qref_ros.stream.sequence import DUPLICATE, RESTART, StampTracker
 from qref_ros.stream.status import ATTITUDE_KEYS, DRIFT_KEYS, EvaluatorStatus, LATENCY_KEYS
 
 Matches = Tuple[NDArray[np.int64], NDArray[np.float64]]
@@ -128,8 +128,12 @@ class EvaluatorCore:
         if stamps and self._first_ns is None:
             self._first_ns = stamps[0]
         if received_ns is not None:
-            for stamp, arrival in zip(stamps, np.asarray(received_ns, dtype=np.int64).tolist()):
-                self.latency.add(arrival - stamp)
+            judged = (np.ones(len(stamps), dtype=bool) if self.model is None
+                      else self.model.outside(stamps) == 0)
+            for stamp, arrival, inside in zip(
+                    stamps, np.asarray(received_ns, dtype=np.int64).tolist(), judged):
+                if inside:  # one stamped outside the span is a clock mismatch, not a delay
+                    self.latency.add(arrival - stamp)
         self.estimate_tracker.classify_all(stamps)
         if self.reference == 'model':
             self._by_model(stamps, q)
@@ -245,6 +249,8 @@ class EvaluatorCore:
             missing_estimate_tacts=self.estimate_tracker.missing,
             segment_samples=self.accumulator.count, estimates=self.estimates,
             outside_span=self.outside_span,
+            duplicate_estimates=self.estimate_tracker.counts[DUPLICATE],
+            outside_span_offset_s=self.last_outside_ns * 1e-9,
             recorded=dict(recorded or {}), publishers=dict(publishers or {}))
         if self.accumulator.count >= 2:
             slope, _ = self.accumulator.fit()
