@@ -20,16 +20,12 @@ from mcap.opcode import Opcode
 from mcap.records import (Attachment, AttachmentIndex, Channel, ChunkIndex, DataEnd, Header,
                           Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 import numpy as np
+from qref_ros.bag.mcap_format import COMPRESSIONS, FOOTER_BODY_BYTES, MAGIC, MESSAGE_FIXED_BYTES
 
-MAGIC = b'\x89MCAP0\r\n'
-MESSAGE_FIXED_BYTES = 2 + 4 + 8 + 8
-"""A Message record's body besides its data: channel, sequence, log and publish time."""
 _MESSAGE_HEAD = struct.Struct('<BQHIQQ')
 _INDEX_HEAD = struct.Struct('<BQHI')
 _CHUNK_HEAD = struct.Struct('<BQQQQI')
 _FOOTER_HEAD = struct.Struct('<BQQQ')
-FOOTER_BODY_BYTES = 8 + 8 + 4
-COMPRESSIONS = ('none', 'zstd', 'lz4')
 
 
 class Sink(Protocol):

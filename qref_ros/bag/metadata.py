@@ -124,6 +124,57 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
     return f'{problem} at line {mark.line + 1}' if mark is not None else str(problem)
 
 
+@dataclass(frozen=True)
+class ListedTopic:
+    """One entry of ``topics_with_message_count``."""
+
+    name: str
+    msgtype: str
+    message_count: int | None
+    offered_qos_profiles: list[Any]
+    type_hash: str
+
+
+def listed_topics(metadata: dict[str, Any] | None, path: Path | None = None
+                  ) -> list[ListedTopic]:
+    """
+    Return the topics metadata.yaml lists: the one parser of ``topics_with_message_count``.
+
+    With ``path`` (reading a bag) an entry that lacks a field or has one of the wrong type is
+    refused with a BagError naming the file; without it (recovering a damaged bag) such an
+    entry is skipped and the rest is kept.
+    """
+    if path is not None and 'topics_with_message_count' not in (metadata or {}):
+        raise BagError(f'{path / FILE_NAME} is not a valid rosbag2 metadata.yaml: it lacks '
+                       'topics_with_message_count')
+    topics = []
+    for entry in (metadata or {}).get('topics_with_message_count') or []:
+        try:
+            topic = entry['topic_metadata']
+            qos = topic.get('offered_qos_profiles') or []
+            qos = yaml.safe_load(qos) or [] if isinstance(qos, str) else qos
+            count = entry['message_count'] if path is not None else entry.get('message_count')
+            if not isinstance(topic['name'], str) or not isinstance(topic['type'], str) \
+                    or not isinstance(qos, list) or not isinstance(count, (int, type(None))):
+                raise TypeError(topic)
+            topics.append(ListedTopic(topic['name'], topic['type'], count, qos,
+                                      str(topic.get('type_description_hash', ''))))
+        except KeyError as err:
+            if path is not None:
+                raise BagError(f'{path / FILE_NAME} is not a valid rosbag2 metadata.yaml: '
+                               f'it lacks {err.args[0]}') from None
+        except (TypeError, AttributeError, yaml.YAMLError):
+            if path is not None:
+                raise BagError(f'{path / FILE_NAME} is not a valid rosbag2 metadata.yaml: '
+                               'a field has the wrong type') from None
+    return topics
+
+
+def known_topics(metadata: dict[str, Any] | None) -> set[str] | None:
+    """Return the topic names metadata.yaml lists, None when it lists none."""
+    return {topic.name for topic in listed_topics(metadata)} or None
+
+
 def listed_files(metadata: dict[str, Any], path: Path) -> list[str]:
     """Return the file names ``relative_file_paths`` lists; raise BagError if it is not a list."""
     names = metadata.get('relative_file_paths')

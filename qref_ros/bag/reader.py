@@ -11,8 +11,8 @@ from mcap.records import Channel, Message
 from qref_ros.bag import metadata as meta
 from qref_ros.bag.errors import BagError, shown
 from qref_ros.bag.in_use import being_written
-from qref_ros.bag.recovery.scan import (ByteRange, Damage, FileScan, HEAD_BYTES, InvalidRecord,
-                                        MAGIC, parse_body)
+from qref_ros.bag.mcap_format import HEAD_BYTES, HEADER_PROBE_BYTES, MAGIC
+from qref_ros.bag.recovery.scan import ByteRange, Damage, FileScan, InvalidRecord, parse_body
 import yaml
 
 SQLITE_MAGIC = b'SQLite format 3\x00'
@@ -20,8 +20,6 @@ ROS1_MAGIC = b'#ROSBAG V2.0'
 SQLITE_ADVICE = ('sqlite3 bags are not supported: convert it to MCAP with `ros2 bag convert` '
                  '(rosbag2_storage_mcap)')
 ROS1_ADVICE = 'ROS 1 bags are not supported: convert with `rosbags-convert`'
-HEADER_PROBE_BYTES = 4096
-"""Bytes read to tell an MCAP file with a damaged magic from a file of another kind."""
 
 
 def check_mcap_file(path: Path, listed: bool = False) -> None:
@@ -137,15 +135,6 @@ def _msgtype(scan: FileScan, channel: Channel) -> str:
     return schema.name if schema else ''
 
 
-def _known_topics(data: Optional[dict[str, Any]]) -> Optional[set[str]]:
-    """Topic names metadata.yaml lists, None when it lists none."""
-    topics = {entry.get('topic_metadata', {}).get('name')
-              for entry in (data or {}).get('topics_with_message_count') or []
-              if isinstance(entry, dict)}
-    topics.discard(None)
-    return topics or None  # type: ignore[return-value]
-
-
 def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None
                   ) -> Iterator[tuple[str, str, int, bytes]]:
     """
@@ -157,7 +146,7 @@ def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = N
     wanted = None if topics is None else set(topics)
     found = bag_files(path)
     for file in found.files:
-        scan = FileScan(file, _known_topics(found.metadata))
+        scan = FileScan(file, meta.known_topics(found.metadata))
         for channel, message in scan.messages():
             if wanted is None or channel.topic in wanted:
                 yield channel.topic, _msgtype(scan, channel), message.log_time, message.data
@@ -314,15 +303,10 @@ def loss_sentence(loss: FileLoss) -> str:
 
 
 def _info_from_metadata(bag_dir: Path, data: dict[str, Any], complete: bool) -> BagInfo:
+    topics = {t.name: TopicInfo(t.name, t.msgtype, int(t.message_count or 0),
+                                t.offered_qos_profiles, t.type_hash)
+              for t in meta.listed_topics(data, bag_dir)}
     try:
-        topics = {}
-        for entry in data['topics_with_message_count']:
-            tmeta = entry['topic_metadata']
-            qos = tmeta.get('offered_qos_profiles') or []
-            topics[tmeta['name']] = TopicInfo(
-                tmeta['name'], tmeta['type'], entry['message_count'],
-                yaml.safe_load(qos) if isinstance(qos, str) else qos,
-                tmeta.get('type_description_hash', ''))
         return BagInfo(bag_dir, topics, data['message_count'],
                        data['starting_time']['nanoseconds_since_epoch'],
                        data['duration']['nanoseconds'], list(data['relative_file_paths']),
@@ -378,7 +362,7 @@ def scan_info(found: BagFiles, problems: list[str]) -> BagInfo:
     tally = _Tally()
     info = BagInfo(found.bag_dir, tally.topics, 0, 0, 0, [f.name for f in found.files], True,
                    problems)
-    known = _known_topics(found.metadata)
+    known = meta.known_topics(found.metadata)
     for file in found.files:
         scan = FileScan(file, known)
         per_channel, orphans = tally.add_file(scan)
@@ -425,7 +409,7 @@ def read_bag_info(path: str | os.PathLike[str]) -> BagInfo:
     """
     found = bag_files(path)
     problems = [found.metadata_problem] if found.metadata_problem else []
-    scans = [FileScan(f, _known_topics(found.metadata)).check() for f in found.files]
+    scans = [FileScan(f, meta.known_topics(found.metadata)).check() for f in found.files]
     data = found.metadata
     if data is not None and Path(path).is_dir() and all(s.intact for s in scans):
         total = sum(s.state.summary.statistics.message_count  # type: ignore[union-attr]

@@ -17,10 +17,12 @@ from qref_ros import __version__
 from qref_ros.bag import metadata as meta
 from qref_ros.bag.errors import BagError, shown
 from qref_ros.bag.in_use import being_written, hold_while_writing
-from qref_ros.bag.mcap_file import COMPRESSIONS, McapFile, MESSAGE_FIXED_BYTES
+from qref_ros.bag.mcap_file import McapFile
+from qref_ros.bag.mcap_format import (COMPRESSIONS, HEAD_BYTES, HEADER_PROBE_BYTES, MAGIC,
+                                      MESSAGE_FIXED_BYTES)
 from qref_ros.bag.msgdef import message_definition, normalize_type, type_hash
 from qref_ros.bag.qos import qos_yaml, QosProfile
-from qref_ros.bag.recovery.scan import HEAD_BYTES, InvalidRecord, MAGIC, parse_body
+from qref_ros.bag.recovery.scan import InvalidRecord, parse_body
 from qref_ros.checks import directory_problem, Refusal, refuse
 
 LIBRARY_NAME = 'qref_ros'
@@ -35,7 +37,6 @@ REPAIR_LEFTOVER_PREFIX = '.repair-'
 DAMAGED_NAME = re.compile(r'(.+)\.damaged(?:\.[0-9]+)?')
 """How bag-repair names the originals it keeps: <file>.damaged, <file>.damaged.1, ..."""
 NAMES_SHOWN = 5
-HEADER_PROBE_BYTES = 4096
 FULL_ERRNOS = {errno.ENOSPC: 'the disk is full', errno.EDQUOT: 'the disk quota is exceeded',
                errno.EFBIG: 'the file size limit is reached'}
 

@@ -32,8 +32,8 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from qref_ros.bag import metadata as meta
 from qref_ros.bag.errors import BagError, shown
 from qref_ros.bag.in_use import being_written
-from qref_ros.bag.reader import (_known_topics, assess_loss, bag_files, BagInfo, damage_problems,
-                                 FileLoss, loss_sentence, read_bag_info)
+from qref_ros.bag.reader import (assess_loss, bag_files, BagInfo, damage_problems, FileLoss,
+                                 loss_sentence, read_bag_info)
 from qref_ros.bag.recovery.scan import FileScan
 from qref_ros.bag.writer import BagWriter
 import yaml
@@ -111,7 +111,7 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
     _check_in_place(bag_dir, src)
     _check_writable(bag_dir, src)
     old = found.metadata
-    scan = FileScan(src, _known_topics(old)).check()
+    scan = FileScan(src, meta.known_topics(old)).check()
     if scan.intact and _metadata_agrees(old, scan, src.name):
         return _report(read_bag_info(bag_dir), src.name, changed=False)
     try:
@@ -280,27 +280,19 @@ class _Rewrite:
 
 def _listed_types(old: Optional[dict[str, Any]]) -> dict[str, str]:
     """Topic name → type, as metadata.yaml lists them."""
-    types = {}
-    for entry in (old or {}).get('topics_with_message_count') or []:
-        topic = entry.get('topic_metadata') if isinstance(entry, dict) else None
-        if isinstance(topic, dict) and isinstance(topic.get('name'), str) \
-                and isinstance(topic.get('type'), str):
-            types[topic['name']] = topic['type']
-    return types
+    return {topic.name: topic.msgtype for topic in meta.listed_topics(old)}
 
 
 def _add_listed_topics(out: BagWriter, old: Optional[dict[str, Any]]) -> None:
     """Topics that metadata.yaml lists but the file never declared (no complete chunk)."""
-    for entry in (old or {}).get('topics_with_message_count') or []:
-        topic = entry.get('topic_metadata', {}) if isinstance(entry, dict) else {}
-        if not isinstance(topic, dict) or topic.get('name') in out.counts:
+    for topic in meta.listed_topics(old):
+        if topic.name in out.counts:
             continue
-        qos = topic.get('offered_qos_profiles') or []
         try:
-            out.add_topic(topic['name'], topic['type'],
-                          qos if isinstance(qos, str) else yaml.safe_dump(qos, sort_keys=False),
-                          topic_type_hash=topic.get('type_description_hash', ''))
-        except (BagError, KeyError, TypeError, yaml.YAMLError):
+            out.add_topic(topic.name, topic.msgtype,
+                          yaml.safe_dump(topic.offered_qos_profiles, sort_keys=False),
+                          topic_type_hash=topic.type_hash)
+        except BagError:
             continue
 
 

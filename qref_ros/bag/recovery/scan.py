@@ -30,20 +30,11 @@ from mcap.opcode import Opcode
 from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
                           Footer, Header, McapRecord, Message, MessageIndex, Metadata,
                           MetadataIndex, Schema, Statistics, SummaryOffset)
+from qref_ros.bag.mcap_format import (CHUNK_FIXED_BYTES, CHUNK_NAME_AT, FOOTER_BODY_BYTES,
+                                      FOOTER_RECORD_BYTES, HEAD_BYTES, MAGIC, MAX_CHUNK_BYTES,
+                                      MESSAGE_FIXED_BYTES)
 import zstandard
 
-MAGIC = b'\x89MCAP0\r\n'
-HEAD_BYTES = 9
-"""Opcode (1 byte) and length (8 bytes) in front of every record body."""
-FOOTER_BODY_BYTES = 20
-FOOTER_RECORD_BYTES = HEAD_BYTES + FOOTER_BODY_BYTES
-MESSAGE_HEAD_BYTES = 2 + 4 + 8 + 8
-"""Channel id, sequence, log time and publish time in front of a message's data."""
-CHUNK_NAME_AT = 8 + 8 + 8 + 4
-"""Offset of the compression name's length in a chunk body (after times, size, CRC)."""
-CHUNK_FIXED_BYTES = CHUNK_NAME_AT + 4 + 8
-MAX_CHUNK_BYTES = 2**31
-"""A chunk claiming to decompress to more than this is taken as damaged."""
 CHUNK_INNER = (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE)
 SUMMARY_ONLY = (Opcode.CHUNK_INDEX, Opcode.STATISTICS, Opcode.SUMMARY_OFFSET,
                 Opcode.METADATA_INDEX, Opcode.ATTACHMENT_INDEX)
@@ -153,11 +144,11 @@ class _Body:
 def parse_body(buffer: Any, opcode: int, start: int, end: int) -> McapRecord:
     """Parse the body [start, end) of a record; raise InvalidRecord unless consumed exactly."""
     if opcode == Opcode.MESSAGE:
-        if end - start < MESSAGE_HEAD_BYTES:
+        if end - start < MESSAGE_FIXED_BYTES:
             raise InvalidRecord('message record too short')
         channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(buffer, start)
         return Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
-                       publish_time=publish_time, data=buffer[start + MESSAGE_HEAD_BYTES:end])
+                       publish_time=publish_time, data=buffer[start + MESSAGE_FIXED_BYTES:end])
     reader = READERS.get(opcode)
     if reader is None:
         raise InvalidRecord(f'unknown record type 0x{opcode:02x}')
@@ -224,7 +215,7 @@ def _check_tiling(data: bytes) -> None:
             raise InvalidRecord('chunk holds a record it cannot hold')
         if opcode != Opcode.MESSAGE:
             parse_body(data, opcode, pos + HEAD_BYTES, end)
-        elif length < MESSAGE_HEAD_BYTES:
+        elif length < MESSAGE_FIXED_BYTES:
             raise InvalidRecord('message record too short')
         pos = end
 
