@@ -44,14 +44,17 @@ class Refusal(ValueError):
 
     A ValueError, so code that catches ValueError still catches it. ``shown`` replaces the
     value's text where the user's own text is exact (a number as typed); ``source`` says where
-    the name lives (``--config 'fig.yaml'``, a file read as an IMU description).
+    the name lives (``--config 'fig.yaml'``, a file read as an IMU description); ``also``
+    holds the other values of a refusal of several together (``xi = 0.5, eta = 0.8 is not
+    allowed: …``).
     """
 
     def __init__(self, name: str, value: object = NO_VALUE, rule: str = '', *,
-                 shown: Optional[str] = None, source: str = '') -> None:
+                 shown: Optional[str] = None, source: str = '',
+                 also: Tuple[Tuple[str, object], ...] = ()) -> None:
         super().__init__(name, rule)
         self.name, self.value, self.rule = name, value, rule
-        self.shown, self.source = shown, source
+        self.shown, self.source, self.also = shown, source, tuple(also)
 
     def __str__(self) -> str:
         """Return the refusal as one line."""
@@ -61,27 +64,28 @@ class Refusal(ValueError):
             head = self.name
         else:
             head = f'{self.name} = {show(self.value)}'
+        head += ''.join(f', {name} = {show(value)}' for name, value in self.also)
         line = f'{head} is not allowed: {self.rule}'
         return f'{self.source}: {line}' if self.source else line
 
     def __reduce__(self) -> Tuple[Any, ...]:
         """Pickle every field (a refusal may cross a process pool)."""
-        return _rebuild, (self.name, self.value, self.rule, self.shown, self.source)
+        return _rebuild, (self.name, self.value, self.rule, self.shown, self.source,
+                          self.also)
 
     def named(self, labels: Mapping[str, str]) -> Refusal:
-        """Return this refusal with its name as ``labels`` spell it (``dt`` → ``--dt``)."""
-        if labels.get(self.name, self.name) == self.name:
-            return self
-        return _rebuild(labels[self.name], self.value, self.rule, self.shown, self.source)
+        """Return this refusal with its names as ``labels`` spell them (``dt`` → ``--dt``)."""
+        return _rebuild(labels.get(self.name, self.name), self.value, self.rule, self.shown,
+                        self.source, tuple((labels.get(n, n), v) for n, v in self.also))
 
     def within(self, source: str) -> Refusal:
         """Return this refusal said of ``source`` (a file and the key in it)."""
-        return _rebuild(self.name, self.value, self.rule, self.shown, source)
+        return _rebuild(self.name, self.value, self.rule, self.shown, source, self.also)
 
 
-def _rebuild(name: str, value: object, rule: str, shown: Optional[str],
-             source: str) -> Refusal:
-    return Refusal(name, value, rule, shown=shown, source=source)
+def _rebuild(name: str, value: object, rule: str, shown: Optional[str], source: str,
+             also: Tuple[Tuple[str, object], ...] = ()) -> Refusal:
+    return Refusal(name, value, rule, shown=shown, source=source, also=also)
 
 
 def refuse(name: str, value: object, rule: str, shown: Optional[str] = None) -> Refusal:

@@ -330,7 +330,7 @@ PATH_CASES = [
     c('record', '--bag', '.', '--overwrite', words=("--bag = '.' (", 'not a bag')),
     c('record', '--bag', 'ro/new', locked=True, words=("--bag = 'ro/new'", 'ro is not writable')),
     c('record', '--bag', 'ro/bag', '--overwrite', locked=True,
-      words=("--bag = 'ro/bag'", 'cannot replace it', 'not writable')),
+      words=("--bag = 'ro/bag'", 'cannot be replaced', 'not writable')),
     c('record', '--bag', 'a_file/\udcff', words=('--bag', 'a_file is not a directory')),
     # run --bag: the same checks before any node starts, and the folders beside the bag
     c('run', '--bag', 'bag', words=("--bag = 'bag'", 'exists', '--overwrite')),

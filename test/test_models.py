@@ -266,7 +266,7 @@ def test_property_random_parameters(k1: float, k2: float, k3: float, phase: floa
 
 @pytest.mark.parametrize('kwargs, message', [
     ({'k1': 0.1, 'k2': 0.2, 'k3': 0.3, 'xi': 0.6, 'eta': 0.7},
-     'xi = 0.6, eta = 0.7: xi² + eta² = 0.8499'),
+     'xi = 0.6, eta = 0.7 is not allowed: xi² + eta² = 0.8499'),
     ({'k1': float('nan'), 'k2': 0.2, 'k3': 0.3, 'xi': 0.6, 'eta': 0.8}, 'k1 = nan is not allowed'),
     ({'k1': 0.1, 'k2': float('inf'), 'k3': 0.3, 'xi': 0.6, 'eta': 0.8}, 'k2 = inf is not allowed'),
     ({'k1': 0.1, 'k2': 0.2, 'k3': 'fast', 'xi': 0.6, 'eta': 0.8}, "k3 = 'fast' is not allowed"),

@@ -29,7 +29,7 @@ from typing import Callable, Dict, Mapping, Optional, Protocol, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from qref_ros.checks import count, finite_real, positive, refuse
+from qref_ros.checks import count, finite_real, positive, Refusal, refuse
 from qref_ros.core.codes import KERNEL_CONING, KERNEL_PRECESSION, KERNEL_THREE_FREQUENCY
 
 FloatArray = NDArray[np.float64]
@@ -225,9 +225,8 @@ class PrecessionModel(HarmonicModel):
         self.eta = finite_real('eta', eta)
         squared_sum = self.xi ** 2 + self.eta ** 2
         if abs(squared_sum - 1.0) > UNIT_NORM_TOLERANCE:
-            raise ValueError(
-                f'xi = {self.xi!r}, eta = {self.eta!r}: xi² + eta² = {squared_sum!r}, '
-                f'must be 1 within {UNIT_NORM_TOLERANCE:g}')
+            raise Refusal('xi', self.xi, f'xi² + eta² = {squared_sum!r} must be 1 within '
+                          f'{UNIT_NORM_TOLERANCE:g}', also=(('eta', self.eta),))
         k1, k2, k3, xi, eta = self.k1, self.k2, self.k3, self.xi, self.eta
         # Amplitudes A, B and the frequencies of (6).
         self.a = eta * (2.0 * k1 + xi * k2 + xi * k3)

@@ -26,7 +26,9 @@ class StampTracker:
     source; a smaller jump back ``reordered`` and a smaller jump ahead a ``gap``. The
     threshold is the larger of ``restart_after_ns`` and ``RESTART_TACTS`` tacts, so slow
     streams (Δt ≥ 1 s) are not mistaken for restarts. ``missing`` is worked out from the
-    forward steps with the tact as known now, so an early wrong guess is not counted.
+    forward steps with the tact as known now, so an early wrong guess is not counted; a step
+    taken while the tact is still unknown that is as long as a restart is not counted either
+    (a stream whose first messages are lost, or a slow one, whose tact is never learnt).
     """
 
     tact_ns: Optional[int] = None
@@ -60,7 +62,8 @@ class StampTracker:
         kind = self._kind(stamp_ns)
         self.counts[kind] += 1
         if kind in (NEXT, FIRST, GAP, RESTART):
-            if kind in (NEXT, GAP):
+            if kind in (NEXT, GAP) and (self.tact_ns is not None or
+                                        stamp_ns - self.last_ns < self.restart_after_ns):
                 self.forward_ns += stamp_ns - self.last_ns
                 self.forward_steps += 1
             self.last_ns = stamp_ns
