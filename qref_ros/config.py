@@ -16,31 +16,48 @@ import math
 from pathlib import Path
 import re
 import sys
-from typing import Any, Dict, Hashable, Optional, Union
+from typing import Any, Dict, Hashable, List, Optional, Union
 
 from qref_ros.checks import refuse
 import yaml
 
-PAPER_CONFIG_DIR = Path(__file__).resolve().parents[1] / 'config'
-"""The paper parameter files of a source checkout (installed under share/qref_ros/config)."""
-SHARE_CONFIG_DIR = Path(sys.prefix) / 'share' / 'qref_ros' / 'config'
-"""Where an install (and `make venv`) puts them."""
+PACKAGE = 'qref_ros'
+SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[1] / 'config'
+"""config/ of a source checkout (what an editable install, ``make venv``, runs from)."""
 
 
-def find_config(name: str | Path) -> Path:
+def config_dirs() -> List[Path]:
     """
-    Find the parameter file ``name``: a path, or the name of an installed one (paper_fig3).
+    Return where the package's config files are, in the order they are looked for.
 
-    A path that exists wins; else ``name`` or ``name.yaml`` in the checkout's config/ or the
-    installed share/qref_ros/config; else ``name`` itself (the reader then says it is not
-    there).
+    The source checkout's config/ when there is one, then the installed
+    ``share/qref_ros/config``: the ament index's (a colcon install, AMENT_PREFIX_PATH), else
+    this Python's prefix (a pip install, the venv).
+    """
+    dirs = [SOURCE_CONFIG_DIR]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(Path(get_package_share_directory(PACKAGE)) / 'config')
+    except (ImportError, LookupError, OSError, ValueError):
+        pass  # not on the ament index (no AMENT_PREFIX_PATH, or not installed there)
+    dirs.append(Path(sys.prefix) / 'share' / PACKAGE / 'config')
+    return [d for i, d in enumerate(dirs) if d.is_dir() and d not in dirs[:i]]
+
+
+def find_config(name: str | Path, folder: str = '') -> Path:
+    """
+    Find the config file ``name``: a path, or the name of one the package ships (paper_fig3).
+
+    A path that exists wins; else ``name`` or ``name.yaml`` in ``folder`` (e.g. ``imu``) of
+    the first of ``config_dirs()`` that has it; else ``name`` itself (the reader then says
+    it is not there).
     """
     path = Path(name)
-    if path.exists():
+    if path.exists() or path.parent != Path('.'):
         return path
-    for folder in (PAPER_CONFIG_DIR, SHARE_CONFIG_DIR):
-        for candidate in (folder / path, folder / f'{path}.yaml'):
-            if path.parent == Path('.') and candidate.is_file():
+    for directory in config_dirs():
+        for candidate in (directory / folder / path, directory / folder / f'{path}.yaml'):
+            if candidate.is_file():
                 return candidate
     return path
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from qref_ros.cli import main as cli
 from qref_ros.cli.ui import Progress
-from qref_ros.config import PAPER_CONFIG_DIR
+from qref_ros.config import SOURCE_CONFIG_DIR
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model, MODELS
@@ -76,7 +76,7 @@ def test_eval_table(capsys):
 
 
 def test_config_loading_and_override(capsys):
-    config = PAPER_CONFIG_DIR / 'paper_fig2.yaml'
+    config = SOURCE_CONFIG_DIR / 'paper_fig2.yaml'
     got = eval_json(capsys, '--config', config, '--dt', 1, '--duration', 200)
     assert got['params'] == {'k1': -0.015, 'k2': 0.025, 'k3': 0.045, 'xi': 40 / 41,
                              'eta': -9 / 41}
@@ -161,7 +161,7 @@ def test_existing_bag_dir_refused(tmp_path, capsys):
 
 
 def test_wrap_warning(capsys):
-    code, out, err = run(capsys, 'eval', '--config', PAPER_CONFIG_DIR / 'paper_fig1.yaml',
+    code, out, err = run(capsys, 'eval', '--config', SOURCE_CONFIG_DIR / 'paper_fig1.yaml',
                          '--algorithm', 'first_order', '--dt', 10, '--duration', 200000)
     assert code == 0
     assert err.count('\n') == 1 and 'warning' in err and 'near π' in err

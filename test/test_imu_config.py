@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from qref_ros.config import parse_yaml, ros_scalar
+from qref_ros.config import SOURCE_CONFIG_DIR
 from qref_ros.imu.files import (config_from_parameters, imu_parameters, kalibr_config,
-                                load_error_file, load_imu_errors, parameters_from_config, PRESETS,
-                                SOURCE_PRESET_DIR)
+                                load_error_file, load_imu_errors, parameters_from_config, PRESETS)
 from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
 import yaml
 
@@ -44,11 +44,11 @@ def one_line_error(call, *args, **kwargs) -> str:
 # --- presets ---------------------------------------------------------------------------------
 
 def test_every_preset_loads_and_names_its_source():
-    assert {p.stem for p in SOURCE_PRESET_DIR.glob('*.yaml')} == set(PRESETS)
+    assert {p.stem for p in SOURCE_CONFIG_DIR / 'imu'.glob('*.yaml')} == set(PRESETS)
     for name in PRESETS:
         config = load_imu_errors(name)
         assert config.is_ideal == (name == 'ideal'), name
-        text = (SOURCE_PRESET_DIR / f'{name}.yaml').read_text(encoding='utf-8')
+        text = (SOURCE_CONFIG_DIR / 'imu' / f'{name}.yaml').read_text(encoding='utf-8')
         assert any(line.startswith('# Source:') for line in text.splitlines()), name
 
 
@@ -284,4 +284,5 @@ def test_bad_flat_parameters_are_named():
 
 
 def test_error_file_reader_is_the_loader_of_the_presets():
-    assert load_error_file(SOURCE_PRESET_DIR / 'consumer.yaml') == load_imu_errors('consumer')
+    preset = SOURCE_CONFIG_DIR / 'imu' / 'consumer.yaml'
+    assert load_error_file(preset) == load_imu_errors('consumer')

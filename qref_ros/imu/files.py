@@ -10,11 +10,10 @@ import array
 import math
 import os
 from pathlib import Path
-import sys
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from qref_ros.checks import refuse
-from qref_ros.config import parse_yaml
+from qref_ros.config import find_config, parse_yaml
 from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfig,
                                         NONNEGATIVE_KEYS, sensor_keys, SENSORS, SensorTermConfig,
                                         unit_of, VECTOR_KEYS)
@@ -22,7 +21,8 @@ from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfi
 PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 """Preset names: config/imu/<name>.yaml (installed under share/qref_ros/config/imu)."""
 
-SOURCE_PRESET_DIR = Path(__file__).resolve().parents[2] / 'config' / 'imu'
+PRESET_FOLDER = 'imu'
+"""The presets' folder in the package's config (config/imu, share/qref_ros/config/imu)."""
 
 KALIBR_KEYS: Dict[str, Tuple[str, str]] = {
     'gyroscope_noise_density': ('gyroscope', 'noise_density'),
@@ -44,22 +44,12 @@ ERROR_FILE_KEYS = ('seed', 'magnetic_field') + SENSORS
 
 # --- error files, Kalibr files, presets ----------------------------------------------------
 
-def preset_dirs() -> List[Path]:
-    """Where presets are looked for: the source checkout, then the installed share tree."""
-    dirs = [SOURCE_PRESET_DIR, Path(sys.prefix) / 'share' / 'qref_ros' / 'config' / 'imu']
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if prefix:
-            dirs.append(Path(prefix) / 'share' / 'qref_ros' / 'config' / 'imu')
-    return dirs
-
-
 def preset_path(name: str) -> Path:
-    """File of preset ``name``; ValueError naming the presets when there is none."""
+    """File of preset ``name`` (config/imu, found as every config file is); else a refusal."""
     if name in PRESETS:
-        for directory in preset_dirs():
-            path = directory / f'{name}.yaml'
-            if path.is_file():
-                return path
+        path = find_config(f'{name}.yaml', PRESET_FOLDER)
+        if path.is_file():
+            return path
     raise refuse('imu', name, f'no such file, and not a preset (one of {", ".join(PRESETS)})')
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence
 
-from qref_ros.config import load_parameter_file, PAPER_CONFIG_DIR
+from qref_ros.config import find_config, load_parameter_file
 from qref_ros.core.algorithms import make_algorithm
 from qref_ros.core.drift import DriftSummary, growth_ratio
 from qref_ros.core.experiment import run_experiment
@@ -52,7 +52,7 @@ class PaperCase:
 def paper_case(figure: int) -> PaperCase:
     """Return the case of paper figure 1–8 (5–8 reuse 1–4) from config/paper_figN.yaml."""
     number = (figure - 1) % 4 + 1
-    values = load_parameter_file(PAPER_CONFIG_DIR / f'paper_fig{number}.yaml')
+    values = load_parameter_file(find_config(f'paper_fig{number}.yaml'))
     name = str(values['model'])
     return PaperCase(number, name, {k: float(values[k]) for k in model_parameter_names(name)})
 
