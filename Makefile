@@ -2,6 +2,7 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.qref_installed
+WHEELS := $(VENV)/wheels
 OUT ?= out
 PYTEST_ARGS ?=
 
@@ -12,9 +13,12 @@ venv: $(STAMP)
 SCRIPTS := qref gyro_emulator attitude_integrator drift_evaluator
 SHARE := $(VENV)/share/qref_ros
 
-$(STAMP): requirements.txt constraints.txt setup.py package.xml
+$(STAMP): requirements.txt constraints.txt setup.py package.xml Makefile
 	test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt -c constraints.txt
+	# Every pinned package as a wheel in .venv/wheels first: the install below, and the test
+	# that pip-installs the package into a scratch venv, then need no network.
+	$(PY) -m pip wheel -q --disable-pip-version-check --wheel-dir $(WHEELS) -r requirements.txt -c constraints.txt
+	$(PY) -m pip install -q --disable-pip-version-check --no-index --find-links $(WHEELS) -r requirements.txt -c constraints.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	# The console scripts go to lib/qref_ros (where ros2 run looks); put them on the venv's
 	# PATH too, and the package's share files (config, launch) where an install has them.

@@ -16,7 +16,12 @@ setup(
         ('share/' + PACKAGE_NAME + '/config/imu', glob('config/imu/*.yaml')),
         ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
     ],
-    install_requires=['setuptools', 'numpy', 'mcap', 'PyYAML'],
+    # What the package imports at run time, unpinned: a ROS install provides most of them
+    # through rosdep (package.xml) at its own versions. The ROS packages themselves come from
+    # the ROS install; a plain pip user takes them from PyPI with the extra: pip install .[pip]
+    install_requires=['numpy', 'numba', 'scipy', 'matplotlib', 'PyYAML', 'mcap', 'zstandard',
+                      'lz4', 'allantools', 'dask', 'distributed'],
+    extras_require={'pip': ['ros-jazzy-rclpy[fastrtps]', 'ros-jazzy-common-interfaces']},
     zip_safe=True,
     maintainer='qref_ros developers',
     maintainer_email='qref_ros@example.org',

@@ -7,8 +7,7 @@ import xml.etree.ElementTree as ElementTree
 
 ROOT = Path(__file__).resolve().parents[1]
 ROSDEP_KEYS = {'numpy': 'python3-numpy', 'numba': 'python3-numba', 'PyYAML': 'python3-yaml',
-               'matplotlib': 'python3-matplotlib', 'psutil': 'python3-psutil',
-               'scipy': 'python3-scipy'}
+               'matplotlib': 'python3-matplotlib', 'scipy': 'python3-scipy'}
 """Requirement → its rosdep key (each key checked in ros/rosdistro rosdep/python.yaml)."""
 PIP_ONLY = {'mcap', 'zstandard', 'lz4', 'allantools', 'dask', 'distributed'}
 """Runtime requirements without a rosdep key: the README's ROS-install lines pip-install them."""
@@ -19,7 +18,7 @@ BUILD = {'setuptools', 'wheel'}
 
 def _runtime_requirements():
     text = (ROOT / 'requirements.txt').read_text()
-    runtime = text.split('# test tools')[0]
+    runtime = text.split('# test and benchmark tools')[0]
     return [re.split('==', line)[0] for line in runtime.splitlines()
             if line and not line.startswith('#')]
 
