@@ -1,11 +1,11 @@
 """
-Age of the emulator's messages at an outside subscriber started after it (issue: stale stamps).
+Age of the emulator's messages at an outside subscriber started after it (stale stamps?).
 
 A standalone real-time gyro_emulator (defaults but ``dt``) is started; after ``--late`` s an
 rclpy subscriber on ``imu/data_raw`` (another process's view: this one) takes ``--seconds``
 of tacts. Age = the rmw reception time − header stamp. Beside it, the same subscriber's age of
 a plain rclpy publisher that stamps each message with time.time_ns() just before publishing:
-the transport's own floor on this machine, same run. Prints p50/p99/max of both.
+the transport's own floor, in the same run. Prints p50/p99/max of both.
 
     .venv/bin/python benchmarks/message_age.py [--rate 1000] [--late 3] [--seconds 10]
 """

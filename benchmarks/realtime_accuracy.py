@@ -117,8 +117,8 @@ def trend_us_per_s(values_ns: np.ndarray, dt: float) -> float:
 
     Theil–Sen (the median of the pairwise slopes) through the medians of TREND_WINDOW_S
     windows: lag that builds moves every window, while a one-off stall the emulator then
-    catches up on (seen here: 333 ms once in a 4 s run) moves one or two of them and left a
-    least-squares slope of +3 ms/s. Stalls are reported as the maximum lateness instead.
+    catches up on moves one or two of them (a least-squares slope would take it for a trend).
+    Stalls are reported as the maximum lateness instead.
     """
     per = max(1, round(TREND_WINDOW_S / dt))
     count = values_ns.size // per

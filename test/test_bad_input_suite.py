@@ -1,5 +1,5 @@
 """
-The bad-input suite: every command and node, one table row per case (issue 12, item 5).
+The bad-input suite: every command and node, one table row per case.
 
 Each case runs in a sandbox directory of its own (the working directory of the command) and
 checks the exit code; stderr: nothing on success, otherwise exactly one line without a
@@ -474,8 +474,8 @@ CONFIG_CASES += [
       words=("--config 'c.yaml': k2 = nan is not allowed",)),
 ]
 
-# a ROS domain Fast DDS cannot open: it used to end the command with exit code 1 and only
-# Fast DDS's own "port number is too high"
+# a ROS domain Fast DDS cannot open: Fast DDS itself would end the process with exit code 1
+# and only its own "port number is too high"
 DOMAIN_WORDS = ('ROS_DOMAIN_ID', 'whole number from 0 to 232')
 ENVIRONMENT_CASES = [
     c(command, *argv, words=(f"ROS_DOMAIN_ID = '{value}'", *DOMAIN_WORDS),
@@ -665,7 +665,7 @@ NODE_CASES = [
     n('attitude_integrator', ("input = 'telepathy'", 'delta_angle'), input='telepathy'),
     n('attitude_integrator', ('initial_orientation', 'not all zero'), alignment='given',
       initial_orientation='[0.0,0.0,0.0,0.0]'),
-    # a directory as report_file: it used to run, then write /.tmp.tmp at exit
+    # a directory as report_file: refused at start, not found out at exit
     n('attitude_integrator', ("report_file = 'notes'", 'not a regular file'),
       report_file='notes'),
     n('attitude_integrator', ("qos_reliability = 'sometimes'", 'reliable, best_effort'),

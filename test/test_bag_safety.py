@@ -56,7 +56,7 @@ def _mcap_of(path: Path) -> Path:
 
 
 def test_record_overwrite_refuses_a_folder_of_yaml_files(tmp_path, capsys):
-    """The issue's case: `qref record --bag myparams --overwrite` deleted the user's files."""
+    """`qref record --bag myparams --overwrite` on a folder of the user's deletes nothing."""
     folder = tmp_path / 'myparams'
     folder.mkdir()
     (folder / 'a.yaml').write_text('a: 1\n')

@@ -1,7 +1,7 @@
 """
 The IMU error model wired through the emulator, the offline chain, bags and the commands.
 
-Issue 10's Done-when: same seed, same bags from ``qref record`` and from the live nodes;
+Same seed, same bags from ``qref record`` and from the live nodes;
 another seed, other bags; every term zero equals the ideal sensor byte for byte; ``--reproduce``
 gives identical messages; the message covariance equals N²/Δt; bad input is one line naming
 the key, exit 2, before any work. Comparisons are of bytes (the same computation in every

@@ -315,8 +315,8 @@ def test_make_model_registry_and_errors() -> None:
         make_model('coning', half_angle=0.1)
 
 
-def test_the_readme_model_example_runs_everywhere(monkeypatch, capsys) -> None:
-    """The README's SpinModel: one class and one entry make a model of every command."""
+def test_the_documented_model_example_runs_everywhere(monkeypatch, capsys) -> None:
+    """docs/extending.md's SpinModel: one class and one entry make a model of every command."""
     from pathlib import Path
     import re
 
@@ -324,7 +324,7 @@ def test_the_readme_model_example_runs_everywhere(monkeypatch, capsys) -> None:
     from qref_ros.core import models
     from qref_ros.core.experiment import run_experiment
 
-    readme = (Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    readme = (Path(__file__).resolve().parents[1] / 'docs' / 'extending.md').read_text()
     source = re.search(r'```python\n(class SpinModel.*?)\n# … and in MODELS: (.*?)```',
                        readme, re.S)
     namespace = vars(models).copy()

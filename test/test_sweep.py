@@ -269,7 +269,8 @@ def test_resume_after_ctrl_c_redoes_nothing(tmp_path, capsys):
     finally:
         child.kill()
     assert child.returncode == 130, err
-    assert 'interrupted' in err.decode() and 'Traceback' not in err.decode()
+    assert 'interrupted by SIGINT' in err.decode() and 'Traceback' not in err.decode()
+    assert '--resume runs the rest' in err.decode()
     kept = results.read_text().splitlines()[1:]
     assert 2 <= len(kept) < 30
     with open(results, 'a') as stream:  # a row cut by a kill in mid-write

@@ -2,8 +2,8 @@
 A bag being written: its writer holds an flock on the MCAP file until it closes it or dies.
 
 So a repair or an ``--overwrite`` in another process cannot move or delete a file that a
-live recorder still writes (a repair used to rename it to ``.damaged`` while the recorder
-went on writing into it). A recorder that was killed holds nothing: the kernel drops its
+live recorder still writes (a repair would otherwise rename it to ``.damaged`` while the
+recorder goes on writing into it). A recorder that was killed holds nothing: the kernel drops its
 lock, and its cut bag can be repaired at once. Writers other than qref_ros take no such
 lock, so their live bags are not recognised.
 """

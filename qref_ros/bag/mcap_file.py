@@ -1,9 +1,10 @@
 """
 McapFile: the MCAP records of one file, with messages packed here and the rest by ``mcap``.
 
-The ``mcap`` library's Writer costs about 7 µs per message (a Message object, a record
-builder, per-field writes); at 7 recorded messages per tact that was a third of the
-consumers' time. Here a message is one ``struct`` pack appended to the open chunk, and its
+The ``mcap`` library's Writer builds a Message object and writes it field by field: at
+seven recorded messages per tact that is a large share of the consumers' time
+(docs/performance.md, bag writer). Here a message is one ``struct`` pack appended to the
+open chunk, and its
 chunk's message indexes are packed in one go when the chunk completes. Everything written
 once (header, schemas, channels, metadata, attachments, the summary and footer) goes
 through ``mcap.records``. The layout is the library's own, record for record: for the same

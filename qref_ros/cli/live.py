@@ -57,10 +57,10 @@ def register(commands: Any) -> None:
     g.add_argument('--rate-factor', type=positive, default=1.0,
                    help='realtime: model seconds per wall second (default 1)')
     g = hil.add_argument_group('verdict (exit 0 when every threshold holds, 1 if not)')
-    for name, (_, meaning) in THRESHOLDS.items():
+    for name, (_, meaning, unit) in THRESHOLDS.items():
         default = DEFAULT_THRESHOLDS.get(name)
-        g.add_argument('--' + name.replace('_', '-'), dest=name, type=number,
-                       help=f'the largest {meaning} allowed'
+        g.add_argument('--' + name.replace('_', '-'), dest=name, type=number, metavar=unit.upper(),
+                       help=f'fail when the {meaning} exceeds this, {unit}'
                        + (f' (default {default:g})' if default is not None else ''))
     hil.add_argument('--recorder-idle', action='store_true', help=RECORDER_IDLE_HELP)
     hil.add_argument('--report', metavar='FILE',

@@ -15,13 +15,12 @@ from qref_ros.cli.settings import add_run_options, number, option, positive, res
 from qref_ros.cli.ui import Progress
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM
 from qref_ros.core.drift import WRAP_WARNING_RAD
+from qref_ros.signals import Interrupted
 from qref_ros.studies.sweep import Case, CaseResult, GRID_NAMES, PARAMETER_COLUMNS
 
 EVAL_DT_S = 1.0
 EVAL_DURATION_S = 20000.0
 """The defaults of ``qref eval``, which a sweep shares."""
-INTERRUPTED = 130
-"""Exit code after Ctrl-C (128 + SIGINT), as shells report it."""
 NEGATIVE_GRID = re.compile(r'^-(\d|\.\d)[0-9eE.+\-:,]*$')
 """A value such as -0.02:-0.01:3 or -1,0: argparse must take it for a value, not an option."""
 
@@ -166,7 +165,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     earlier = read_earlier(out) if args.resume else Earlier({}, 0)
     todo = [case for case in cases if case.cells() not in earlier.rows]
     begin = time.monotonic()
-    interrupted = False
+    interrupted = 0
     with open_engine(args.scheduler, args.workers) if todo else nullcontext() as engine:
         out.mkdir(parents=True, exist_ok=True)
         if args.overwrite:
@@ -187,16 +186,15 @@ def sweep_command(args: argparse.Namespace) -> int:
             if todo:
                 run_sweep(todo, engine.executor, finished,
                           batch_size_for(len(todo), engine.workers))
-        except KeyboardInterrupt:
-            interrupted = True
+        except Interrupted as stop:
+            interrupted = stop.signum
         finally:
             results.close()
             if bar is not None:
                 bar.close()
     if interrupted:
-        print(f'qref sweep: interrupted: {done} of the {len(todo)} cases to run are in '
-              f'{results.path}; --resume runs the rest', file=sys.stderr)
-        return INTERRUPTED
+        raise Interrupted(interrupted, f'{done} of the {len(todo)} cases to run are in '
+                          f'{results.path}; --resume runs the rest')
     elapsed = time.monotonic() - begin
     results.rewrite(cases)
     plot = None

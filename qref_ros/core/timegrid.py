@@ -16,7 +16,7 @@ WHOLE_NS_TOLERANCE = 1e-6
 DURATION_TOLERANCE = 1e-9
 """Allowed relative mismatch |steps·dt − duration| / duration."""
 MAX_STEPS = 10 ** 10
-"""Most tacts one run may have: 10¹⁰ is about 20 minutes offline at 10 M steps/s."""
+"""Most tacts one run may have (10¹⁰: tens of minutes offline, docs/performance.md)."""
 ROS_TIME_MAX_S = 2 ** 31 - 1
 """builtin_interfaces/Time holds int32 seconds: stamps must lie in [0, 2³¹ − 1] s."""
 MAX_STAMP_NS = ROS_TIME_MAX_S * NS_PER_S + NS_PER_S - 1

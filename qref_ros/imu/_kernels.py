@@ -6,10 +6,10 @@ docs/imu-errors.md. The compiled loop draws its normals from the same numpy Gene
 the same order, as the twin's bulk ``standard_normal`` calls (numba's Generator support
 ports numpy's ziggurat), and does the same floating-point operations in the same order, so
 the two agree bit for bit (test/test_sensor_errors.py holds them equal). Compiled for speed
-only: numpy's bulk normals cost about 11 ns each on the project machine, numba's in-loop
-draws about 4 ns, and a tact with every gyro term on needs 15 of them. Handing a Generator to
-numba costs about 9 µs, so small batches (the live path) draw with numpy instead: the same
-numbers either way.
+only: a draw inside the compiled loop is cheaper than numpy's bulk normals, and a tact with
+every gyro term on needs 15 of them; handing a Generator to numba has a fixed cost, so small
+batches (the live path) draw with numpy instead: the same numbers either way
+(benchmarks/sensor_errors_speed.py, docs/performance.md).
 
 One call corrupts one sensor over one batch of rows. Every term is additive on the row's
 input ``x`` (an increment for the gyroscope, a sample for the other sensors):

@@ -30,8 +30,8 @@ TERMS = ('turn_on_bias', 'white_noise', 'random_walk', 'gauss_markov')
 CHUNK_TACTS = 8192
 """Tacts corrupted per kernel call (the normals of a chunk are held in memory)."""
 COMPILED_DRAW_TACTS = 256
-"""From this many tacts a chunk's normals are drawn by numba (9 µs to hand it a Generator,
-then 4 ns a normal) rather than by numpy (11 ns a normal): the same numbers either way."""
+"""From this many tacts a chunk's normals are drawn by numba (a fixed cost to hand it a
+Generator, then cheaper normals) rather than by numpy: the same numbers either way."""
 
 
 SCALAR_KEYS = ('noise_density', 'random_walk', 'bias_stability', 'bias_correlation_time',

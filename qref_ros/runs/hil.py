@@ -36,14 +36,14 @@ from qref_ros.stream.pacing import START_SETTLE_S
 from qref_ros.stream.status import EvaluatorStatus
 
 THRESHOLDS = {
-    'max_tilt_deg': ('tilt_error_deg_max', 'tilt error, deg'),
-    'max_heading_deg': ('heading_error_deg_max', 'heading error, deg'),
-    'max_error_deg': ('error_deg_max', 'total error angle, deg'),
-    'max_drift_deg_h': ('drift_rate_deg_h', 'drift rate, deg/h'),
-    'max_latency_ms': ('latency_ms_p99', 'latency p99 (arrival − stamp, real time only), ms'),
+    'max_tilt_deg': ('tilt_error_deg_max', 'tilt error', 'deg'),
+    'max_heading_deg': ('heading_error_deg_max', 'heading error', 'deg'),
+    'max_error_deg': ('error_deg_max', 'total error angle', 'deg'),
+    'max_drift_deg_h': ('drift_rate_deg_h', 'drift rate', 'deg/h'),
+    'max_latency_ms': ('latency_ms_p99', 'latency p99 (arrival − stamp, real time only)', 'ms'),
     'max_missing_percent': ('unanswered_percent',
-                            'share of the tacts sent that the stack left unanswered, %')}
-"""Threshold → (the report figure it bounds, what that is)."""
+                            'share of the tacts sent that the stack left unanswered', 'percent')}
+"""Threshold → (the report figure it bounds, what that is, its unit)."""
 DEFAULT_THRESHOLDS = {'max_missing_percent': 1.0}
 """A stack that answers each sample answers them all over reliable DDS; 1 % leaves room for a
 filter that takes its first samples to initialise. Give 100 for a stack that publishes at a

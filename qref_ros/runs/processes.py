@@ -76,8 +76,8 @@ def start_node(name: str, params: Mapping[str, object], log: Path,
     ``RECORDER_IDLE_HELP``). Its own process group: a Ctrl-C in the terminal reaches the
     command alone, which then stops the nodes in order (emulator first, the recorder after it
     has drained); the nodes still get SIGTERM if the command itself is killed. Not a session
-    of its own: with the kernel's scheduler autogroups (one per session) the nodes' message
-    ping-pong ran about 5 times slower.
+    of its own: the kernel's scheduler autogroups (one per session) slow the nodes' message
+    ping-pong several times.
     """
     args = [sys.executable, '-m', f'qref_ros.ros.nodes.{name}', '--ros-args']
     if params_file is not None:

@@ -223,7 +223,7 @@ def run_sweep(cases: Sequence[Case], executor: Executor, rows_done: RowsDone,
     """
     Run ``cases`` on ``executor`` in batches; report each batch as it finishes.
 
-    Pending batches are cancelled if this is interrupted (KeyboardInterrupt) or a case fails.
+    Pending batches are cancelled if this is interrupted (a signal) or a case fails.
     """
     futures: Dict[Future, Sequence[Case]] = {}
     try:

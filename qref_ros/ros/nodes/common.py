@@ -65,8 +65,8 @@ def subscribe_batches(node: Node, msg_type: type, topic: str, handle: Callable[.
     """
     Subscribe with raw CDR; each executor wake-up hands over every message waiting, in order.
 
-    The rclpy executor costs about 300 µs per wake-up on this machine while a take costs 3 µs,
-    so draining the reader queue per wake-up (and decoding the batch with numpy) is what lets a
+    An rclpy executor wake-up costs far more than a take (it rebuilds its wait set), so
+    draining the reader queue per wake-up (and decoding the batch with numpy) is what lets a
     node keep up with kHz streams. ``with_arrival``: ``handle(batch, arrivals)`` also gets each
     message's reception time (rmw ``received_timestamp``, wall-clock ns). ``poll_period_s`` > 0:
     no wake-up per message at all; a periodic job drains the queue that often (the
@@ -363,8 +363,8 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
         print(f'{name}: error: {str(error).splitlines()[0].rstrip(":")}', file=sys.stderr)
         if len(nodes) < len(factories):
             # Refused at start: leave at once (what was built wrote nothing yet that a close
-            # must finish). Tearing down a node whose constructor failed hung in DDS shutdown
-            # in about 1 of 20 loaded starts.
+            # must finish). Tearing down a node whose constructor failed can hang in DDS
+            # shutdown on a loaded machine.
             for node in reversed(nodes):
                 close = getattr(node, 'close', None)
                 if close is not None:

@@ -29,8 +29,8 @@ class StartGate:
 
     While waiting, ``ready`` logs what is missing every WAIT_LOG_PERIOD_S. ``started`` keeps
     the start line and ``log_start`` says it once: in real time the node calls it from its
-    1 Hz report, because a log call in the publishing thread took 48 ms at tact 0 here, and
-    every tact of that time went out late.
+    1 Hz report, because the first log call in the publishing thread can take tens of
+    milliseconds, and every tact of that time would go out late.
     """
 
     def __init__(self, policy: StartPolicy, log: Callable[[str], None]) -> None:

@@ -1,14 +1,14 @@
 """
 A process's periodic hot work (polled drains, the fast emulator's tick), off the executor.
 
-The rclpy executor rebuilds its wait set from every entity of its nodes on each wake-up:
-measured here 0.4 ms for two bare nodes and 0.8 ms with a few publishers, whatever the
-callback then does. A 2 ms drain timer thus cost 0.2-0.4 core of the machine's two before a
-message was taken. ``periodic`` registers such work as an ordinary executor timer, so a node
-stays usable in any executor (a user's composition, a test's spin loop); ``spin`` (the loop
-of our own entry points) runs the registered work itself, on plain sleeps, and gives the
-executor a turn every EXECUTOR_TURN_S for services, status timers and latched topics. It
-does so only when no batch subscription of the process waits for the executor (``unpolled``).
+The rclpy executor rebuilds its wait set from every entity of its nodes on each wake-up,
+whatever the callback then does, so a millisecond drain timer costs a good part of a core
+before a message is taken (docs/architecture.md, "DDS"). ``periodic`` registers such work
+as an ordinary executor timer, so a node stays usable in any executor (a user's
+composition, a test's spin loop); ``spin`` (the loop of our own entry points) runs the
+registered work itself, on plain sleeps, and gives the executor a turn every
+EXECUTOR_TURN_S for services, status timers and latched topics. It does so only when no
+batch subscription of the process waits for the executor (``unpolled``).
 """
 from __future__ import annotations
 

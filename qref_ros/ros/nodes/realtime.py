@@ -94,8 +94,8 @@ class RealtimeLoop:
         """SCHED_FIFO for this thread and one less for the others; collect, freeze the heap."""
         if self.priority <= 0:
             return
-        # A full collection of everything imported and built so far took 1-20 ms here, in
-        # whichever thread triggered it; frozen objects are not scanned again.
+        # A full collection of everything imported and built so far takes milliseconds, in
+        # whichever thread triggers it; frozen objects are not scanned again.
         gc.collect()
         gc.freeze()
         try:
@@ -152,16 +152,14 @@ def _raise_other_threads(priority: int) -> None:
     SCHED_FIFO ``priority`` for the main thread and, without shared memory, Fast DDS's threads.
 
     The publishing thread waits for whichever thread holds the GIL or a DDS writer's lock;
-    at normal priority a busy machine preempts that thread (priority inversion). Measured
-    at 1 kHz with the pipeline recording (benchmarks/realtime_accuracy.py, docs/architecture.md
-    "DDS"): the main thread raised took the outside subscriber's jitter from 2.2 to 1.7-2.0 ms;
-    every thread raised, over UDP, to 0.99-1.03 ms (three runs of a prototype), and this rule
-    gave 1.02 ms. In a process of the user's (a composition), their main thread is raised
-    too: leave realtime_priority at 0 there if it ever spins. With Fast DDS's shared-memory
-    transport in the process (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) the DDS threads stay
-    at normal priority: raised, its port health check stalled publishing 333 ms in 4 of 11
-    runs of 30 s, against 1 in 21 runs at normal priority. Other threads (numpy's, numba's)
-    are left alone: a worker that spins at SCHED_FIFO would starve the machine.
+    at normal priority a busy machine preempts that thread (priority inversion), which an
+    outside subscriber sees as delivery jitter (benchmarks/realtime_accuracy.py,
+    docs/performance.md). In a process of the user's (a composition), their main thread is
+    raised too: leave realtime_priority at 0 there if it ever spins. With Fast DDS's
+    shared-memory transport in the process (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) the DDS
+    threads stay at normal priority: raised, they made the port health check's stall of the
+    publishing thread more frequent (docs/architecture.md, "DDS"). Other threads (numpy's,
+    numba's) are left alone: a worker that spins at SCHED_FIFO would starve the machine.
     """
     own = threading.get_native_id()
     names = {int(t): _thread_name(int(t)) for t in os.listdir('/proc/self/task')

@@ -10,9 +10,9 @@ default: a stamp on the tact grid waits for its truth message, any other is comp
 ``buffer_limit``; an entry pushed out unmatched is counted, never silently dropped. Matched
 pairs wait until ``flush``, which aligns the estimates (core.reference.Alignment), computes
 the error vectors and adds them to the fit; their tilt and heading wait for ``status`` (or
-SPLIT_ROWS pairs), because numpy's fixed cost per call made them 12 % of the live consumers'
-CPU when computed per 10 ms batch (the same values: each row is computed alike in any batch,
-test_evaluator checks it bit for bit). A restart of the truth stream starts a new fit
+SPLIT_ROWS pairs), because numpy's fixed cost per call made them a large share of the live
+consumers' CPU when computed per 10 ms batch (the same values: each row is computed alike in
+any batch, test_evaluator checks it bit for bit). A restart of the truth stream starts a new fit
 segment. ``status`` is the one drift status, published live on drift/status and written by
 ``qref record`` alike.
 """

@@ -113,7 +113,7 @@ class IntegratorCore:
         self.realignments = 0
         self._run: List[Samples] = []
         self._out = IntegratorOutput()
-        # Load the compiled recursion now (about 0.5 s from numba's cache): the first batch of
+        # Load the compiled recursion now (a while even from numba's cache): the first batch of
         # a live stream must not wait for it while its messages pile up.
         self.algorithm.advance(self.algorithm.start(self.given_q0), np.zeros((1, 3)))
 
