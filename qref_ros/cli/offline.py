@@ -43,17 +43,15 @@ def register(commands: Any) -> None:
 
     table = commands.add_parser('table', help='drift table of the four paper cases')
     table.add_argument('--algorithm', default=DEFAULT_ALGORITHM, help='registry algorithm')
-    table.add_argument('--dt', type=number, default=DEFAULT_DT_S, help='tact, s')
-    table.add_argument('--duration', type=number, default=DEFAULT_DURATION_S,
-                       help='model time, s')
-    table.add_argument('--json', action='store_true', help='a JSON list on stdout')
-    table.set_defaults(handler=table_command)
-
     fig = commands.add_parser('figures', help='paper figures 1-8, summary.md and .csv')
     fig.add_argument('--out', required=True, help='output directory')
-    fig.add_argument('--dt', type=number, default=DEFAULT_DT_S, help='tact, s')
-    fig.add_argument('--duration', type=number, default=DEFAULT_DURATION_S,
-                     help='model time, s')
+    for parser in (table, fig):
+        parser.add_argument('--dt', type=number, default=DEFAULT_DT_S,
+                            help=f'tact, s (default {DEFAULT_DT_S:g})')
+        parser.add_argument('--duration', type=number, default=DEFAULT_DURATION_S,
+                            help=f'model time, s (default {DEFAULT_DURATION_S:g})')
+    table.add_argument('--json', action='store_true', help='a JSON list on stdout')
+    table.set_defaults(handler=table_command)
     fig.add_argument('--quiet', action='store_true', help='no progress lines')
     fig.set_defaults(handler=figures_command)
 

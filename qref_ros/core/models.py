@@ -42,6 +42,12 @@ def _time(t: ArrayLike) -> FloatArray:
     return np.asarray(t, dtype=float)
 
 
+def _phases(t: ArrayLike, *frequencies: float) -> Tuple[Tuple[FloatArray, FloatArray], ...]:
+    """Return (sin, cos) of each frequency·t, for the quaternions (2) and (3)."""
+    t = _time(t)
+    return tuple((np.sin(k * t), np.cos(k * t)) for k in frequencies)
+
+
 def _cos_integral(f: float, t: FloatArray) -> FloatArray:
     """S(f, t) = ∫₀ᵗ cos(f s) ds = sin(f t)/f, with the limit t at f = 0."""
     return t * np.sinc(f * t / np.pi)
@@ -259,10 +265,7 @@ class PrecessionModel(HarmonicModel):
 
     def quaternion(self, t: ArrayLike) -> FloatArray:
         """Attitude quaternion Λ(t), eq. (3)."""
-        t = _time(t)
-        s1, c1 = np.sin(self.k1 * t), np.cos(self.k1 * t)
-        s2, c2 = np.sin(self.k2 * t), np.cos(self.k2 * t)
-        s3, c3 = np.sin(self.k3 * t), np.cos(self.k3 * t)
+        (s1, c1), (s2, c2), (s3, c3) = _phases(t, self.k1, self.k2, self.k3)
         return np.stack([
             c1 * c2 - self.xi * s1 * s2,
             self.eta * s1 * c3,
@@ -320,10 +323,7 @@ class ThreeFrequencyModel(HarmonicModel):
 
     def quaternion(self, t: ArrayLike) -> FloatArray:
         """Attitude quaternion Λ(t), eq. (2)."""
-        t = _time(t)
-        s1, c1 = np.sin(self.k1 * t), np.cos(self.k1 * t)
-        s2, c2 = np.sin(self.k2 * t), np.cos(self.k2 * t)
-        s3, c3 = np.sin(self.k3 * t), np.cos(self.k3 * t)
+        (s1, c1), (s2, c2), (s3, c3) = _phases(t, self.k1, self.k2, self.k3)
         return np.stack([c1 * c2, s1 * c2, s2 * c3, s2 * s3], axis=-1)
 
     def pack(self, dt: float) -> PackedModel:
