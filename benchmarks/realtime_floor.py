@@ -38,12 +38,12 @@ PUBLISHER = textwrap.dedent("""
     import numpy as np, rclpy
     from rclpy.serialization import serialize_message
     from qref_ros.ros import topics
-    from qref_ros.ros.nodes.common import (message_class, qos_profile, use_builtin_transports,
-                                       use_dds_profile)
-    from qref_ros.ros.nodes.gyro_emulator import EMULATOR_TRANSPORTS, SENSOR_TOPICS
+    from qref_ros.ros.nodes.common import (message_class, qos_profile, use_dds_profile,
+                                           use_udp_only)
+    from qref_ros.ros.nodes.gyro_emulator import SENSOR_TOPICS
     rate_hz, seconds, priority, readers = float(sys.argv[1]), float(sys.argv[2]), \\
         int(sys.argv[3]), [int(n) for n in sys.argv[4].split(',')]
-    use_builtin_transports(EMULATOR_TRANSPORTS)
+    use_udp_only()
     use_dds_profile()
     rclpy.init()
     node = rclpy.create_node('floor_publisher')

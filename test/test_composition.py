@@ -11,7 +11,9 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+from typing import Tuple
 
+import pytest
 from qref_ros.config import find_config
 from qref_ros.ros.nodes.common import DDS_PROFILE_VARIABLES
 from qref_ros.runs.pipeline import sensor_readers
@@ -58,10 +60,12 @@ def test_fast_dds_accepts_the_profile(tmp_path):
     assert 'XML' in log(broken)
 
 
-def _emulator_thread_names(**extra: str) -> set:
-    """Thread names of a standalone emulator waiting for subscribers (discovery off)."""
-    env = node_env(new_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE='OFF')
-    env.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
+def _emulator_transports(scope: str, **extra: str) -> Tuple[set, set]:
+    """Thread names and UDP addresses of a standalone emulator waiting for subscribers."""
+    env = node_env(new_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE=scope)
+    for name in ('FASTDDS_BUILTIN_TRANSPORTS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
+                 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        env.pop(name, None)
     env.update(extra)
     emulator = subprocess.Popen([sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator'],
                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -71,22 +75,36 @@ def _emulator_thread_names(**extra: str) -> set:
             if 'waiting for a subscriber' in line:
                 break
         task = Path(f'/proc/{emulator.pid}/task')
-        return {(t / 'comm').read_text().strip() for t in task.iterdir()}
+        threads = {(t / 'comm').read_text().strip() for t in task.iterdir()}
+        inodes = {os.readlink(f'/proc/{emulator.pid}/fd/{fd}')[len('socket:['):-1]
+                  for fd in os.listdir(f'/proc/{emulator.pid}/fd')
+                  if os.readlink(f'/proc/{emulator.pid}/fd/{fd}').startswith('socket:[')}
+        addresses = set()
+        for row in Path('/proc/net/udp').read_text().splitlines()[1:]:
+            fields = row.split()
+            if fields[9] in inodes:
+                ip = bytes.fromhex(fields[1].split(':')[0])[::-1]
+                addresses.add('.'.join(str(b) for b in ip))
+        return threads, addresses
     finally:
         emulator.send_signal(signal.SIGINT)
         emulator.communicate(timeout=30)
 
 
-def test_the_emulator_talks_udp_only_unless_the_user_chose_transports():
+@pytest.mark.parametrize('scope', ['OFF', 'LOCALHOST', 'SUBNET'])
+def test_the_nodes_talk_udp_only_unless_the_user_chose_transports(scope):
     """
-    No shared-memory transport in the emulator: its port health check can sleep 333 ms.
+    No shared-memory transport in our nodes: its port health check can sleep 333 ms.
 
-    Discovery is off here because with LOCALHOST rmw_fastrtps sets the transports itself.
+    At LOCALHOST rmw_fastrtps adds shared memory whatever the transports say, so the node
+    takes config/fastdds_localhost.xml instead: UDP bound to 127.0.0.1 only.
     """
-    ours = _emulator_thread_names()
+    ours, addresses = _emulator_transports(scope)
     assert any(name.startswith('dds.udp') for name in ours), ours
     assert not any(name.startswith('dds.shm') for name in ours), ours
-    theirs = _emulator_thread_names(FASTDDS_BUILTIN_TRANSPORTS='DEFAULT')
+    if scope == 'LOCALHOST':
+        assert addresses == {'127.0.0.1'}, addresses
+    theirs, _ = _emulator_transports(scope, FASTDDS_BUILTIN_TRANSPORTS='DEFAULT')
     assert any(name.startswith('dds.shm') for name in theirs), theirs
 
 

@@ -263,16 +263,45 @@ def use_dds_profile() -> None:
             os.environ[name] = str(profile.resolve())
 
 
-def use_builtin_transports(transports: str) -> None:
-    """
-    Give this process Fast DDS's builtin ``transports`` (FASTDDS_BUILTIN_TRANSPORTS).
+DISCOVERY_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+LOCALHOST_PROFILE = 'fastdds_localhost.xml'
+"""The loopback-UDP profile of a process that must not use shared memory at LOCALHOST."""
 
-    Unless the user set that variable or named a profiles file: then theirs is used as it is.
-    With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps sets the transports itself
-    (shared memory and UDP on 127.0.0.1) and this has no effect. Before rclpy.init.
+
+def discovers_at_localhost(environ: Optional[Dict[str, str]] = None) -> bool:
+    """Tell whether rcl will discover at LOCALHOST (the range, or the older LOCALHOST_ONLY)."""
+    env = os.environ if environ is None else environ
+    scope = env.get(DISCOVERY_RANGE, '')
+    return scope == 'LOCALHOST' or (not scope and env.get('ROS_LOCALHOST_ONLY') == '1')
+
+
+def use_udp_only() -> None:
     """
-    if not any(os.environ.get(name) for name in (*DDS_PROFILE_VARIABLES, BUILTIN_TRANSPORTS)):
-        os.environ[BUILTIN_TRANSPORTS] = transports
+    Give this process UDP only, no shared-memory transport (before rclpy.init).
+
+    Fast DDS 2.14's shared memory can block the first send to a reader's port for
+    healthy_check_timeout_ms / 3 (333 ms by default) in the sending thread; how long is set
+    by the reader's process, when it opens its port. A node of ours without shared memory
+    neither sends through it (the emulator's publishing thread never blocks so) nor offers
+    a port of it (an outside stack's sends to the evaluator never block so).
+
+    Unless the user set FASTDDS_BUILTIN_TRANSPORTS or named a profiles file: then theirs is
+    used as it is. Otherwise FASTDDS_BUILTIN_TRANSPORTS=UDPv4; and at LOCALHOST, where
+    rmw_fastrtps adds shared memory whatever that variable says, the process takes the
+    loopback-UDP profile (config/fastdds_localhost.xml: UDP on 127.0.0.1, unicast discovery)
+    and SYSTEM_DEFAULT discovery, which keeps LOCALHOST's isolation. With ROS_STATIC_PEERS,
+    rmw's LOCALHOST discovery is kept: the peers are its to add.
+    """
+    if any(os.environ.get(name) for name in (*DDS_PROFILE_VARIABLES, BUILTIN_TRANSPORTS)):
+        return
+    os.environ[BUILTIN_TRANSPORTS] = 'UDPv4'
+    if not discovers_at_localhost() or os.environ.get('ROS_STATIC_PEERS'):
+        return
+    profile = find_config(LOCALHOST_PROFILE)
+    if profile.is_file():
+        for name in DDS_PROFILE_VARIABLES:
+            os.environ[name] = str(profile.resolve())
+        os.environ[DISCOVERY_RANGE] = 'SYSTEM_DEFAULT'
 
 
 def _init(args: List[str]) -> Optional[str]:
@@ -332,6 +361,7 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
     if problem is not None:  # Fast DDS would end the process itself, with exit code 1
         print(f'{name}: error: {problem}', file=sys.stderr)
         return 2
+    use_udp_only()
     use_dds_profile()
     refused = _init(args if args is not None else sys.argv)
     if refused is not None:  # e.g. a malformed --params-file or -p rule

@@ -19,7 +19,7 @@ from qref_ros.core.models import make_model, model_parameter_names
 from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
-                                       subscribe_batches, use_builtin_transports, write_report)
+                                       subscribe_batches, write_report)
 from qref_ros.ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status, StartGate
 from qref_ros.ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
@@ -37,10 +37,6 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
 SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
-EMULATOR_TRANSPORTS = 'UDPv4'
-"""The emulator's Fast DDS transports: UDP only, no shared memory. The first send to a reader
-process's shared-memory port runs Fast DDS's port health check, which can sleep 333 ms in the
-sending thread (docs/architecture.md, "DDS"); over UDP no such check exists."""
 
 SPECS: List[Spec] = [
     *model_specs(),
@@ -191,7 +187,6 @@ class GyroEmulator(Node):
 
 def main(args: Optional[List[str]] = None) -> int:
     """Entry point of ``ros2 run qref_ros gyro_emulator``."""
-    use_builtin_transports(EMULATOR_TRANSPORTS)
     return run_node('gyro_emulator', GyroEmulator, args, lambda node: node.finished)
 
 
