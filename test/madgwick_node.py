@@ -4,11 +4,14 @@ An outside attitude stack for the HIL tests: the ``ahrs`` package's Madgwick fil
 Subscribes ``imu/data_raw`` and publishes ``imu/data``: the input Imu with the orientation
 Madgwick estimates (scalar-first [w, x, y, z] in ahrs, body to earth, earth z up), stamped with
 the input's stamp, or with the node's own clock (``--own-clock``), as an EKF would.
+``--answer 2/3`` publishes an estimate for only 2 of every 3 samples (a broken stack);
+``--offset S`` stamps every estimate S seconds late (a clock that does not match).
 """
 from __future__ import annotations
 
 import sys
 import time
+from typing import Tuple
 
 from ahrs.common.orientation import acc2q
 from ahrs.filters import Madgwick
@@ -23,9 +26,13 @@ from sensor_msgs.msg import Imu
 class MadgwickNode(Node):
     """imu/data_raw → ahrs Madgwick.updateIMU → imu/data."""
 
-    def __init__(self, own_clock: bool) -> None:
+    def __init__(self, own_clock: bool, answer: Tuple[int, int] = (1, 1),
+                 offset_ns: int = 0) -> None:
         super().__init__('madgwick_under_test')
         self.own_clock = own_clock
+        self.answer = answer
+        self.offset_ns = offset_ns
+        self.samples = 0
         self.filter = Madgwick(gain=0.01)
         self.q = None
         self.last_ns = None
@@ -50,13 +57,22 @@ class MadgwickNode(Node):
         if self.own_clock:
             now = time.time_ns()
             out.header.stamp.sec, out.header.stamp.nanosec = divmod(now, 10 ** 9)
-        self.pub.publish(out)
+        if self.offset_ns:
+            late = out.header.stamp.sec * 10 ** 9 + out.header.stamp.nanosec + self.offset_ns
+            out.header.stamp.sec, out.header.stamp.nanosec = divmod(late, 10 ** 9)
+        self.samples += 1
+        if (self.samples - 1) % self.answer[1] < self.answer[0]:
+            self.pub.publish(out)
 
 
 def main() -> None:
     """Spin the filter node until SIGINT."""
     rclpy.init()
-    node = MadgwickNode('--own-clock' in sys.argv)
+    args = sys.argv[1:]
+    answer = args[args.index('--answer') + 1] if '--answer' in args else '1/1'
+    offset = float(args[args.index('--offset') + 1]) if '--offset' in args else 0.0
+    node = MadgwickNode('--own-clock' in args, tuple(int(n) for n in answer.split('/')),
+                        round(offset * 1e9))
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

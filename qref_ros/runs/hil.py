@@ -57,6 +57,11 @@ EMULATOR = 'gyro_emulator'
 EVALUATOR_SENSOR_READERS = 2
 """The evaluator's own subscriptions on imu/data_raw and imu/delta_angle (it records both)."""
 CLOCKS = ('realtime', 'fast')
+FAST_PACING = {'flow_control_topic': topics.DRIFT_ERROR, 'flow_control_window': 100,
+               'flow_control_timeout': 1.0}
+"""Fast mode: the emulator runs at most 100 tacts ahead of the last judged estimate, so a
+stack that keeps up gets every sample however fast it is; one that does not answer moves the
+run on a batch a second."""
 
 
 @dataclass(frozen=True)
@@ -251,8 +256,9 @@ class HilSession:
                 'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH,
                                o.estimate_topic, topics.DRIFT_ERROR, topics.DRIFT_STATUS],
                 'report_file': str(self.paths.report(EVALUATOR))},
-            EMULATOR: emulator_parameters(run, o.clock, o.rate_factor, sensor_readers,
-                                          self.paths.report(EMULATOR), o.emulator_extra)}
+            EMULATOR: emulator_parameters(
+                run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),
+                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra})}
 
     def check(self) -> None:
         """Refuse, before anything is created or started, what the run could not do."""

@@ -17,6 +17,8 @@ FAST_SPECS = [
          choices=FLOW_CONTROL_TYPES),
     Spec('flow_control_window', 200, 'fast only: tacts allowed ahead of flow_control_topic',
          low=1, high=100000),
+    Spec('flow_control_timeout', 0.0, 'fast only: s without progress on flow_control_topic '
+         'after which one batch goes out anyway (0 = wait for it)', low=0.0, high=3600.0),
 ]
 """The emulator parameters of this mode."""
 FAST_TICK_S = 0.005
@@ -31,14 +33,16 @@ class FastLoop:
     flow-control topic moves: with flow control, at most ``window`` tacts ahead of the last
     stamp seen there (e.g. drift/error, the end of the pipeline), so nothing is lost to a full
     queue; without it, one batch a tick, each waited for until the reliable subscribers
-    acknowledged it.
+    acknowledged it. With ``timeout_s`` > 0, a flow topic that has not moved for that long
+    lets one more batch go (a stack under test that answers only some samples, or none, must
+    not hold the run forever); ``timeouts`` counts them.
     """
 
     def __init__(self, core: EmulatorCore, ready: Callable[[], bool],
                  publish: Callable[[Sequence[bytes]], None],
                  publish_initial: Callable[[bytes], None],
                  publish_clock: Callable[[bytes], None], wait_acked: Callable[[], None], *,
-                 batch: int, window: int, flow_control: bool) -> None:
+                 batch: int, window: int, flow_control: bool, timeout_s: float = 0.0) -> None:
         self.core = core
         self._ready, self._publish, self._publish_initial = ready, publish, publish_initial
         self._publish_clock, self._wait_acked = publish_clock, wait_acked
@@ -51,6 +55,9 @@ class FastLoop:
         self.error: Optional[str] = None
         self.scheduling = 'fast'
         self.lateness: Optional[LatenessStats] = None
+        self.timeout_ns = round(timeout_s * 1e9)
+        self.flow_moved_ns = 0
+        self.timeouts = 0
 
     def tick(self) -> None:
         """Start once the graph is ready; without flow control, one acknowledged batch."""
@@ -65,11 +72,20 @@ class FastLoop:
         if not self.flow_control and not self.core.done(self.next_index):
             self._publish_next(self.batch)
             self._wait_acked()
+        elif (self.flow_control and self.timeout_ns and not self.core.done(self.next_index)
+              and time.monotonic_ns() - max(self.flow_moved_ns, self.started_ns)
+              > self.timeout_ns):
+            self.timeouts += 1
+            self.flow_moved_ns = time.monotonic_ns()
+            self._publish_next(min(self.batch, self.core.steps - self.next_index + 1)
+                               if self.core.steps is not None else self.batch)
         self.pump()
 
     def on_flow(self, stamp_ns: int) -> None:
         """Take that the flow-control topic reached ``stamp_ns``."""
-        self.flow_stamp_ns = max(self.flow_stamp_ns, stamp_ns)
+        if stamp_ns > self.flow_stamp_ns:
+            self.flow_stamp_ns = stamp_ns
+            self.flow_moved_ns = time.monotonic_ns()
         self.pump()
 
     def pump(self) -> None:
@@ -87,7 +103,7 @@ class FastLoop:
                 room -= count
                 remaining -= count
         if core.done(self.next_index):
-            self.finished = (not self.flow_control
+            self.finished = (not self.flow_control or self.timeout_ns > 0
                              or self.flow_stamp_ns >= core.stamp_ns(self.next_index - 1))
 
     def _publish_next(self, count: int) -> None:

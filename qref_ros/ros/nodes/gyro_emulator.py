@@ -100,7 +100,8 @@ class GyroEmulator(Node):
             self.loop = FastLoop(
                 self.core, self._ready, self._publish_tact, self._publish_initial,
                 self.clock_pub.publish, self._wait_acked, batch=v['batch'],
-                window=v['flow_control_window'], flow_control=bool(v['flow_control_topic']))
+                window=v['flow_control_window'], flow_control=bool(v['flow_control_topic']),
+                timeout_s=v['flow_control_timeout'])
             periodic(self, FAST_TICK_S, self.loop.tick)
         else:
             self.loop = RealtimeLoop(
