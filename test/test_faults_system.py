@@ -15,7 +15,7 @@ import subprocess
 import numpy as np
 import pytest
 from qref_ros.bag import iter_messages, read_bag_info
-from qref_ros.bag.series import bag_error_series
+from qref_ros.bag.series import bag_drift
 from qref_ros.core.models import make_model
 from qref_ros.core.tacts import GyroStream
 from qref_ros.stream.cdr import decode_trailing
@@ -260,9 +260,9 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
     # stretch of at most 20 s at Δt = 1 ms on figure 3 (below 1e-12 rad over the whole run
     # without loss), not an attitude jump from integrating across missing increments. Taken
     # from every recorded drift/error: holes of 1 s or more also start new fit segments.
-    series = bag_error_series(bag)
-    assert series is not None and series.errors.shape[0] == int(status['matched'])
-    assert float(np.max(np.linalg.norm(series.errors, axis=1))) < 1e-9
+    drift = bag_drift(bag)
+    assert drift is not None and drift.summary.samples == int(status['matched'])
+    assert drift.summary.max_error_rad < 1e-9
 
 
 def test_only_pipeline_names_twice_in_one_namespace_are_duplicates():

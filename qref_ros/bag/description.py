@@ -9,21 +9,21 @@ from typing import Any, Optional
 from qref_ros.bag import metadata as meta
 from qref_ros.bag.errors import BagError, shown
 from qref_ros.bag.reader import bag_files
-from qref_ros.core.description import KEY, RunDescription
+from qref_ros.core.description import KEY, OUTCOME_KEY, RunDescription, RunOutcome
 
 
-def description_text(path: str | os.PathLike[str]) -> Optional[str]:
+def description_text(path: str | os.PathLike[str], key: str = KEY) -> Optional[str]:
     """
-    Return the JSON text of a bag's run description, None when it has none.
+    Return the JSON text a bag stores under ``key`` (its run description), None without it.
 
     metadata.yaml's ``custom_data`` first; when that is missing (a bag cut before its
     metadata.yaml was rewritten, or copied without it), the last MCAP metadata record named
-    ``core.description.KEY``.
+    ``key``.
     """
     found = bag_files(path)
     custom = (found.metadata or {}).get('custom_data') if found.metadata else None
-    if isinstance(custom, dict) and isinstance(custom.get(KEY), str):
-        return str(custom[KEY])
+    if isinstance(custom, dict) and isinstance(custom.get(key), str):
+        return str(custom[key])
     from mcap.reader import make_reader
 
     text = None
@@ -31,11 +31,22 @@ def description_text(path: str | os.PathLike[str]) -> Optional[str]:
         try:
             with open(file, 'rb') as stream:
                 for record in make_reader(stream).iter_metadata():
-                    if record.name == KEY and isinstance(record.metadata.get(KEY), str):
-                        text = record.metadata[KEY]
-        except Exception:  # noqa: B902 - a damaged file: no description from it
+                    if record.name == key and isinstance(record.metadata.get(key), str):
+                        text = record.metadata[key]
+        except Exception:  # noqa: B902 - a damaged file: nothing from it
             continue
     return text
+
+
+def bag_outcome(path: str | os.PathLike[str]) -> Optional[RunOutcome]:
+    """Return what a bag's recording wrote and why it ended; None when it does not say."""
+    text = description_text(path, OUTCOME_KEY)
+    if text is None:
+        return None
+    try:
+        return RunOutcome.from_json(text)
+    except ValueError:
+        return None
 
 
 def bag_description(path: str | os.PathLike[str]) -> Optional[RunDescription]:

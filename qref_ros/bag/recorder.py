@@ -11,7 +11,7 @@ from qref_ros.bag.writer import BagWriter
 from qref_ros.checks import refuse
 
 if TYPE_CHECKING:
-    from qref_ros.core.description import RunDescription
+    from qref_ros.core.description import RunDescription, RunOutcome
 
 
 class Recorder:
@@ -35,6 +35,7 @@ class Recorder:
                          for topic, type_name in topics.items()}
         self.error: Optional[str] = None
         self.dropped = 0
+        self._custom: Dict[str, str] = dict(custom_data or {})
         self._counts: Dict[str, int] = dict(self.writer.counts)
 
     @classmethod
@@ -107,12 +108,25 @@ class Recorder:
         """
         from qref_ros.core.description import KEY
 
+        self._store(KEY, description.to_json())
+
+    def finish(self, outcome: RunOutcome) -> None:
+        """
+        Store what was written and why the recording ended, before ``close``.
+
+        As ``describe`` stores the description, under core.description.OUTCOME_KEY.
+        """
+        from qref_ros.core.description import OUTCOME_KEY
+
+        self._store(OUTCOME_KEY, outcome.to_json())
+
+    def _store(self, key: str, text: str) -> None:
         if self.writer is None:
             return
-        data = {KEY: description.to_json()}
+        self._custom[key] = text
         try:
-            self.writer.set_custom_data(data)
-            self.writer.add_metadata(KEY, data)
+            self.writer.set_custom_data(dict(self._custom))
+            self.writer.add_metadata(key, {key: text})
         except BagError as error:
             self._fail(error)
 

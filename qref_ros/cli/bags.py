@@ -52,6 +52,9 @@ def register(commands: Any) -> None:
     commands.choices['bag-repair'].add_argument(
         '--discard-original', action='store_true',
         help='replace the damaged MCAP instead of keeping it as <file>.damaged')
+    commands.choices['bag-info'].add_argument(
+        '--no-drift', action='store_true',
+        help='skip the drift summary, which reads the whole /drift/error series')
 
 
 def check_bag_option(bag: str, overwrite: bool) -> None:
@@ -162,9 +165,18 @@ def reproduce_arguments(args: argparse.Namespace) -> Dict[str, object]:
     return settings
 
 
-def bag_report(info: Any, drift: Any, description: Any = None) -> Dict[str, Any]:
-    """Return what bag-info reports, as a JSON-able dict (``description``: decoded JSON)."""
-    return {'description': description, 'path': str(info.path), 'complete': info.complete,
+def bag_report(info: Any, drift: Any, description: Any = None,
+               outcome: Any = None) -> Dict[str, Any]:
+    """
+    Return what bag-info reports, as a JSON-able dict.
+
+    ``description``: the run description as decoded JSON; ``outcome``: the RunOutcome (what
+    the recording wrote and why it ended), or None when the bag does not say.
+    """
+    return {'description': description,
+            'outcome': None if outcome is None else {'ended': outcome.ended,
+                                                     'tacts': outcome.tacts},
+            'path': str(info.path), 'complete': info.complete,
             'state': info.state,
             'files': info.files,
             'start_ns': info.start_ns, 'duration_ns': info.duration_ns,
@@ -194,9 +206,14 @@ def print_bag(report: Dict[str, Any]) -> None:
         print(f'  {name:<24} {topic["type"]:<38} {topic["count"]}')
     for problem in report['problems']:
         print(f'problem           {problem}')
-    for line in description_lines(report.get('description')):
+    lines = description_lines(report.get('description'), report.get('outcome'),
+                              report['topics'])
+    for line in lines:
         print(line)
     drift = report['drift']
+    if report.get('drift_skipped'):
+        print('drift             not summarised (--no-drift)')
+        return
     if drift is None:
         print('drift             no /drift/error series (fewer than 2 messages)')
         return
@@ -205,7 +222,7 @@ def print_bag(report: Dict[str, Any]) -> None:
     fields['final_error_rad'] = tuple(fields['final_error_rad'])
     summary = DriftSummary(**fields)
     print(f'drift             /drift/error, {summary.samples} samples, {drift["frame"]} frame, '
-          f'{summary.steps} steps')
+          f'{summary.steps} steps (summarised in {report["drift_seconds"]:.2f} s)')
     print('\n'.join(summary_lines(summary)))
 
 
@@ -219,18 +236,26 @@ def _description(path: str) -> Any:
         return None
 
 
-def description_lines(description: Any) -> List[str]:
-    """Return what produced the bag, for people (its run description)."""
+def description_lines(description: Any, outcome: Any = None,
+                      topics: Optional[Dict[str, Any]] = None) -> List[str]:
+    """Return what produced the bag, for people: its run description and its outcome."""
     if not isinstance(description, dict):
         return ['produced by       (no run description in this bag)']
     d = description
     params = ', '.join(f'{k} = {v:g}' for k, v in (d.get('params') or {}).items())
+    dt, duration = d.get('dt') or 0.0, d.get('duration') or 0.0
+    planned = (f'{duration!r} s ({round(duration / dt)} tacts)' if duration and dt
+               else 'unbounded (until stopped)')
     lines = [f'produced by       qref_ros {d.get("package_version", "?")}: model '
              f'{d.get("model")} ({params})',
-             f'  dt, duration      {d.get("dt")!r} s, {d.get("duration")!r} s, tact 0 at '
-             f'{d.get("start_ns")} ns',
-             f'  algorithm         {d.get("algorithm") or "(not named)"}, '
-             f'{d.get("frame")} frame']
+             f'  dt, tact 0        {dt!r} s, stamp {d.get("start_ns")} ns',
+             f'  planned           {planned}',
+             f'  written           {_written(outcome, dt, topics or {})}',
+             f'  estimates         {_estimator(d)}']
+    extra = d.get('extra') or {}
+    emulator = extra.get('emulator')
+    if isinstance(emulator, dict):
+        lines.append('  emulator          ' + ', '.join(f'{k} {v}' for k, v in emulator.items()))
     errors = d.get('imu_errors')
     if errors is None:
         lines.append('  IMU               ideal (no sensor errors)')
@@ -246,17 +271,54 @@ def description_lines(description: Any) -> List[str]:
     return lines
 
 
-def bag_info_command(args: argparse.Namespace) -> int:
-    """Print topics, counts, span and the drift summary of a bag."""
-    from qref_ros.bag import read_bag_info
-    from qref_ros.bag.series import bag_drift
+def _written(outcome: Any, dt: float, topics: Dict[str, Any]) -> str:
+    """Say how much of the run the bag holds and why the recording ended."""
+    if isinstance(outcome, dict):
+        tacts = outcome['tacts']
+        return f'{tacts * dt:.9g} s ({tacts} tacts): {outcome["ended"]}'
+    held = topics.get('/imu/delta_angle', {}).get('count')
+    return ('not said (an older bag, or its writer was killed: bag-repair says so)'
+            + (f'; it holds {held} tacts ({held * dt:.9g} s)' if held is not None and dt
+               else ''))
 
-    report = bag_report(read_bag_info(args.bag), bag_drift(args.bag), _description(args.bag))
+
+def _estimator(d: Dict[str, Any]) -> str:
+    """Say what made the estimates the bag judges: an algorithm of ours, or an outside stack."""
+    evaluator = (d.get('extra') or {}).get('evaluator') or {}
+    if d.get('algorithm'):
+        return (f'{d["algorithm"]}{" (normalised)" if d.get("normalize") else ""}, '
+                f'{d.get("frame")} frame')
+    if evaluator and evaluator.get('estimate_topic') != 'attitude/orientation':
+        return (f'an outside stack on {evaluator.get("estimate_topic")} '
+                f'({evaluator.get("estimate_type")}), alignment {evaluator.get("alignment")}, '
+                f'{d.get("frame")} frame')
+    return f'algorithm not named, {d.get("frame")} frame'
+
+
+def bag_info_command(args: argparse.Namespace) -> int:
+    """Print topics, counts, span, what produced the bag and its drift summary."""
+    from qref_ros.bag import read_bag_info
+
+    info = read_bag_info(args.bag)
+    report = _full_report(args.bag, info, skip_drift=args.no_drift)
     if args.json:
         print(json.dumps(report))
     else:
         print_bag(report)
     return 0
+
+
+def _full_report(bag: str, info: Any, skip_drift: bool = False) -> Dict[str, Any]:
+    """bag_report with the run description, the outcome and (timed) the drift summary."""
+    from qref_ros.bag.description import bag_outcome
+    from qref_ros.bag.series import bag_drift
+
+    begin = time.perf_counter()
+    drift = None if skip_drift else bag_drift(bag, info)
+    report = bag_report(info, drift, _description(bag), bag_outcome(bag))
+    report['drift_skipped'] = skip_drift
+    report['drift_seconds'] = time.perf_counter() - begin
+    return report
 
 
 def _listing(bag: str) -> List[Tuple[str, int, int, int]]:
@@ -272,7 +334,6 @@ def _listing(bag: str) -> List[Tuple[str, int, int, int]]:
 def bag_repair_command(args: argparse.Namespace) -> int:
     """Repair a cut or damaged bag, then print what bag-info prints; 1 when data was lost."""
     from qref_ros.bag import repair_bag
-    from qref_ros.bag.series import bag_drift
 
     before = _listing(args.bag)
     try:
@@ -285,7 +346,7 @@ def bag_repair_command(args: argparse.Namespace) -> int:
         raise Interrupted(stop.signum, kept) from None
     with keeping(f'bag {args.bag} was repaired before it'
                  + ('' if not info.data_lost else f' ({info.loss_line()})')):
-        report = bag_report(info, bag_drift(args.bag), _description(args.bag))
+        report = _full_report(args.bag, info)
         report['recovered_messages'] = info.message_count
         report['original'] = None if info.original is None else str(info.original)
         if args.json:

@@ -17,6 +17,11 @@ from qref_ros.core.timegrid import tact_ns
 
 KEY = 'qref_ros'
 """The custom_data / MCAP metadata key under which a bag stores its description (JSON)."""
+OUTCOME_KEY = 'qref_ros_outcome'
+"""The key of the bag's outcome (RunOutcome, JSON): what was written and why it ended."""
+ENDINGS = ('completed', 'interrupted', 'stopped', 'disk full', 'cut, repaired')
+"""Why a recording ended: its planned span written; stopped early by a signal; an unbounded
+run stopped; the disk (or quota) full; cut (the writer killed) and rebuilt by bag-repair."""
 
 
 @dataclass(frozen=True)
@@ -76,3 +81,38 @@ class RunDescription:
         except json.JSONDecodeError as error:
             raise ValueError(f'the run description is not JSON: {error.msg}') from None
         return cls.from_mapping(values)
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What a recording wrote and why it ended (beside the RunDescription of what was planned)."""
+
+    ended: str
+    """One of ENDINGS."""
+    tacts: int
+    """Increments written: tacts 1 … ``tacts``, a span of ``tacts``·Δt of model time."""
+
+    def __post_init__(self) -> None:
+        if self.ended not in ENDINGS:
+            raise ValueError(f'ended = {self.ended!r}: must be one of {", ".join(ENDINGS)}')
+
+    def to_json(self) -> str:
+        """One line of JSON (stable key order)."""
+        return json.dumps(asdict(self), sort_keys=True, separators=(',', ':'))
+
+    @classmethod
+    def from_json(cls, text: str) -> RunOutcome:
+        """Inverse of ``to_json``; ValueError naming what is wrong."""
+        try:
+            values = json.loads(text)
+            return cls(str(values['ended']), int(values['tacts']))
+        except (json.JSONDecodeError, KeyError, TypeError) as error:
+            raise ValueError(f'the run outcome is not valid: {error}') from None
+
+
+def outcome_of(description: RunDescription, tacts: int) -> RunOutcome:
+    """Return the outcome of a recording that holds ``tacts`` of the run ``description`` plans."""
+    if description.duration <= 0:
+        return RunOutcome('stopped', tacts)
+    planned = round(description.duration / description.dt)
+    return RunOutcome('completed' if tacts >= planned else 'interrupted', tacts)

@@ -95,7 +95,9 @@ def node_parameters(run: RunSettings, options: PipelineOptions,
                                   'flow_control_window': FAST_FLOW_WINDOW} if fast else {})
     return {
         'drift_evaluator': {'bag': str(paths.bag), 'overwrite': bool(options.overwrite),
-                            'frame': run.frame, 'poll_period': poll},
+                            'frame': run.frame, 'poll_period': poll,
+                            'algorithm': run.algorithm.name,
+                            'normalize': run.algorithm.normalize},
         'attitude_integrator': {'algorithm': run.algorithm.name,
                                 'normalize': run.algorithm.normalize, 'poll_period': poll},
         EMULATOR: emulator_parameters(run, options.clock, options.rate_factor,

@@ -347,20 +347,22 @@ class StatusProbe:
 
 
 def plot_bag(bag: Path) -> Optional[Path]:
-    """Print the exact drift summary of the bag's /drift/error and plot it beside the bag."""
-    from qref_ros.bag.series import bag_error_series
-    from qref_ros.core.drift import summarize
+    """
+    Print the exact drift summary of the bag's /drift/error and plot it beside the bag.
+
+    Streamed (bag.series): the memory it takes does not grow with the bag.
+    """
+    from qref_ros.bag.series import bag_drift
     from qref_ros.studies.figures import plot_error_series
 
-    series = bag_error_series(bag)
-    if series is None:
+    drift = bag_drift(bag)
+    if drift is None:
         return None
-    summary = summarize(series.t, series.errors, steps=series.increments or series.t.size,
-                        duration=series.end_s)
+    summary = drift.summary
     print(f'drift rate        {summary.drift_rate_deg_h:.6e} deg/h '
           f'({", ".join(f"{x:.6e}" for x in summary.drift_rate_rad_s)} rad/s)')
     print(f'max error         {summary.max_error_rad:.6e} rad')
     print(f'harmonic amplitude {summary.harmonic_amplitude_rad:.6e} rad')
     path = bag.parent / f'{bag.name}_drift.png'
-    plot_error_series(series.t, series.errors, f'drift error, {bag.name}', path)
+    plot_error_series(drift.t, drift.errors, f'drift error, {bag.name}', path)
     return path

@@ -25,6 +25,7 @@ from qref_ros.bag import QosProfile
 from qref_ros.bag.recorder import Recorder
 from qref_ros.checks import refuse
 from qref_ros.core.algorithms import CoefficientAlgorithm
+from qref_ros.core.description import RunOutcome
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.timegrid import NS_PER_S
 from qref_ros.ros import topics as t
@@ -158,6 +159,7 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
             first = last + 1
             if stopping:
                 break
+        recorder.finish(RunOutcome('completed' if written == steps else 'interrupted', written))
     finally:
         recorder.close()
     if recorder.error:
@@ -198,13 +200,15 @@ def reproduce_settings(source: str | Path) -> Dict[str, object]:
     """
     Return the ``record_bag`` arguments that regenerate bag ``source`` from its description.
 
-    Model and parameters, Δt, start stamp, duration (from the bag's last stamp when the
-    description says 0, a live run stopped by hand), the error model with its seed, the
-    algorithm and frame (the default algorithm when the description names none), and
-    whether ``/imu/mag`` was recorded. Raises ValueError naming what is missing.
+    Model and parameters, Δt, start stamp, the span the bag holds (the tacts its outcome says
+    were written; without one, the /imu/delta_angle messages it holds, or the span up to its
+    last stamp), the error model with its seed, the algorithm and frame (the default
+    algorithm when the description names none), and whether ``/imu/mag`` was recorded. So a
+    bag cut short is reproduced as it is, not as it was planned. Raises a Refusal naming
+    what is missing.
     """
     from qref_ros.bag import read_bag_info
-    from qref_ros.bag.description import bag_description
+    from qref_ros.bag.description import bag_description, bag_outcome
     from qref_ros.core.algorithms import DEFAULT_ALGORITHM, make_algorithm
     from qref_ros.imu.sensor_errors import ImuErrorConfig
 
@@ -220,10 +224,17 @@ def reproduce_settings(source: str | Path) -> Dict[str, object]:
                          f'its {key} is {getattr(description, key)!r}; qref record writes '
                          f'{defaults[key]!r} only')
     info = read_bag_info(source)
-    duration = description.duration
-    dt_ns = round(description.dt * NS_PER_S)
-    if duration <= 0.0:
-        duration = (info.end_ns - description.start_ns) // dt_ns * description.dt
+    outcome = bag_outcome(source)
+    increments = info.topics.get(t.absolute(t.DELTA_ANGLE))
+    if outcome is not None:
+        tacts = outcome.tacts
+    elif increments is not None:
+        tacts = increments.message_count
+    else:
+        tacts = (info.end_ns - description.start_ns) // round(description.dt * NS_PER_S)
+    if tacts < 1:
+        raise refuse('reproduce', str(source), 'the bag holds no tact to reproduce')
+    duration = tacts * description.dt
     errors = description.imu_errors
     return {
         'model': description.reference_model(), 'dt': description.dt, 'duration': duration,

@@ -36,9 +36,12 @@ from qref_ros.bag.reader import (assess_loss, bag_files, BagInfo, damage_problem
                                  loss_sentence, read_bag_info)
 from qref_ros.bag.recovery.scan import FileScan
 from qref_ros.bag.writer import BagWriter
+from qref_ros.core.description import KEY, OUTCOME_KEY, RunOutcome
 import yaml
 
 HOUR_S = 3600.0
+INCREMENT_TOPIC = '/imu/delta_angle'
+"""The topic whose messages count the tacts a qref_ros bag holds."""
 DAMAGED_SUFFIX = '.damaged'
 """The original of a repaired file is kept as ``<file>.damaged`` in the bag directory."""
 TMP_PREFIX = '.repair-'
@@ -136,11 +139,28 @@ def _rebuild(bag_dir: Path, src: Path, scan: FileScan, old: Optional[dict[str, A
                        custom_data=_custom_data(old)) as out:
             recovered, orphans = _Rewrite(out, scan, old).run()
             _add_listed_topics(out, old)
+            if not scan.intact:
+                _add_outcome(out, _custom_data(old) or {})
         listed = meta.file_message_count(old, src.name) if old else None
         loss = assess_loss(scan, recovered, orphans, listed)
         return loss, _swap(bag_dir, src, tmp, not scan.intact, keep_original)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _add_outcome(out: BagWriter, custom: dict[str, str]) -> None:
+    """
+    Say, in a repaired qref_ros bag that does not say it yet, that its recording was cut.
+
+    Its writer was killed (or it stopped) before it could record why it ended; the tacts
+    it holds are the /imu/delta_angle messages recovered.
+    """
+    tacts = out.counts.get(INCREMENT_TOPIC)
+    if KEY not in custom or OUTCOME_KEY in custom or tacts is None:
+        return
+    text = RunOutcome('cut, repaired', tacts).to_json()
+    out.set_custom_data({**custom, OUTCOME_KEY: text})
+    out.add_metadata(OUTCOME_KEY, {OUTCOME_KEY: text})
 
 
 def _check_in_place(bag_dir: Path, src: Path) -> None:

@@ -52,6 +52,11 @@ _LENGTH = b'(?=[\\x00-\\xff]{4}\\x00\\x00\\x00\\x00)'
 STRICT_CANDIDATES = re.compile(b'[\\x02\\x06-\\x0f]' + _LENGTH, re.DOTALL)
 LOOSE_CANDIDATES = re.compile(b'[\\x02-\\x0f]' + _LENGTH, re.DOTALL)
 _MESSAGE_HEAD = struct.Struct('<HIQQ')
+_INDEX_HEAD = struct.Struct('<HI')
+"""A MessageIndex body's channel id and the byte length of its (log time, offset) entries."""
+_INDEX_ENTRY = struct.Struct('<QQ')
+RELEASE_BYTES = 64 << 20
+"""Bytes of the mapped file a scan keeps in memory before releasing what lies behind it."""
 _RECORD_HEAD = struct.Struct('<BQ')
 
 
@@ -149,6 +154,14 @@ def parse_body(buffer: Any, opcode: int, start: int, end: int) -> McapRecord:
         channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(buffer, start)
         return Message(channel_id=channel_id, sequence=sequence, log_time=log_time,
                        publish_time=publish_time, data=buffer[start + MESSAGE_FIXED_BYTES:end])
+    if opcode == Opcode.MESSAGE_INDEX:  # one per channel and chunk: parsed in C, not per entry
+        if end - start < _INDEX_HEAD.size:
+            raise InvalidRecord('message index record too short')
+        channel_id, entries_bytes = _INDEX_HEAD.unpack_from(buffer, start)
+        if start + _INDEX_HEAD.size + entries_bytes != end or entries_bytes % _INDEX_ENTRY.size:
+            raise InvalidRecord('message index record longer than its fields')
+        return MessageIndex(channel_id, list(_INDEX_ENTRY.iter_unpack(
+            memoryview(buffer)[start + _INDEX_HEAD.size:end])))
     reader = READERS.get(opcode)
     if reader is None:
         raise InvalidRecord(f'unknown record type 0x{opcode:02x}')
@@ -197,9 +210,11 @@ def _decompress(chunk: Chunk) -> bytes:
         raise InvalidRecord('chunk does not decompress') from err
     if len(data) != size:
         raise InvalidRecord('chunk decompresses to the wrong size')
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise InvalidRecord('chunk fails its CRC')
-    _check_tiling(data)
+    if chunk.uncompressed_crc:
+        if zlib.crc32(data) != chunk.uncompressed_crc:
+            raise InvalidRecord('chunk fails its CRC')
+    else:  # no CRC to hold the records to what was written: check them one by one
+        _check_tiling(data)
     return data
 
 
@@ -382,16 +397,31 @@ class FileScan:
     def _pass(self, inner: bool) -> Iterator[TopRecord]:
         self._start()
         pos = self._header()
+        released = 0
         while pos is not None and pos < self._size:
             found = self._read_at(pos)
             if found is None:
                 pos = self._skip_damage(pos)
                 continue
             pos = found.end
+            if pos - released > RELEASE_BYTES:
+                released = self._release(pos)
             yield from self._take(found, inner)
             if found.opcode == Opcode.FOOTER:
                 self._close(found)
                 return
+
+    def _release(self, pos: int) -> int:
+        """
+        Drop the mapped pages before ``pos`` from this process (they stay in the page cache).
+
+        Everything taken from the mapping is a copy, so the pages behind the scan are not
+        needed again: memory stays bounded by RELEASE_BYTES, not by the file's size.
+        """
+        end = pos - pos % mmap.PAGESIZE
+        if end > 0 and hasattr(self._mm, 'madvise'):
+            self._mm.madvise(mmap.MADV_DONTNEED, 0, end)
+        return end
 
     def _start(self) -> None:
         """Read the summary through the footer at the end, when there is one."""

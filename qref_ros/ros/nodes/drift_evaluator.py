@@ -17,56 +17,18 @@ from typing import Any, Callable, Dict, List, Optional
 
 from qref_ros.bag import QosProfile
 from qref_ros.bag.recorder import Recorder
-from qref_ros.checks import Refusal, refuse
-from qref_ros.core.description import RunDescription
-from qref_ros.core.reference import ALIGNMENTS, ModelTruth
+from qref_ros.core.description import outcome_of, RunDescription
+from qref_ros.core.reference import ModelTruth
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import decode, LATCHED, message_class, publisher, qos_profile
 from qref_ros.ros.nodes.common import run_node, subscribe_batches, Throttled, write_report
-from qref_ros.ros.nodes.parameters import configuration_line, declare, qos_specs, Spec
+from qref_ros.ros.nodes.evaluator_support import check_values, SPECS
+from qref_ros.ros.nodes.parameters import configuration_line, declare
 from qref_ros.stream import cdr
 from qref_ros.stream.processors import EvaluatorCore
-from qref_ros.stream.processors.evaluator import REFERENCES
 from qref_ros.stream.status import EvaluatorStatus
 from rclpy.node import Node
 from std_msgs.msg import String
-
-
-SPECS: List[Spec] = [
-    Spec('estimate_topic', topics.ATTITUDE, 'attitude estimate to judge'),
-    Spec('estimate_type', 'QuaternionStamped', 'type of estimate_topic',
-         choices=tuple(topics.ESTIMATE_TYPES)),
-    Spec('truth_topic', topics.TRUTH, 'exact attitude (QuaternionStamped)'),
-    Spec('frame', 'inertial', 'error frame: inertial (Λ_est ∘ Λ̃_ref) or body (Λ̃_ref ∘ Λ_est)',
-         choices=('inertial', 'body')),
-    Spec('reference', REFERENCES[0], 'truth of an estimate: auto (the truth message of its stamp '
-         'on the tact grid, else the model at its own stamp), stamp, or model',
-         choices=REFERENCES),
-    Spec('alignment', ALIGNMENTS[0], 'estimate frame: none (ours), initial (the offset at the '
-         'first estimate removed), gravity (only the vertical shared)', choices=ALIGNMENTS),
-    Spec('bag', '', 'bag directory to record (empty: no recording)'),
-    Spec('bag_topics', list(topics.DEFAULT_BAG_TOPICS),
-         'topics to record (pipeline topic names)'),
-    Spec('overwrite', False, 'replace an existing bag directory'),
-    Spec('compression', 'none', 'MCAP chunk compression', choices=('none', 'zstd', 'lz4')),
-    Spec('flush_period', 1.0, 'seconds of data a SIGKILL can cost at most (chunk period)',
-         low=0.01, high=3600.0),
-    Spec('buffer_limit', 10000, 'stamps buffered per stream while waiting for a match',
-         low=1, high=10 ** 7),
-    Spec('restart_after', 1.0, 'a truth stamp jump of this many seconds is a restart',
-         low=0.0, high=1e9, low_open=True),
-    *qos_specs(),
-    Spec('report_file', '', 'write the closing report (JSON: the last drift status) here'),
-]
-
-
-def check_values(values: Dict[str, Any]) -> Optional[Refusal]:
-    """Return the refusal of parameters that are each allowed but not together, or None."""
-    if values.get('estimate_topic') in (values.get('truth_topic', topics.TRUTH), topics.IMU_RAW,
-                                        topics.DELTA_ANGLE):
-        return refuse('estimate_topic', values['estimate_topic'],
-                      "it is the truth or the sensor; judge an estimator's output")
-    return None
 
 
 class DriftEvaluator(Node):
@@ -145,7 +107,12 @@ class DriftEvaluator(Node):
             return
         self.core.set_model(ModelTruth(self.description))
         if self.recorder is not None:  # the bag says what produced it (record --reproduce)
-            self.recorder.describe(replace(self.description, frame=self.values['frame']))
+            v = self.values
+            self.recorder.describe(replace(
+                self.description, frame=v['frame'], algorithm=v['algorithm'] or None,
+                normalize=v['normalize'], extra={**self.description.extra, 'evaluator': {
+                    k: v[k] for k in ('estimate_topic', 'estimate_type', 'reference',
+                                      'alignment')}}))
         self.get_logger().info(f'model from {topics.EMULATOR_DESCRIPTION}: '
                                f'{self.description.model} {self.description.params}')
 
@@ -192,6 +159,11 @@ class DriftEvaluator(Node):
     def close(self) -> None:
         """Finalise the bag (called on SIGINT/SIGTERM and at normal exit)."""
         if self.recorder is not None:
+            counts = self.recorder.counts
+            tacts = counts.get(topics.absolute(topics.DELTA_ANGLE),
+                               counts.get(topics.absolute(topics.IMU_RAW)))
+            if self.description is not None and tacts is not None and not self.recorder.error:
+                self.recorder.finish(outcome_of(self.description, tacts))
             self.recorder.close()
             self._check_recorder()
         status = self.status()

@@ -152,7 +152,10 @@ class GyroEmulator(Node):
     def _publish_initial(self, truth: bytes) -> None:
         """Publish tact 0's truth Λ(t_0) and the description (the evaluator's model)."""
         self.truth_pub.publish(truth)
-        self.description_pub.publish(String(data=self.core.description().to_json()))
+        v = self.values
+        settings = {k: v[k] for k in ('clock', 'rate_factor', 'start_on')}
+        self.description_pub.publish(String(data=self.core.description(
+            extra={'emulator': settings}).to_json()))
         self.gate.started(f'publishing ({self.values["clock"]}): tact 0 at stamp '
                           f'{self.core.stamp_ns(0)} ns, dt {self.values["dt"]!r} s')
         if self.values['clock'] == 'fast':  # on this node's own loop: say it now
