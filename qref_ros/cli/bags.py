@@ -10,8 +10,8 @@ import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from qref_ros.checks import named_path, Refusal, refuse
-from qref_ros.cli.settings import (add_imu_options, add_run_options, resolve_imu, resolve_run,
-                                   run_start_ns)
+from qref_ros.cli.settings import (add_imu_options, add_run_options, add_timing_option,
+                                   resolve_imu, resolve_run, resolve_timing, run_start_ns)
 from qref_ros.cli.ui import progress, summary_lines
 from qref_ros.signals import Interrupted, keeping, noted
 
@@ -31,6 +31,7 @@ def register(commands: Any) -> None:
     rec = commands.add_parser('record', help='write the pipeline bag without DDS')
     add_run_options(rec, dt=0.01, duration=60.0)
     add_imu_options(rec)
+    add_timing_option(rec)
     add_bag_output(rec, required=True)
     rec.add_argument('--compression', default='none', choices=('none', 'zstd', 'lz4'))
     rec.add_argument('--start-time',
@@ -38,7 +39,8 @@ def register(commands: Any) -> None:
     rec.add_argument('--mag', action='store_true', help='also record /imu/mag')
     rec.add_argument('--reproduce', metavar='SRC',
                      help="write SRC's sensor and truth streams again, bit for bit, from its "
-                     'run description (model, dt, start stamp, duration, IMU errors, seed)')
+                     'run description (model, dt, start stamp, duration, IMU errors, timing '
+                     'faults, seed)')
     rec.add_argument('--json', action='store_true', help='one JSON object on stdout')
     rec.set_defaults(handler=record_command)
 
@@ -75,10 +77,11 @@ def record_command(args: argparse.Namespace) -> int:
         spelling = None
     else:
         run = resolve_run(args, stamped=True)
+        errors = resolve_imu(args)
         settings = {'model': run.model, 'algorithm': run.algorithm, 'dt': run.dt,
                     'duration': run.duration, 'frame': run.frame,
-                    'start_ns': run_start_ns(run, args.start_time),
-                    'imu_errors': resolve_imu(args), 'magnetometer': args.mag}
+                    'start_ns': run_start_ns(run, args.start_time), 'imu_errors': errors,
+                    'timing': resolve_timing(args, errors), 'magnetometer': args.mag}
         spelling = run.spelling
     check_bag_option(args.bag, args.overwrite)
     bar = progress(args, 'record')
@@ -132,7 +135,7 @@ def _print_record(args: argparse.Namespace, result: Any) -> None:
               'full summary')
 
 
-REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'start_time')
+REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'start_time', 'timing')
 """Settings that ``--reproduce`` takes from the source bag's description. The evaluation side
 (--algorithm, --normalize, --frame) may be given: it changes no sensor or truth message, and a
 live bag's description names no algorithm (the default is taken then)."""

@@ -6,8 +6,8 @@ from typing import Any, Dict, Optional, Tuple
 
 from qref_ros.checks import named_path, Refusal
 from qref_ros.cli.bags import add_bag_output
-from qref_ros.cli.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
-                                   resolve_run)
+from qref_ros.cli.settings import (add_imu_options, add_run_options, add_timing_option, number,
+                                   positive, resolve_imu, resolve_run, resolve_timing)
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros.topics import ESTIMATE_TYPES
 from qref_ros.runs.hil import CLOCKS, DEFAULT_THRESHOLDS, THRESHOLDS
@@ -29,6 +29,7 @@ def register(commands: Any) -> None:
     run = commands.add_parser('run', help='the live ROS 2 pipeline over DDS')
     add_run_options(run, dt=0.01, duration=60.0)
     add_imu_options(run)
+    add_timing_option(run)
     run.add_argument('--clock', default='fast', choices=CLOCKS, help=CLOCK_HELP + ' (default '
                      'fast)')
     run.add_argument('--rate-factor', type=positive, default=1.0,
@@ -42,6 +43,7 @@ def register(commands: Any) -> None:
     hil = commands.add_parser('hil', help='judge an outside attitude stack against the truth')
     add_run_options(hil, dt=0.005, duration=30.0)
     add_imu_options(hil)
+    add_timing_option(hil)
     g = hil.add_argument_group('stack under test')
     g.add_argument('--estimate-topic', default='imu/data',
                    help='the topic its estimate comes on (default imu/data)')
@@ -81,9 +83,11 @@ def hil_options(args: argparse.Namespace) -> Any:
     from qref_ros.runs.hil import HilOptions
 
     given = {k: getattr(args, k) for k in THRESHOLDS if getattr(args, k) is not None}
+    errors = resolve_imu(args)
     try:
         return HilOptions(
-            emulator_extra=_imu_parameters(args), estimate_topic=args.estimate_topic,
+            emulator_extra=_imu_parameters(errors), timing=resolve_timing(args, errors),
+            estimate_topic=args.estimate_topic,
             estimate_type=args.estimate_type, alignment=args.alignment, wait_s=args.wait,
             clock=args.clock, rate_factor=args.rate_factor,
             bag=None if args.bag is None else named_path('--bag', args.bag),
@@ -124,22 +128,24 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
     Return the run settings and pipeline options of parsed ``qref run`` arguments.
 
     The IMU error model (--imu, --seed) reaches the emulator as its nested parameters
-    (imu.files.parameters_from_config: every key, so the node builds the same model).
+    (imu.files.parameters_from_config: every key, so the node builds the same model), the
+    timing faults (--timing) as its ``timing.<key>`` parameters.
     """
     run = resolve_run(args, stamped=True)
-    imu = _imu_parameters(args)
+    errors = resolve_imu(args)
+    timing = resolve_timing(args, errors)
+    imu = {**_imu_parameters(errors), **(timing.parameters() if timing is not None else {})}
     return run, PipelineOptions(
         clock=args.clock, rate_factor=args.rate_factor,
         bag=default_bag('qref_run') if args.bag is None else named_path('--bag', args.bag),
         overwrite=args.overwrite, quiet=args.quiet,
-        emulator_extra={**imu, **(emulator_extra or {})},
+        emulator_extra={**imu, **(emulator_extra or {})}, timing=timing,
         compose=not getattr(args, 'separate_processes', False),
         recorder_idle=bool(getattr(args, 'recorder_idle', False)))
 
 
-def _imu_parameters(args: argparse.Namespace) -> Dict[str, object]:
-    """Return the emulator's nested parameters of --imu/--seed (none: the ideal sensor)."""
+def _imu_parameters(errors: Any) -> Dict[str, object]:
+    """Return the emulator's nested parameters of an IMU error model (none: the ideal sensor)."""
     from qref_ros.imu.files import parameters_from_config
 
-    errors = resolve_imu(args)
     return {} if errors is None else parameters_from_config(errors)

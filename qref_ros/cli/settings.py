@@ -16,7 +16,7 @@ import sys
 import time
 from typing import Any, Callable, Collection, Dict, Optional, TYPE_CHECKING
 
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.config import load_parameter_file, ros_scalar
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, make_algorithm
 from qref_ros.core.codes import FRAMES
@@ -28,6 +28,7 @@ from qref_ros.runs.settings import DEFAULT_MODEL, RunSettings, Spelling
 
 if TYPE_CHECKING:
     from qref_ros.imu.sensor_errors import ImuErrorConfig
+    from qref_ros.imu.timing import TimingConfig
 
 RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
 """Run settings a --config file may set besides the model parameters."""
@@ -222,12 +223,62 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
     flat = _imu_parameters(config)
     seed = getattr(args, 'seed', None)
     if source is None and not flat:
-        if seed is not None:
-            raise refuse('seed', seed, 'needs --imu (an ideal sensor draws no random numbers)')
+        if seed is not None and not _has_timing(args, config):
+            raise refuse('seed', seed, 'needs --imu or --timing (an ideal sensor on time draws '
+                         'no random numbers)')
         return None
     base = load_imu_errors(source) if source is not None else None
     errors = config_from_parameters(flat, base)
     return errors if seed is None else errors.with_seed(seed)
+
+
+def _has_timing(args: argparse.Namespace, config: Dict[str, Any]) -> bool:
+    return getattr(args, 'timing', None) is not None or isinstance(config.get('timing'), dict)
+
+
+def add_timing_option(parser: argparse.ArgumentParser) -> None:
+    """Add --timing FILE: the sensor's timing faults (an error file's ``timing:`` section)."""
+    parser.add_argument('--timing', metavar='FILE',
+                        help="timing faults of the sensor: a file's timing: section (stamp "
+                        'jitter, drops, duplicates, bursts, delay, clock offset, drift, jump; '
+                        "docs/imu-errors.md); default: the --imu file's, else none")
+
+
+def resolve_timing(args: argparse.Namespace,
+                   errors: Optional[ImuErrorConfig]) -> Optional[TimingConfig]:
+    """
+    Return the timing faults of a run (None: every sample on time, once, stamped exactly).
+
+    The ``timing:`` section of the --imu file (or of the --config's ``imu_errors`` file),
+    over it the --config's ``timing:`` keys; ``--timing FILE`` replaces them all. One seed
+    seeds the sensor: ``--seed``, else the error model's, else the timing file's.
+    """
+    from qref_ros.imu.files import load_timing, timing_from_section
+
+    config = load_parameter_file(args.config) if getattr(args, 'config', None) else {}
+    given = getattr(args, 'timing', None)
+    if given is not None:
+        timing = load_timing(given)
+        if timing is None:
+            raise refuse('--timing', given, 'the file has no timing: section')
+    else:
+        source = getattr(args, 'imu', None) or config.get(IMU_SOURCE_KEY)
+        timing = load_timing(source) if isinstance(source, str) else None
+        section = config.get('timing')
+        if section is not None:
+            if not isinstance(section, dict):
+                raise refuse('timing', section, 'must be a mapping of timing keys '
+                             '(docs/imu-errors.md)')
+            base = timing.to_mapping() if timing is not None else {}
+            try:
+                timing = timing_from_section({**base, **section}, base.get('seed', 0))
+            except Refusal as refused:
+                raise refused.within(f'--config {args.config!r}') from None
+    if timing is None or timing.is_ideal:
+        return None
+    seed = getattr(args, 'seed', None)
+    seed = seed if seed is not None else errors.seed if errors is not None else None
+    return timing if seed is None else timing.with_seed(seed)
 
 
 def _imu_parameters(config: Dict[str, Any]) -> Dict[str, Any]:

@@ -41,6 +41,9 @@ class RunDescription:
     reference_frame: str = 'odom'
     imu_errors: Optional[Dict[str, Any]] = None
     """The IMU error model (imu.sensor_errors.ImuErrorConfig.to_mapping), None: ideal."""
+    timing: Optional[Dict[str, Any]] = None
+    """The timing faults with their seed (imu.timing.TimingConfig.to_mapping), None: none;
+    left out of the JSON when None."""
     algorithm: Optional[str] = None
     normalize: bool = False
     frame: str = 'inertial'
@@ -59,7 +62,10 @@ class RunDescription:
 
     def to_json(self) -> str:
         """One line of JSON (stable key order)."""
-        return json.dumps(asdict(self), sort_keys=True, separators=(',', ':'))
+        values = asdict(self)
+        if values['timing'] is None:
+            del values['timing']
+        return json.dumps(values, sort_keys=True, separators=(',', ':'))
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> RunDescription:

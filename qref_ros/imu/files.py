@@ -12,11 +12,12 @@ import os
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.config import find_config, parse_yaml
 from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfig,
                                         NONNEGATIVE_KEYS, sensor_keys, SENSORS, SensorTermConfig,
                                         unit_of, VECTOR_KEYS)
+from qref_ros.imu.timing import TimingConfig, UNITS as TIMING_UNITS
 
 PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 """Preset names: config/imu/<name>.yaml (installed under share/qref_ros/config/imu)."""
@@ -39,7 +40,9 @@ KALIBR_KEYS: Dict[str, Tuple[str, str]] = {
 KALIBR_OTHER_KEYS = ('rostopic', 'update_rate', 'time_offset', 'model', 'T_i_b')
 """Kalibr keys that describe the recording, not the errors: accepted, checked, not used."""
 
-ERROR_FILE_KEYS = ('seed', 'magnetic_field') + SENSORS
+ERROR_FILE_KEYS = ('seed', 'magnetic_field') + SENSORS + ('timing',)
+TIMING_KEY = 'timing'
+"""The error file's section of timing faults (imu.timing), read by ``load_timing``."""
 
 
 # --- error files, Kalibr files, presets ----------------------------------------------------
@@ -87,6 +90,38 @@ def load_error_file(path: str | Path) -> ImuErrorConfig:
         raise ValueError(f'imu = {str(path)!r}: {error}') from None
 
 
+def load_timing(source: str | Path) -> Optional[TimingConfig]:
+    """
+    Return the timing faults of a file's ``timing:`` section (or a preset's); None: none.
+
+    Seeded by the file's ``seed``. A problem is one ValueError line naming the file and key.
+    """
+    path = Path(source)
+    if not path.exists():
+        path = preset_path(str(source)) if isinstance(source, str) and os.sep not in source \
+            and not str(source).endswith('.yaml') else path
+    try:
+        text = path.read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as error:
+        reason = getattr(error, 'strerror', None) or str(error)
+        raise ValueError(f'timing = {str(path)!r} cannot be read: {reason}') from None
+    document = parse_yaml(text, f'timing = {str(path)!r}')
+    if not isinstance(document, Mapping) or document.get(TIMING_KEY) is None:
+        return None
+    try:
+        return timing_from_section(document[TIMING_KEY], document.get('seed', 0))
+    except ValueError as error:
+        raise ValueError(f'timing = {str(path)!r}: {error}') from None
+
+
+def timing_from_section(section: Any, seed: Any = 0) -> TimingConfig:
+    """Return the faults of a ``timing:`` section; a Refusal names a key ``timing.<key>``."""
+    try:
+        return TimingConfig.from_mapping(section, seed=seed)
+    except Refusal as refused:
+        raise refused.named({key: f'timing.{key}' for key in TIMING_UNITS}) from None
+
+
 def config_from_document(document: Any) -> ImuErrorConfig:
     """Error model of a parsed file: the nested error-file form or a flat Kalibr file."""
     if not isinstance(document, Mapping) or not document:
@@ -94,7 +129,8 @@ def config_from_document(document: Any) -> ImuErrorConfig:
                          + ') or a Kalibr imu.yaml (' + ', '.join(KALIBR_KEYS) + ')')
     keys = set(document)
     if keys & set(ERROR_FILE_KEYS):
-        return ImuErrorConfig.from_mapping(document)
+        return ImuErrorConfig.from_mapping({k: v for k, v in document.items()
+                                            if k != TIMING_KEY})
     if keys & set(KALIBR_KEYS):
         return kalibr_config(document)
     unknown = sorted(str(k) for k in keys)[0]

@@ -16,12 +16,15 @@ ATTITUDE_STATUS = 'attitude/status'
 EMULATOR_STATUS = 'emulator/status'
 EMULATOR_DESCRIPTION = 'emulator/description'
 MAGNETIC_FIELD = 'imu/mag'
+TIME_REFERENCE = 'imu/time_reference'
+"""With timing faults: each sample's sensor stamp paired with the true instant it stands for."""
 CLOCK = '/clock'
 
 PIPELINE_TOPICS: Dict[str, str] = {
     IMU_RAW: 'sensor_msgs/msg/Imu',
     DELTA_ANGLE: 'geometry_msgs/msg/Vector3Stamped',
     MAGNETIC_FIELD: 'sensor_msgs/msg/MagneticField',
+    TIME_REFERENCE: 'sensor_msgs/msg/TimeReference',
     TRUTH: 'geometry_msgs/msg/QuaternionStamped',
     ATTITUDE: 'geometry_msgs/msg/QuaternionStamped',
     IMU_DATA: 'sensor_msgs/msg/Imu',

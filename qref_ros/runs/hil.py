@@ -20,7 +20,7 @@ from pathlib import Path
 import signal
 import subprocess
 import time
-from typing import Any, Dict, List, Mapping, Optional
+from typing import Any, Dict, List, Mapping, Optional, TYPE_CHECKING
 
 from qref_ros.checks import Refusal, refuse
 from qref_ros.core.reference import ALIGNMENTS
@@ -33,7 +33,10 @@ from qref_ros.runs.processes import (check_nodes, check_report, COMMAND_OPTIONS,
 from qref_ros.runs.settings import RunSettings
 from qref_ros.signals import Interrupted
 from qref_ros.stream.pacing import START_SETTLE_S
-from qref_ros.stream.status import EvaluatorStatus
+from qref_ros.stream.status import EmulatorStatus, EvaluatorStatus
+
+if TYPE_CHECKING:
+    from qref_ros.imu.timing import TimingConfig
 
 THRESHOLDS = {
     'max_tilt_deg': ('tilt_error_deg_max', 'tilt error', 'deg'),
@@ -86,6 +89,8 @@ class HilOptions:
     """More gyro_emulator parameters (the IMU error model's, benchmarks')."""
     recorder_idle: bool = False
     """The evaluator at SCHED_IDLE (processes.RECORDER_IDLE_HELP)."""
+    timing: Optional[TimingConfig] = None
+    """The sensor's timing faults (imu.timing); None: every sample on time, once, exact."""
 
     def __post_init__(self) -> None:
         if self.estimate_type not in topics.ESTIMATE_TYPES:
@@ -139,6 +144,13 @@ class HilReport:
     latency_ms_p99: Optional[float] = None
     latency_ms_max: Optional[float] = None
     estimate_rate_hz: Optional[float] = None
+    samples_sent: Optional[int] = None
+    """With timing faults: sample messages the stack was sent (a duplicate counts twice);
+    the unanswered share is of these, since a dropped sample is not the stack's to answer."""
+    dropped_samples: Optional[int] = None
+    duplicated_samples: Optional[int] = None
+    late_samples: Optional[int] = None
+    """Samples stamped before one sent earlier (a backward step of the stamps)."""
     interrupted: Optional[str] = None
     """The signal that ended the run early (SIGINT, SIGTERM), or None."""
     bag: str = ''
@@ -158,6 +170,10 @@ class HilReport:
                    f'{_show(self.heading_error_deg_max)} deg, drift '
                    f'{_show(self.drift_rate_deg_h)} deg/h, latency p99 '
                    f'{_show(self.latency_ms_p99)} ms')
+        if self.samples_sent is not None:
+            figures += (f'; timing faults: {self.samples_sent} samples sent, '
+                        f'{self.dropped_samples} dropped, {self.duplicated_samples} duplicated, '
+                        f'{self.late_samples} late')
         cut = f' (interrupted by {self.interrupted})' if self.interrupted else ''
         if self.passed:
             return f'PASS{cut}: {figures}'
@@ -177,8 +193,14 @@ def _show(value: Optional[float]) -> str:
 
 
 def report_from_status(values: Mapping[str, Any], thresholds: Mapping[str, float],
-                       tacts: int, clock: str = 'realtime') -> HilReport:
-    """Build the report and its verdict from the evaluator's closing status values."""
+                       tacts: int, clock: str = 'realtime',
+                       faults: Optional[Mapping[str, int]] = None) -> HilReport:
+    """
+    Build the report and its verdict from the evaluator's closing status values.
+
+    ``faults``: the emulator's timing-fault counts (imu.timing.TimingCounts), when it had
+    timing faults; the unanswered share is then of the samples sent.
+    """
     status = EvaluatorStatus.from_pairs([(k, repr(v)) for k, v in values.items()])
     attitude, drift, latency = status.attitude or {}, status.drift or {}, status.latency or {}
     degrees = 180.0 / math.pi
@@ -187,15 +209,17 @@ def report_from_status(values: Mapping[str, Any], thresholds: Mapping[str, float
     def deg(key: str) -> Optional[float]:
         return attitude[key] * degrees if key in attitude else None
 
-    unanswered = max(0, tacts - status.matched)
+    sent = tacts if faults is None else int(faults.get('samples_sent', 0))
+    unanswered = max(0, sent - status.matched)
     report = HilReport(
         passed=False, failures=[], thresholds=dict(thresholds), tacts=tacts,
         estimates=status.estimates, estimates_judged=status.matched,
         unanswered_tacts=unanswered,
-        unanswered_percent=100.0 * unanswered / tacts if tacts else 0.0,
+        unanswered_percent=100.0 * unanswered / sent if sent else 0.0,
         not_judged={'outside_span': status.outside_span,
                     'outside_span_offset_s': status.outside_span_offset_s,
-                    'duplicates': status.duplicate_estimates,
+                    # under timing faults estimates that share an instant are all judged
+                    'duplicates': 0 if status.timing is not None else status.duplicate_estimates,
                     'unmatched': status.unmatched_estimate + status.pending_estimate},
         tilt_error_deg_max=deg('tilt_error_max_rad'),
         heading_error_deg_max=deg('heading_error_max_rad'),
@@ -205,6 +229,11 @@ def report_from_status(values: Mapping[str, Any], thresholds: Mapping[str, float
         latency_ms_p99=latency.get('latency_p99_ms'),
         latency_ms_max=latency.get('latency_max_ms'),
         estimate_rate_hz=attitude.get('estimate_rate_hz'), status=dict(values))
+    if faults is not None:
+        report.samples_sent = sent
+        report.dropped_samples = int(faults.get('dropped_samples', 0))
+        report.duplicated_samples = int(faults.get('duplicated_samples', 0))
+        report.late_samples = int(faults.get('late_samples', 0))
     if not status.matched:
         why = [f'{status.estimates} estimates received' if status.estimates
                else 'no estimate received']
@@ -248,17 +277,19 @@ class HilSession:
     def node_parameters(self, sensor_readers: List[int]) -> Dict[str, Dict[str, object]]:
         """Return the evaluator's and the emulator's parameters."""
         o, run = self.options, self.run_settings
+        timing = o.timing.parameters() if o.timing is not None else {}
         return {
             EVALUATOR: {
                 'estimate_topic': o.estimate_topic, 'estimate_type': o.estimate_type,
                 'alignment': o.alignment, 'reference': 'auto', 'frame': run.frame,
                 'bag': str(self.paths.bag), 'overwrite': o.overwrite,
                 'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH,
-                               o.estimate_topic, topics.DRIFT_ERROR, topics.DRIFT_STATUS],
+                               o.estimate_topic, topics.DRIFT_ERROR, topics.DRIFT_STATUS]
+                + ([topics.TIME_REFERENCE] if timing else []),
                 'report_file': str(self.paths.report(EVALUATOR))},
             EMULATOR: emulator_parameters(
                 run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),
-                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra})}
+                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra, **timing})}
 
     def check(self) -> None:
         """Refuse, before anything is created or started, what the run could not do."""
@@ -313,8 +344,10 @@ class HilSession:
             return self._failed(f'{error}; stopped')
         last = probe.status.values()
         codes = self.close()
+        sent = self._emulator_status()
         report = report_from_status(self._evaluator_values(last), o.thresholds,
-                                    self._published(), o.clock)
+                                    sent.published_tacts if sent else 0, o.clock,
+                                    sent.timing if sent and o.timing is not None else None)
         report.bag = str(self.paths.bag)
         report.interrupted = interrupted or None
         if any(code != 0 for code in codes):
@@ -363,8 +396,11 @@ class HilSession:
             raise HilFailed(report)
         return report
 
+    def _emulator_status(self) -> Optional[EmulatorStatus]:
+        return emulator_report(self.paths.report(EMULATOR))
+
     def _published(self) -> int:
-        published = emulator_report(self.paths.report(EMULATOR))
+        published = self._emulator_status()
         return published.published_tacts if published else 0
 
     def _settle(self) -> None:

@@ -23,7 +23,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Mapping, Optional, TYPE_CHECKING
 
 from qref_ros.ros import topics
 from qref_ros.ros.environment import SharedDomain
@@ -33,6 +33,9 @@ from qref_ros.runs.processes import (check_nodes, COMMAND_OPTIONS, emulator_para
 from qref_ros.runs.settings import RunSettings
 from qref_ros.signals import Interrupted, noted
 import yaml
+
+if TYPE_CHECKING:
+    from qref_ros.imu.timing import TimingConfig
 
 DRAIN_TIMEOUT_S = 60.0
 INTERRUPT_DRAIN_TIMEOUT_S = 10.0
@@ -66,14 +69,36 @@ class PipelineOptions:
     """The integrator and the evaluator in one process (ros.nodes.consumers), or one each."""
     recorder_idle: bool = False
     """The integrator and the evaluator at SCHED_IDLE (processes.RECORDER_IDLE_HELP)."""
+    timing: Optional[TimingConfig] = None
+    """The sensor's timing faults (their parameters are in ``emulator_extra``)."""
 
 
-def expected_records(increments: int, truths: int) -> Dict[str, int]:
-    """Return the recorded counts (bag topic → messages) of a complete bag."""
+def expected_records(increments: int, truths: int,
+                     faults: Optional[Mapping[str, int]] = None) -> Dict[str, int]:
+    """
+    Return the recorded counts (bag topic → messages) of a complete bag.
+
+    With timing faults (``faults``: the emulator's counts) the sensor topics and
+    imu/time_reference hold the samples sent; what the integrator makes of a faulty stream
+    is its own, so its estimates are not counted.
+    """
+    if faults is not None:
+        sent = int(faults.get('samples_sent', 0))
+        return {**{topics.absolute(t): sent for t in (topics.DELTA_ANGLE, topics.IMU_RAW,
+                                                      topics.TIME_REFERENCE)},
+                topics.absolute(topics.TRUTH): truths}
     per_tact = (topics.DELTA_ANGLE, topics.IMU_RAW, topics.ATTITUDE, topics.IMU_DATA,
                 topics.DRIFT_ERROR)
     return {**{topics.absolute(t): increments for t in per_tact},
             topics.absolute(topics.TRUTH): truths}
+
+
+def _expected(paths: RunPaths, options: PipelineOptions, steps: int) -> Dict[str, int]:
+    """Return the complete bag's counts: by the tacts, or with timing faults what was sent."""
+    if options.timing is None:
+        return expected_records(steps, steps + 1)
+    published = emulator_report(paths.report(EMULATOR))
+    return expected_records(steps, steps + 1, published.timing if published else {})
 
 
 def sensor_readers(composed: bool) -> List[int]:
@@ -97,7 +122,10 @@ def node_parameters(run: RunSettings, options: PipelineOptions,
         'drift_evaluator': {'bag': str(paths.bag), 'overwrite': bool(options.overwrite),
                             'frame': run.frame, 'poll_period': poll,
                             'algorithm': run.algorithm.name,
-                            'normalize': run.algorithm.normalize},
+                            'normalize': run.algorithm.normalize,
+                            **({'bag_topics': [*topics.DEFAULT_BAG_TOPICS,
+                                               topics.TIME_REFERENCE]}
+                               if options.timing is not None else {})},
         'attitude_integrator': {'algorithm': run.algorithm.name,
                                 'normalize': run.algorithm.normalize, 'poll_period': poll},
         EMULATOR: emulator_parameters(run, options.clock, options.rate_factor,
@@ -141,9 +169,9 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
             emulator = start_node(EMULATOR, params[EMULATOR], paths.log(EMULATOR))
             started = time.monotonic()
             wall_s = _follow(emulator, procs, probe, run.steps, options.quiet, started)
-            complete = probe.wait_until(
-                lambda: probe.has_recorded(expected_records(run.steps, run.steps + 1)),
-                DRAIN_TIMEOUT_S, procs)
+            expected = _expected(paths, options, run.steps)
+            complete = probe.wait_until(lambda: probe.has_recorded(expected), DRAIN_TIMEOUT_S,
+                                        procs)
         except Interrupted as stop:
             interrupted = stop.signum
         except SharedDomain as error:
@@ -164,7 +192,8 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
             print(file=sys.stderr)  # end the progress line
         print(f'qref run: error: {shared}', file=sys.stderr)
         return 1
-    return _report(paths, run.steps, codes, complete, interrupted, wall_s)
+    return _report(paths, run.steps, codes, complete, interrupted, wall_s,
+                   _expected(paths, options, run.steps))
 
 
 def _start_consumers(params: Dict[str, Dict[str, object]], paths: RunPaths,
@@ -209,7 +238,8 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
     published = emulator_report(paths.report(EMULATOR))
     if published is None:
         return True
-    expected = expected_records(published.published_tacts, published.truths)
+    expected = expected_records(published.published_tacts, published.truths,
+                                published.timing or None)
     signals.clear()  # the first signal is handled; a second one ends the drain
     try:
         return probe.wait_until(lambda: probe.has_recorded(expected),
@@ -219,7 +249,7 @@ def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
 
 
 def _report(paths: RunPaths, steps: int, codes: List[Optional[int]], complete: bool,
-            interrupted: int, wall_s: float) -> int:
+            interrupted: int, wall_s: float, expected: Dict[str, int]) -> int:
     from qref_ros.bag import BagError, read_bag_info
 
     bag, logs = paths.bag, paths.logs
@@ -258,7 +288,7 @@ def _report(paths: RunPaths, steps: int, codes: List[Optional[int]], complete: b
         return 1
     held = {name: topic.message_count for name, topic in info.topics.items()}
     short = [(topic, held.get(topic, 0), count)
-             for topic, count in expected_records(steps, steps + 1).items()
+             for topic, count in expected.items()
              if held.get(topic, 0) < count]
     if short:  # the recorder wrote them all: something else changed the bag meanwhile
         topic, found, count = short[0]

@@ -9,8 +9,12 @@ publish time) the bag gets ``/imu/data_raw``, ``/imu/delta_angle``, ``/truth/ori
 and ``/drift/error``; ``/drift/status`` once per second of model time (and after the last
 tact) at the latest truth stamp (and ``/imu/mag`` per tact when asked for). With an IMU error
 model the sensor topics carry the corrupted values, which the integrator takes, and the truth
-stays exact. Differences from a live bag: the order is fixed (per tact as above, not receive
-order) and the status ticks follow model time, not the wall clock. The bag carries its run
+stays exact. With timing faults (imu.timing) the bag holds what the sensor sent: each sample
+logged at its sensor stamp and published at its release, ``/imu/time_reference`` beside it, the
+truth per tact as always; the integrator takes the samples as sent, and the evaluator judges
+its estimates at the true instants of their stamps. Differences from a live bag: the order is
+fixed (per tact as above, not receive order) and the status ticks follow model time, not the
+wall clock. The bag carries its run
 description (Recorder.describe), which ``reproduce_bag`` reads to write it again.
 """
 from __future__ import annotations
@@ -29,11 +33,14 @@ from qref_ros.core.description import RunOutcome
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.timegrid import NS_PER_S
 from qref_ros.ros import topics as t
-from qref_ros.stream.processors import EmulatorCore, EvaluatorCore, IntegratorCore
+from qref_ros.stream import cdr
+from qref_ros.stream.processors import EmulatorBatch, EmulatorCore, EvaluatorCore, IntegratorCore
 from qref_ros.stream.processors.emulator import REFERENCE_FRAME
 
 if TYPE_CHECKING:
     from qref_ros.imu.sensor_errors import ImuErrorConfig
+    from qref_ros.imu.timing import TimingConfig
+    from qref_ros.stream.processors.timing import Event
 
 CHUNK_TACTS = 4096
 """Most tacts fed through the processors per step."""
@@ -96,13 +103,14 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
                chunk_tacts: int = CHUNK_TACTS,
                progress: Optional[Progress] = None,
                imu_errors: Optional[ImuErrorConfig] = None, magnetometer: bool = False,
-               command_line: str = '',
+               command_line: str = '', timing: Optional[TimingConfig] = None,
                stop: Optional[Callable[[], bool]] = None) -> RecordResult:
     """
     Write the pipeline's bag for ``model`` and ``algorithm`` over ``duration`` s at ``dt``.
 
-    ``imu_errors`` corrupts the sensor topics (None: an ideal sensor); ``magnetometer`` also
-    records ``/imu/mag``; ``command_line`` goes into the run description. Raises ValueError
+    ``imu_errors`` corrupts the sensor topics (None: an ideal sensor); ``timing`` times and
+    stamps them (None: on time, exact); ``magnetometer`` also records ``/imu/mag``;
+    ``command_line`` goes into the run description. Raises ValueError
     (BagError included) naming what is wrong; an existing bag is refused unless ``overwrite``.
     ``stop`` is asked after each piece of tacts (at most ``chunk_tacts``, or one model
     second): when it returns true, the bag is finalised with the tacts written so far (each
@@ -110,15 +118,21 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     ``stopped``). A signal handler that only notes the signal and a ``stop`` that reads the
     note end a run without cutting the bag.
     """
-    emulator = EmulatorCore(model, dt, duration, start_ns=start_ns, imu_errors=imu_errors)
+    emulator = EmulatorCore(model, dt, duration, start_ns=start_ns, imu_errors=imu_errors,
+                            timing=timing)
     steps = int(emulator.steps or 0)
     if steps // algorithm.samples_per_update < 1:
         raise refuse('duration', duration, f'gives no update of {algorithm.name!r} at dt = {dt!r}')
     integrator = IntegratorCore(algorithm, frame_id=REFERENCE_FRAME)
     evaluator = EvaluatorCore(frame)
+    if emulator.faults is not None:  # estimates carry sensor stamps: judged by the model
+        from qref_ros.core.reference import ModelTruth
+
+        evaluator.set_model(ModelTruth(emulator.description()))
     recorded = t.recorded_topics(t.TRUTH, t.ATTITUDE, t.PIPELINE_TOPICS[t.ATTITUDE],
                                  t.DEFAULT_BAG_TOPICS + ((t.MAGNETIC_FIELD,) if magnetometer
-                                                         else ()))
+                                                         else ())
+                                 + ((t.TIME_REFERENCE,) if emulator.faults else ()))
     begin = time.perf_counter()
     recorder = Recorder(path, recorded, QOS, resolve=t.absolute, overwrite=overwrite,
                         compression=compression, flush_period_s=3600.0)
@@ -135,17 +149,21 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
         evaluator.add_truth([stamp0], q0)
         first = 1
         for last in _pieces(1, steps, emulator.dt_ns, chunk_tacts):
-            batch = emulator.batch(first, last - first + 1)
-            stamps = batch.tacts.stamp_ns
-            integrator.take_truth(stamps, batch.tacts.truth)
-            out = integrator.take_increments(stamps, batch.increment,
-                                             [emulator.sensor_frame] * stamps.size)
-            evaluator.add_truth(stamps, batch.tacts.truth)
-            evaluator.add_estimate(out.stamps, out.quaternions)
-            errors = evaluator.error_messages(evaluator.flush())
-            _write_tacts(recorder, stamps.tolist(), batch.imu, batch.delta, batch.truth,
-                         np.searchsorted(stamps, out.stamps).tolist(), out.attitude, out.imu,
-                         errors, batch.mag if magnetometer else None)
+            if emulator.faults is not None:
+                stamps = _record_events(recorder, emulator, integrator, evaluator,
+                                        *emulator.events(first, last - first + 1))
+            else:
+                batch = emulator.batch(first, last - first + 1)
+                stamps = batch.tacts.stamp_ns
+                integrator.take_truth(stamps, batch.tacts.truth)
+                out = integrator.take_increments(stamps, batch.increment,
+                                                 [emulator.sensor_frame] * stamps.size)
+                evaluator.add_truth(stamps, batch.tacts.truth)
+                evaluator.add_estimate(out.stamps, out.quaternions)
+                errors = evaluator.error_messages(evaluator.flush())
+                _write_tacts(recorder, stamps.tolist(), batch.imu, batch.delta, batch.truth,
+                             np.searchsorted(stamps, out.stamps).tolist(), out.attitude,
+                             out.imu, errors, batch.mag if magnetometer else None)
             stopping = stop is not None and last < steps and stop()
             if stopping or _due(last, emulator.dt_ns, steps):
                 status = evaluator.status(recorded=recorder.counts)
@@ -196,21 +214,65 @@ def _write_tacts(recorder: Recorder, stamps: List[int], raw: List[bytes], delta:
                 row, att, imu_data, err = next(updates, (-1, b'', b'', b''))
 
 
+def _record_events(recorder: Recorder, emulator: EmulatorCore, integrator: IntegratorCore,
+                   evaluator: EvaluatorCore, events: List[Event], batch: EmulatorBatch
+                   ) -> np.ndarray:
+    """
+    Under timing faults: write and process one piece's events; return its tacts' stamps.
+
+    Every message is logged at its header stamp and published at its event's due time; the
+    truth goes to the integrator and the evaluator by tact, the samples as they were sent.
+    """
+    stamps = batch.tacts.stamp_ns
+    integrator.take_truth(stamps, batch.tacts.truth)
+    evaluator.add_truth(stamps, batch.tacts.truth)
+    names = (t.IMU_RAW, t.DELTA_ANGLE, t.TRUTH, t.MAGNETIC_FIELD, t.TIME_REFERENCE)
+    deltas: List[bytes] = []
+    references: List[bytes] = []
+    start = emulator.stream.start_ns
+    with recorder.guard() as write:
+        for due, _, rows in events:
+            for row in rows:
+                for name, data in zip(names, row):
+                    if data is not None and recorder.records(name):
+                        write(recorder.channels[name], cdr.header_stamp_ns(data), data,
+                              start + due)
+                if row[1] is not None:
+                    deltas.append(row[1])
+                    references.append(row[-1])
+    if deltas:
+        sample_stamps, increments = cdr.decode_vector3_stamped(deltas)
+        out = integrator.take_increments(sample_stamps, increments,
+                                         [emulator.sensor_frame] * len(deltas))
+        evaluator.add_time_references(*cdr.decode_time_reference(references))
+        evaluator.add_estimate(out.stamps, out.quaternions)
+        matches = evaluator.flush()
+        errors = evaluator.error_messages(matches)
+        with recorder.guard() as write:
+            for stamp, attitude, imu in zip(out.stamps.tolist(), out.attitude, out.imu):
+                write(recorder.channels[t.ATTITUDE], stamp, attitude, stamp)
+                write(recorder.channels[t.IMU_DATA], stamp, imu, stamp)
+            for stamp, error in zip(matches[0].tolist(), errors):
+                write(recorder.channels[t.DRIFT_ERROR], stamp, error, stamp)
+    return stamps
+
+
 def reproduce_settings(source: str | Path) -> Dict[str, object]:
     """
     Return the ``record_bag`` arguments that regenerate bag ``source`` from its description.
 
     Model and parameters, Δt, start stamp, the span the bag holds (the tacts its outcome says
     were written; without one, the /imu/delta_angle messages it holds, or the span up to its
-    last stamp), the error model with its seed, the algorithm and frame (the default
-    algorithm when the description names none), and whether ``/imu/mag`` was recorded. So a
-    bag cut short is reproduced as it is, not as it was planned. Raises a Refusal naming
-    what is missing.
+    last stamp), the error model and the timing faults with their seed, the algorithm and
+    frame (the default algorithm when the description names none), and whether ``/imu/mag``
+    was recorded. So a bag cut short is reproduced as it is, not as it was planned. Raises a
+    Refusal naming what is missing.
     """
     from qref_ros.bag import read_bag_info
     from qref_ros.bag.description import bag_description, bag_outcome
     from qref_ros.core.algorithms import DEFAULT_ALGORITHM, make_algorithm
     from qref_ros.imu.sensor_errors import ImuErrorConfig
+    from qref_ros.imu.timing import TimingConfig
 
     description = bag_description(source)
     if description is None:
@@ -243,4 +305,6 @@ def reproduce_settings(source: str | Path) -> Dict[str, object]:
                                     normalize=description.normalize),
         'frame': description.frame,
         'imu_errors': None if errors is None else ImuErrorConfig.from_mapping(errors),
+        'timing': None if description.timing is None else TimingConfig.from_mapping(
+            description.timing),
         'magnetometer': t.absolute(t.MAGNETIC_FIELD) in info.topics}

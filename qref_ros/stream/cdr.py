@@ -364,3 +364,62 @@ def encode_tacts(stamp_ns: ArrayLike, rate: ArrayLike, specific_force: ArrayLike
                        linear_acceleration_covariance=force_covariance),
             encode_vector3_stamped(stamps, sensor_frame, increment),
             encode_quaternion_stamped(stamps, reference_frame, truth))
+
+
+def restamp(message: bytes, stamp_ns: int) -> bytes:
+    """
+    Return ``message`` with its header stamp replaced (a type whose first field is a Header).
+
+    The stamp is the first 8 bytes after the 4-byte encapsulation, int32 sec and uint32
+    nanosec, in the message's own byte order; every other byte is kept.
+    """
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    if not 0 <= sec <= INT32_MAX:
+        raise Refusal(f'stamp {int(stamp_ns)} ns', rule=f'builtin_interfaces/Time holds 0 … '
+                      f'{INT32_MAX} s')
+    fmt = _STAMP_LE if message[1] == 1 else _STAMP_BE
+    return message[:4] + fmt.pack(sec, nanosec) + message[12:]
+
+
+def _time_reference_at(message: bytes) -> int:
+    """Byte offset of TimeReference.time_ref (after the header's frame_id, aligned to 4)."""
+    length = int.from_bytes(message[12:16], 'little' if message[1] == 1 else 'big')
+    end = 16 + length
+    return end + (-(end - 4) % 4)
+
+
+def encode_time_reference(stamp_ns: int, frame_id: str, time_ref_ns: int,
+                          source: str) -> bytes:
+    """sensor_msgs/TimeReference CDR: header (stamp, frame_id), time_ref, source."""
+    sec, nanosec = split_stamps([stamp_ns, time_ref_ns])
+    out = bytearray(ENCAPSULATION)
+    out += _STAMP_LE.pack(int(sec[0]), int(nanosec[0]))
+    _string(out, frame_id)
+    out += bytes(-(len(out) - 4) % 4) + _STAMP_LE.pack(int(sec[1]), int(nanosec[1]))
+    _string(out, source)
+    return bytes(out)
+
+
+def decode_time_reference(messages: Sequence[bytes]
+                          ) -> Tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Header stamps (n,) and time_ref (n,) of sensor_msgs/TimeReference CDR, ns."""
+    stamps = np.array([header_stamp_ns(m) for m in messages], dtype=np.int64)
+    times = np.empty(len(messages), dtype=np.int64)
+    for i, m in enumerate(messages):
+        fmt = _STAMP_LE if m[1] == 1 else _STAMP_BE
+        sec, nanosec = fmt.unpack_from(m, _time_reference_at(m))
+        times[i] = sec * NS_PER_S + nanosec
+    return stamps, times
+
+
+def shift_time_reference(message: bytes, offset_ns: int) -> bytes:
+    """Return a TimeReference with its header stamp and time_ref both moved by ``offset_ns``."""
+    moved = restamp(message, header_stamp_ns(message) + offset_ns)
+    at = _time_reference_at(moved)
+    fmt = _STAMP_LE if moved[1] == 1 else _STAMP_BE
+    sec, nanosec = fmt.unpack_from(moved, at)
+    new_sec, new_nanosec = divmod(sec * NS_PER_S + nanosec + int(offset_ns), NS_PER_S)
+    if not 0 <= new_sec <= INT32_MAX:
+        raise Refusal(f'time_ref {new_sec} s', rule=f'builtin_interfaces/Time holds 0 … '
+                      f'{INT32_MAX} s')
+    return moved[:at] + fmt.pack(new_sec, new_nanosec) + moved[at + 8:]

@@ -10,30 +10,25 @@ from qref_ros.checks import refuse
 @dataclass
 class RealtimeSchedule:
     """
-    Tact n is due at anchor_ns + (n − anchor_index)·Δt/rate_factor on the monotonic clock.
+    What is due at ``offset_ns`` of model time is due at anchor_ns + offset/rate_factor.
 
-    An absolute schedule: a late tact goes out late, the next one is due on time, so lateness
-    never accumulates. A rate change re-anchors at the next tact.
+    Offsets count from the anchor's model time (tact 0's, the first message's); due times are
+    on the monotonic clock. An absolute schedule: a late event goes out late, the next one is
+    due on time, so lateness never accumulates. A rate change re-anchors at the next event.
     """
 
-    dt_ns: int
     rate_factor: float
     anchor_ns: int
-    anchor_index: int = 0
+    anchor_offset_ns: int = 0
 
-    @property
-    def period_ns(self) -> float:
-        """Wall nanoseconds per tact."""
-        return self.dt_ns / self.rate_factor
+    def due_ns(self, offset_ns: int) -> int:
+        """Monotonic due time of what is due ``offset_ns`` of model time after the start."""
+        return self.anchor_ns + round((offset_ns - self.anchor_offset_ns) / self.rate_factor)
 
-    def due_ns(self, index: int) -> int:
-        """Monotonic due time of tact ``index``."""
-        return self.anchor_ns + round((index - self.anchor_index) * self.period_ns)
-
-    def change_rate(self, rate_factor: float, next_index: int) -> None:
-        """Continue at ``rate_factor`` from tact ``next_index`` (due when it was due)."""
-        self.anchor_ns = self.due_ns(next_index)
-        self.anchor_index = next_index
+    def change_rate(self, rate_factor: float, next_offset_ns: int) -> None:
+        """Continue at ``rate_factor`` from the event at ``next_offset_ns`` (due when it was)."""
+        self.anchor_ns = self.due_ns(next_offset_ns)
+        self.anchor_offset_ns = next_offset_ns
         self.rate_factor = rate_factor
 
 

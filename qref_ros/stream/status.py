@@ -22,6 +22,8 @@ HARDWARE_ID = 'qref_ros'
 Pairs = List[Tuple[str, str]]
 RECORDED = 'recorded '
 PUBLISHERS = 'publishers '
+TIMING = 'timing '
+"""Prefix of the emulator's timing-fault counts."""
 DRIFT_KEYS = ('drift_rate_x_rad_s', 'drift_rate_y_rad_s', 'drift_rate_z_rad_s',
               'drift_rate_deg_h', 'max_error_rad')
 ATTITUDE_KEYS = ('tilt_error_rad', 'tilt_error_max_rad', 'heading_error_rad',
@@ -29,6 +31,8 @@ ATTITUDE_KEYS = ('tilt_error_rad', 'tilt_error_max_rad', 'heading_error_rad',
 """The error split (core.drift.tilt_heading) over the whole run, and the estimate rate."""
 LATENCY_KEYS = ('latency_p50_ms', 'latency_p99_ms', 'latency_max_ms')
 """Arrival − stamp of the estimates (live only)."""
+TIMING_KEYS = ('time_references', 'unmapped_estimates')
+"""Under timing faults: stamp pairings taken, estimates whose stamp has none yet."""
 
 
 def _number(text: str) -> float:
@@ -65,6 +69,8 @@ class EvaluatorStatus:
     """``ATTITUDE_KEYS`` → value once a pair was judged: rad, Hz."""
     latency: Optional[Dict[str, float]] = None
     """``LATENCY_KEYS`` → value once estimates with an arrival time came: ms."""
+    timing: Optional[Dict[str, int]] = None
+    """``TIMING_KEYS`` → count, once estimates are judged by time references (timing faults)."""
     recorded: Dict[str, int] = field(default_factory=dict)
     """Absolute topic → messages recorded in the bag so far."""
     publishers: Dict[str, int] = field(default_factory=dict)
@@ -99,6 +105,7 @@ class EvaluatorStatus:
         values.update(self.drift or {})
         values.update(self.attitude or {})
         values.update(self.latency or {})
+        values.update(self.timing or {})
         values.update({RECORDED + t: n for t, n in self.recorded.items()})
         values.update({PUBLISHERS + t: n for t, n in self.publishers.items()})
         return values
@@ -121,6 +128,8 @@ class EvaluatorStatus:
                            ('latency', LATENCY_KEYS)):
             if all(k in values for k in keys):
                 setattr(status, name, {k: _number(values[k]) for k in keys})
+        if all(k in values for k in TIMING_KEYS):
+            status.timing = {k: int(_number(values[k])) for k in TIMING_KEYS}
         status.recorded = {k[len(RECORDED):]: int(_number(v)) for k, v in values.items()
                            if k.startswith(RECORDED)}
         status.publishers = {k[len(PUBLISHERS):]: int(_number(v)) for k, v in values.items()
@@ -188,6 +197,8 @@ class EmulatorStatus:
     lateness: Dict[str, float] = field(default_factory=dict)
     """Realtime only: lateness figures (µs and counts), see stream.lateness."""
     scheduling: str = ''
+    timing: Dict[str, int] = field(default_factory=dict)
+    """With timing faults: samples sent, dropped, duplicated, late (imu.timing.TimingCounts)."""
 
     NAME = 'gyro_emulator'
     SCALARS = ('clock', 'published_tacts', 'truths', 'finished', 'span_s', 'waiting_for')
@@ -198,6 +209,7 @@ class EmulatorStatus:
         values += list(self.lateness.items())
         if self.scheduling:
             values.append(('scheduling', self.scheduling))
+        values += [(TIMING + k, n) for k, n in self.timing.items()]
         return [(k, v if isinstance(v, str) else repr(v)) for k, v in values]
 
     def cdr(self, stamp_ns: int) -> bytes:
@@ -209,8 +221,11 @@ class EmulatorStatus:
     def exit_line(self) -> str:
         """Return the emulator's last line: what it published, or what it waited for."""
         if self.truths:
+            faults = ('; timing faults: ' + ', '.join(f'{n} {k.replace("_", " ")}'
+                                                      for k, n in self.timing.items())
+                      if self.timing else '')
             return (f'published {self.published_tacts} tacts ({self.truths} truths) in '
-                    f'{self.span_s:.3f} s from tact 0')
+                    f'{self.span_s:.3f} s from tact 0{faults}')
         return f'published 0 tacts (0 truths): was waiting for {self.waiting_for or "nothing"}'
 
     def as_dict(self) -> Dict[str, object]:
@@ -231,8 +246,11 @@ class EmulatorStatus:
         return cls(values.get('clock', ''), int(_number(values.get('published_tacts', '0'))),
                    int(_number(values.get('truths', '0'))), values.get('finished') == 'True',
                    _number(values.get('span_s', '0')), values.get('waiting_for', ''),
-                   {k: _number(v) for k, v in values.items() if k not in scalars},
-                   values.get('scheduling', ''))
+                   {k: _number(v) for k, v in values.items()
+                    if k not in scalars and not k.startswith(TIMING)},
+                   values.get('scheduling', ''),
+                   {k[len(TIMING):]: int(_number(v)) for k, v in values.items()
+                    if k.startswith(TIMING)})
 
 
 def status_cdr(stamp_ns: int, name: str, level: int, message: str, pairs: Pairs) -> bytes:

@@ -4,7 +4,8 @@ drift_evaluator: the drift of any attitude estimate against the exact truth, rec
 Judges ``estimate_topic`` (Imu, QuaternionStamped, PoseStamped, PoseWithCovarianceStamped or
 Odometry) against ``truth/orientation`` at the same stamp, or the model of
 ``emulator/description`` at the estimate's own stamp (EvaluatorCore: ``reference``,
-``alignment``); publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status``
+``alignment``); under timing faults at the true instant ``imu/time_reference`` pairs with the
+stamp; publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status``
 (DiagnosticArray: drift, tilt, heading, latency, counts) once a second; records ``bag_topics``
 and its outputs to a rosbag2 MCAP bag (bag.Recorder) at their header stamps, received at the
 publish time. SIGINT/SIGTERM finalise the bag; a full disk: exit 1, the bag finalised.
@@ -65,6 +66,10 @@ class DriftEvaluator(Node):
         self.subscriptions_by_topic = {
             t: subscribe_batches(self, message_class(recorded[t]), t, self._handler(t), qos,
                                  True, v['poll_period']) for t in topics.subscribed(recorded)}
+        if topics.TIME_REFERENCE not in recorded:  # the sensor's timing faults, if any
+            subscribe_batches(self, message_class(topics.PIPELINE_TOPICS[topics.TIME_REFERENCE]),
+                              topics.TIME_REFERENCE, self._handler(topics.TIME_REFERENCE), qos,
+                              True, v['poll_period'])
         self.create_subscription(String, topics.EMULATOR_DESCRIPTION, self._on_description,
                                  LATCHED)
         self.get_logger().info('configuration: ' + configuration_line(v, [
@@ -76,6 +81,7 @@ class DriftEvaluator(Node):
     def _handler(self, topic: str) -> Callable[[List[bytes]], None]:
         is_truth = topic == self.values['truth_topic']
         is_estimate = topic == self.values['estimate_topic']
+        is_time = topic == topics.TIME_REFERENCE
 
         def handle(batch: List[bytes], arrivals: List[int]) -> None:
             if self.recorder is not None:
@@ -87,7 +93,9 @@ class DriftEvaluator(Node):
             if is_estimate:
                 stamps, rows, _ = decode(batch, self.estimate_type)
                 self.core.add_estimate(stamps, rows[:, self.orientation], arrivals)
-            if not (is_truth or is_estimate):
+            if is_time:
+                self.core.add_time_references(*cdr.decode_time_reference(batch))
+            if not (is_truth or is_estimate or is_time):
                 return
             matches = self.core.flush()
             errors = self.core.error_messages(matches)

@@ -39,7 +39,7 @@ class FastLoop:
     """
 
     def __init__(self, core: EmulatorCore, ready: Callable[[], bool],
-                 publish: Callable[[Sequence[bytes]], None],
+                 publish: Callable[[Sequence[Optional[bytes]]], None],
                  publish_initial: Callable[[bytes], None],
                  publish_clock: Callable[[bytes], None], wait_acked: Callable[[], None], *,
                  batch: int, window: int, flow_control: bool, timeout_s: float = 0.0) -> None:
@@ -107,12 +107,14 @@ class FastLoop:
                              or self.flow_stamp_ns >= core.stamp_ns(self.next_index - 1))
 
     def _publish_next(self, count: int) -> None:
-        batch = self.core.batch(self.next_index, count)
-        for messages in batch.messages():
-            self._publish(messages)
-        if batch.imu:
-            self._publish_clock(self.core.clock(int(batch.tacts.stamp_ns[-1])))
-        self.next_index += len(batch.imu)
+        events, batch = self.core.events(self.next_index, count)
+        taken = len(batch.imu)
+        for _, _, rows in events:
+            for row in rows:
+                self._publish(row)
+        if taken:
+            self._publish_clock(self.core.clock(self.core.stamp_ns(self.next_index + taken - 1)))
+        self.next_index += taken
 
     def stop(self) -> None:
         """Nothing to stop: the loop runs in the node's process loop."""

@@ -5,7 +5,7 @@ Topics: ``imu/data_raw`` (sensor_msgs/Imu, REP-145), ``imu/delta_angle`` (Vector
 θ*_n in rad), ``imu/mag`` (MagneticField, T), ``truth/orientation`` (QuaternionStamped,
 Λ(t_n)), ``emulator/description`` (latched JSON, core.description), ``/clock`` in fast mode,
 ``emulator/status`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor topics
-only.
+only; timing faults (``timing.<key>``) time and stamp them, with ``imu/time_reference``.
 ``realtime`` publishes tact n at start + n·Δt/rate_factor (ros.nodes.realtime); ``fast`` as fast
 as the consumers take (ros.nodes.fast). Tact 0 goes out as ``start_on`` says; the numbers and
 messages are EmulatorCore's (docs/architecture.md).
@@ -20,7 +20,8 @@ from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                        subscribe_batches, write_report)
-from qref_ros.ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status, StartGate
+from qref_ros.ros.nodes.emulator_support import (loop_status, sensor_line, sensor_models,
+                                                 sensor_specs, StartGate, timing_topics)
 from qref_ros.ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.ros.nodes.parameters import Spec
@@ -60,7 +61,7 @@ SPECS: List[Spec] = [
     *FAST_SPECS,
     *REALTIME_SPECS,
     Spec('report_file', '', 'write the closing report (JSON: counts, span, lateness) here'),
-    *imu_specs(),
+    *sensor_specs(),
 ]
 
 
@@ -76,11 +77,11 @@ class GyroEmulator(Node):
                               self.get_logger().info)
         fixed = stamp_ns_from_seconds('start_time', v['start_time']) if v['start_time'] else None
         fast = v['clock'] == 'fast'
-        errors = imu_error_config(v, getattr(self, '_parameter_overrides', {}))
+        errors, timing = sensor_models(v, getattr(self, '_parameter_overrides', {}))
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
                                  sensor_frame=v['frame_id'],
                                  reference_frame=v['reference_frame_id'], imu_errors=errors,
-                                 start_ns=fixed)
+                                 start_ns=fixed, timing=timing)
         if fixed is None:  # stamps from the wall clock: now (fast) or at tact 0 (realtime)
             now = time.time_ns()
             last = now + (self.core.steps or 0) * self.core.dt_ns
@@ -89,8 +90,8 @@ class GyroEmulator(Node):
                 self.core.start(now)
         qos = qos_profile(v)
         self.description_pub = publisher(self, topics.EMULATOR_DESCRIPTION, LATCHED)
-        self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS]
-        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub = self.sensor_pubs
+        self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS + timing_topics(timing)]
+        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub = self.sensor_pubs[:4]
         self.clock_pub = publisher(self, topics.CLOCK, QoSProfile(depth=10)) if fast else None
         self.status_pub = publisher(self, topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
@@ -116,7 +117,7 @@ class GyroEmulator(Node):
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
             'start_time', 'rate_factor', 'qos_reliability', 'qos_depth', 'imu_errors', 'seed'])
-            + f', sensor={"ideal" if errors is None else "with errors"}')
+            + ', ' + sensor_line(errors, timing))
 
     @property
     def finished(self) -> bool:
@@ -135,9 +136,10 @@ class GyroEmulator(Node):
         if isinstance(self.loop, FastLoop):
             self.loop.on_flow(max(map(cdr.header_stamp_ns, batch)))
 
-    def _publish_tact(self, messages: Sequence[bytes]) -> None:
+    def _publish_tact(self, messages: Sequence[Optional[bytes]]) -> None:
         for pub, data in zip(self.sensor_pubs, messages):
-            pub.publish(data)
+            if data is not None:
+                pub.publish(data)
 
     def _wait_acked(self) -> None:
         for pub in self.sensor_pubs:

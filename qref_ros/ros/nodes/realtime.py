@@ -1,4 +1,4 @@
-"""The emulator's real-time publishing thread: an absolute schedule, encoded ahead."""
+"""The real-time publishing thread: an absolute schedule, computed ahead (emulator, player)."""
 from __future__ import annotations
 
 import ctypes
@@ -6,12 +6,13 @@ import gc
 import os
 import threading
 import time
-from typing import Callable, List, Optional, Sequence, Tuple
+from typing import Any, Callable, List, Optional, Protocol, Sequence, Tuple
 
 from qref_ros.ros.nodes.parameters import Spec
 from qref_ros.stream.lateness import LatenessStats
 from qref_ros.stream.pacing import RealtimeSchedule
 from qref_ros.stream.processors import EmulatorCore
+from qref_ros.stream.processors.timing import Event
 
 START_LEAD_NS = 3_000_000
 """Tact 0 goes out this long after the subscribers are ready: time to encode ahead."""
@@ -19,8 +20,9 @@ LONGEST_SLEEP_S = 0.05
 """The thread sleeps at most this long at a time, so a stop is seen within it."""
 PR_SET_TIMERSLACK = 29
 """prctl option (linux/prctl.h): this thread's timer slack, ns."""
-Publish = Callable[[Sequence[bytes]], None]
-"""Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
+Publish = Callable[[Sequence[Optional[bytes]]], None]
+"""Publish one row of messages aligned with the emulator's publishers (imu/data_raw,
+imu/delta_angle, truth/orientation, imu/mag[, imu/time_reference]); None: not that topic."""
 
 
 REALTIME_SPECS = [
@@ -36,32 +38,43 @@ REALTIME_SPECS = [
 """The emulator parameters of this mode."""
 
 
-class RealtimeLoop:
-    """
-    Publish tact n at its due time from a thread of its own.
+class EventSource(Protocol):
+    """What a PacedLoop publishes: timed events, computed ahead by the source."""
 
-    The messages of ``batch`` tacts are computed and encoded ahead, right after a tact went
-    out; the thread sleeps until ``spin_before_s`` before a tact is due and spins on the
-    monotonic clock for the rest, optionally at SCHED_FIFO ``priority``. Tact 0 goes out as
-    soon as ``ready()``; unless the core was started with a fixed stamp, it is stamped with
-    the wall clock at that moment, so a message's age at a subscriber is its transport delay.
+    def ready(self) -> bool:
+        """Tell whether the first event may go (its subscribers are there)."""
+
+    def begin(self, stamp_ns: int) -> None:
+        """Take that the first event goes out at wall-clock ``stamp_ns``; compute ahead."""
+
+    def next_event(self) -> Optional[Tuple[int, Any]]:
+        """Return (model ns after the first event's time, item) of the next event; None: done."""
+
+    def publish(self, item: Any) -> None:
+        """Publish an event's messages."""
+
+
+class PacedLoop:
+    """
+    Publish each event of a source at its due time from a thread of its own.
+
+    The first event goes out START_LEAD_NS after ``ready()``; each later one at its model-time
+    offset over ``rate_factor`` after it, on the monotonic clock. The source computes ahead
+    right after an event went out; the thread sleeps until ``spin_before_s`` before the next
+    is due and spins for the rest, optionally at SCHED_FIFO ``priority``. The lateness of
+    every event after the first is kept (``lateness``, ``lateness_file``).
     """
 
-    def __init__(self, core: EmulatorCore, ready: Callable[[], bool], publish: Publish,
-                 publish_initial: Callable[[bytes], None], *, rate_factor: float, batch: int,
-                 spin_before_s: float, priority: int, lateness_file: str,
-                 warn: Callable[[str], None]) -> None:
-        self.core = core
-        self._ready, self._publish, self._publish_initial = ready, publish, publish_initial
+    def __init__(self, source: EventSource, *, rate_factor: float, spin_before_s: float,
+                 priority: int, lateness_file: str, warn: Callable[[str], None]) -> None:
+        self.source = source
         self.rate_factor = rate_factor
         self.rate_changed = False
-        self.batch = batch
         self.spin_ns = round(spin_before_s * 1e9)
         self.priority = priority
         self.lateness: Optional[LatenessStats] = LatenessStats(lateness_file)
         self.warn = warn
         self.scheduling = 'normal'
-        self.next_index = 0
         self.started_ns = 0
         self.error: Optional[str] = None
         self.finished = False
@@ -78,7 +91,7 @@ class RealtimeLoop:
 
     def _run(self) -> None:
         try:
-            while not self._ready():
+            while not self.source.ready():
                 if self._stop.wait(0.01):
                     return
             _precise_sleeps()
@@ -106,28 +119,25 @@ class RealtimeLoop:
             self.warn(f'realtime_priority = {self.priority} refused by the system ({error}); '
                       'publishing at normal priority')
 
-    def _encoded(self, first: int) -> List[Tuple[bytes, bytes, bytes, bytes]]:
-        """Messages of the ``batch`` tacts from ``first`` on, ready to publish (last first)."""
-        return self.core.batch(first, self.batch).messages()[::-1]
-
     def _schedule(self) -> None:
         """Sleep until ``spin_before`` ahead of each due time, spin, publish, compute ahead."""
-        core, stop, clock, lateness = self.core, self._stop, time.monotonic_ns, self.lateness
+        source, stop, clock, lateness = self.source, self._stop, time.monotonic_ns, self.lateness
         anchor_ns = clock() + START_LEAD_NS
-        if not core.started:  # tact 0 is stamped when it goes out: START_LEAD_NS from now
-            core.start(time.time_ns() + START_LEAD_NS)
-        schedule = RealtimeSchedule(core.dt_ns, self.rate_factor, anchor_ns)
-        ahead = [] if core.done(1) else self._encoded(1)
-        initial = core.initial_truth()
+        source.begin(time.time_ns() + START_LEAD_NS)
+        event = source.next_event()
+        if event is None:
+            return
+        schedule = RealtimeSchedule(self.rate_factor, anchor_ns, event[0])
         while clock() < anchor_ns:
             pass
-        self._publish_initial(initial)
-        self.started_ns, self.next_index = anchor_ns, 1
-        while not stop.is_set() and not core.done(self.next_index):
+        source.publish(event[1])
+        self.started_ns = anchor_ns
+        event = source.next_event()
+        while not stop.is_set() and event is not None:
             if self.rate_changed:
                 self.rate_changed = False
-                schedule.change_rate(self.rate_factor, self.next_index)
-            due_ns = schedule.due_ns(self.next_index)
+                schedule.change_rate(self.rate_factor, event[0])
+            due_ns = schedule.due_ns(event[0])
             wait_ns = due_ns - clock()
             if wait_ns > self.spin_ns:
                 # time.sleep is clock_nanosleep: cheaper and earlier than Event.wait's lock
@@ -136,11 +146,90 @@ class RealtimeLoop:
             now = clock()
             while now < due_ns:
                 now = clock()
-            self._publish(ahead.pop())
+            source.publish(event[1])
             lateness.add(now - due_ns)
-            self.next_index += 1
-            if not ahead and not core.done(self.next_index):
-                ahead = self._encoded(self.next_index)
+            event = source.next_event()
+
+
+_INITIAL = object()
+"""The emulator's first event: tact 0's truth and the description."""
+
+
+class _EmulatorEvents:
+    """The emulator's tacts as events: tact 0's truth, then ``core.events`` batch by batch."""
+
+    def __init__(self, core: EmulatorCore, ready: Callable[[], bool], publish: Publish,
+                 publish_initial: Callable[[bytes], None], batch: int) -> None:
+        self.core, self.ready, self.batch = core, ready, batch
+        self._publish, self._publish_initial = publish, publish_initial
+        self.next_index = 0
+        """Next truth tact to publish (published tacts: next_index − 1)."""
+        self._first = 1
+        self._ahead: List[Event] = []
+        self._initial: Optional[bytes] = None
+
+    def begin(self, stamp_ns: int) -> None:
+        """Stamp tact 0 with ``stamp_ns`` unless the core has a fixed start; compute ahead."""
+        if not self.core.started:
+            self.core.start(stamp_ns)
+        self._initial = self.core.initial_truth()
+        self._fill()
+
+    def _fill(self) -> None:
+        if not self.core.done(self._first):
+            events, batch = self.core.events(self._first, self.batch)
+            self._first += len(batch.imu)
+            self._ahead = events[::-1]
+
+    def next_event(self) -> Optional[Tuple[int, Any]]:
+        """Tact 0, then every event of the core, computed a batch ahead."""
+        if self._initial is not None:
+            return 0, _INITIAL
+        if not self._ahead:
+            self._fill()
+        if not self._ahead:
+            return None
+        offset, tact, rows = self._ahead.pop()
+        return offset, (tact, rows)
+
+    def publish(self, item: Any) -> None:
+        """Publish an event's rows (or tact 0's truth); count the truths out."""
+        if item is _INITIAL:
+            initial, self._initial = self._initial, None
+            self._publish_initial(initial)  # type: ignore[arg-type]
+            self.next_index = 1
+            return
+        tact, rows = item
+        for row in rows:
+            self._publish(row)
+        if tact:
+            self.next_index = tact + 1
+
+
+class RealtimeLoop(PacedLoop):
+    """
+    The emulator in real time: tact n at start + n·Δt/rate_factor, an absolute schedule.
+
+    The messages of ``batch`` tacts are computed and encoded ahead, right after a tact went
+    out. Tact 0 goes out as soon as ``ready()``; unless the core was started with a fixed
+    stamp, it is stamped with the wall clock at that moment, so a message's age at a
+    subscriber is its transport delay. With timing faults the events are the core's: the
+    truth at n·Δt, each sample when it is released.
+    """
+
+    def __init__(self, core: EmulatorCore, ready: Callable[[], bool], publish: Publish,
+                 publish_initial: Callable[[bytes], None], *, rate_factor: float, batch: int,
+                 spin_before_s: float, priority: int, lateness_file: str,
+                 warn: Callable[[str], None]) -> None:
+        self.core = core
+        self.events = _EmulatorEvents(core, ready, publish, publish_initial, batch)
+        super().__init__(self.events, rate_factor=rate_factor, spin_before_s=spin_before_s,
+                         priority=priority, lateness_file=lateness_file, warn=warn)
+
+    @property
+    def next_index(self) -> int:
+        """Next truth tact to publish; tact 0 is the truth at t_0 alone."""
+        return self.events.next_index
 
 
 DDS_THREAD, SHARED_MEMORY_THREAD = 'dds.', 'dds.shm'

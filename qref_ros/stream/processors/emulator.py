@@ -23,6 +23,8 @@ from qref_ros.stream import cdr
 
 if TYPE_CHECKING:
     from qref_ros.imu.sensor_errors import ImuErrorConfig
+    from qref_ros.imu.timing import TimingConfig
+    from qref_ros.stream.processors.timing import Event
 
 SENSOR_FRAME = 'imu_link'
 """REP-145 default sensor frame."""
@@ -62,6 +64,9 @@ class EmulatorBatch:
         """Per tact, in order: (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
         return list(zip(self.imu, self.delta, self.truth, self.mag))
 
+    TRUTH_POSITION = 2
+    """Where truth/orientation is in a tact's ``messages()``; the others are the sensor's."""
+
 
 class EmulatorCore:
     """
@@ -76,7 +81,8 @@ class EmulatorCore:
                  start_ns: Optional[int] = None, gravity: float = STANDARD_GRAVITY,
                  sensor_frame: str = SENSOR_FRAME,
                  reference_frame: str = REFERENCE_FRAME,
-                 imu_errors: Optional[ImuErrorConfig] = None) -> None:
+                 imu_errors: Optional[ImuErrorConfig] = None,
+                 timing: Optional[TimingConfig] = None) -> None:
         self.stream = GyroStream(model, dt, 0, duration, gravity)
         self.duration = float(duration)
         self.sensor_frame = sensor_frame
@@ -105,6 +111,14 @@ class EmulatorCore:
             # stream must not wait for them while a tact is due.
             one = np.zeros((1, 3))
             self._errors.apply(self._errors.start(), 1, dt, one, one, [[1.0, 0, 0, 0]])
+        self.timing = None if timing is None or timing.is_ideal else timing
+        """The timing faults (imu.timing); None: every sample on time, once, stamped exactly."""
+        self.faults: Any = None
+        if self.timing is not None:
+            from qref_ros.stream.processors.timing import TimingFaults
+
+            self.faults = TimingFaults(self.timing, self.dt_ns, self.steps, sensor_frame,
+                                       EmulatorBatch.TRUTH_POSITION)
         if start_ns is not None:
             self.start(start_ns)
 
@@ -122,6 +136,11 @@ class EmulatorCore:
         """Fix the stamp of tact 0 (integer ns); refuse stamps ROS Time cannot hold."""
         last = start_ns + (self.steps or 0) * self.dt_ns
         check_stamps('start_time', int(start_ns), last)
+        if self.faults is not None:  # the sensor clock's stamps, 10 σ of jitter either side
+            clock = self.faults.model.clock_ns(np.array([0, self.steps or 0]), int(start_ns))
+            margin = round(10 * self.faults.model.jitter_ns)
+            check_stamps('timing', int(clock.min()) - abs(self.faults.model.jump_ns) - margin,
+                         int(clock.max()) + abs(self.faults.model.jump_ns) + margin)
         self.stream.start_ns = int(start_ns)
         self.started = True
 
@@ -169,15 +188,36 @@ class EmulatorCore:
                                         self.mag_covariance)
         return EmulatorBatch(tacts, imu, delta, truth, mag, increment, rate, force, field)
 
+    def events(self, first: int, count: int) -> Tuple[List[Event], EmulatorBatch]:
+        """
+        Tacts first … first + count − 1 as timed events; return them and the batch.
+
+        Without timing faults each tact is one event at n·Δt with its ``messages()``; with
+        them, what stream.processors.timing makes of the batch (the truth at n·Δt, the
+        samples when released, restamped, with imu/time_reference).
+        """
+        from qref_ros.stream.processors.timing import tact_events
+
+        batch = self.batch(first, count)
+        tacts = batch.tacts.index.tolist()
+        if self.faults is None:
+            offsets = (batch.tacts.index * self.dt_ns).tolist()
+            return tact_events(offsets, tacts, batch.messages()), batch
+        final = self.done(first + len(tacts))
+        return (self.faults.events(tacts, batch.messages(), self.stream.start_ns, final),
+                batch)
+
     def description(self, **extra: object) -> RunDescription:
         """Return what determines this stream (once started): model, time grid, frames, errors."""
         model = self.stream.model
         errors = None if self.imu_errors is None else self.imu_errors.to_mapping()
+        timing = None if self.timing is None else self.timing.to_mapping()
         return RunDescription(model=model.name, params=dict(model.params), dt=self.stream.dt,
                               start_ns=self.stream.start_ns, duration=self.duration,
                               gravity=self.stream.gravity, sensor_frame=self.sensor_frame,
                               reference_frame=self.reference_frame, imu_errors=errors,
-                              package_version=__version__, **extra)  # type: ignore[arg-type]
+                              timing=timing, package_version=__version__,
+                              **extra)  # type: ignore[arg-type]
 
     def clock(self, stamp_ns: int) -> bytes:
         """/clock at ``stamp_ns`` (rosgraph_msgs/Clock)."""

@@ -15,6 +15,13 @@ consumers' CPU when computed per 10 ms batch (the same values: each row is compu
 any batch, test_evaluator checks it bit for bit). A restart of the truth stream starts a new fit
 segment. ``status`` is the one drift status, published live on drift/status and written by
 ``qref record`` alike.
+
+Under timing faults (the run description says so, or time references come) the estimate's
+stamp is a sensor stamp: ``add_time_references`` pairs each sensor stamp with the true
+instant it stands for (imu/time_reference), and every estimate is judged against the model at
+the true instant of its stamp, the latest pairing of that stamp (docs/conventions.md,
+"Timing faults"); one whose stamp has not been paired yet waits for it. Its latency is
+arrival − (that instant + the configured delay): the stack's own, not the fault's.
 """
 from __future__ import annotations
 
@@ -72,6 +79,15 @@ class EvaluatorCore:
         """Aligned estimates, truths and error vectors not yet in ``_split``."""
         self._unsplit_rows = 0
         self._first_ns: Optional[int] = None
+        self.timed = False
+        """Estimates carry sensor stamps, judged at the true instant paired with them."""
+        self.delay_ns = 0
+        self.stamp_times: 'OrderedDict[int, int]' = OrderedDict()
+        """Sensor stamp → the true instant it stands for (the latest pairing), ns."""
+        self.unmapped: 'OrderedDict[int, List[Tuple[NDArray[np.float64], Optional[int]]]]' = \
+            OrderedDict()
+        """Estimates (and arrivals) whose stamp has no pairing yet, by stamp."""
+        self.time_references = 0
         self._new_segment()
 
     def _new_segment(self) -> None:
@@ -86,6 +102,13 @@ class EvaluatorCore:
     def set_model(self, model: ModelTruth) -> None:
         """Take the model the truth can be computed from; judge the estimates that waited."""
         self.model = model
+        timing = model.description.timing
+        if timing is not None:
+            self.delay_ns = round(float(timing.get('delay', 0.0)) * NS_PER_S)
+            self._timed()
+        if self.timed:
+            self._judge_timed(list(self.unmapped))
+            return
         if self.reference != 'stamp' and self.estimate:
             stamps, estimates = list(self.estimate), list(self.estimate.values())
             self.estimate.clear()
@@ -114,17 +137,80 @@ class EvaluatorCore:
             else:
                 self._pair([stamp], partner[None], q[i][None])
 
+    def _timed(self) -> None:
+        """Judge by the pairings from now on; estimates that waited for a truth wait for one."""
+        if not self.timed:
+            self.timed = True
+            for stamp, q in self.estimate.items():
+                self.unmapped.setdefault(stamp, []).append((q, None))
+            self.estimate.clear()
+
+    def add_time_references(self, stamps_ns: ArrayLike, true_ns: ArrayLike) -> None:
+        """Pair sensor stamps (n,) with the true instants (n,) they stand for; judge who waited."""
+        self._timed()
+        stamps = np.asarray(stamps_ns, dtype=np.int64).tolist()
+        times = np.asarray(true_ns, dtype=np.int64).tolist()
+        self.time_references += len(stamps)
+        for stamp, t in zip(stamps, times):
+            self.stamp_times[stamp] = t
+            self.stamp_times.move_to_end(stamp)
+        while len(self.stamp_times) > self.buffer_limit:
+            self.stamp_times.popitem(last=False)
+        self._judge_timed([s for s in dict.fromkeys(stamps) if s in self.unmapped])
+
+    def _judge_timed(self, stamps: Sequence[int]) -> None:
+        """Judge the waiting estimates of ``stamps`` that can be now (paired, model known)."""
+        if self.model is None:
+            return
+        rows: List[Tuple[int, NDArray[np.float64], Optional[int]]] = []
+        for stamp in stamps:
+            t = self.stamp_times.get(stamp)
+            if t is not None and stamp in self.unmapped:
+                rows += [(t, q, arrival) for q, arrival in self.unmapped.pop(stamp)]
+        if not rows:
+            return
+        times = np.array([r[0] for r in rows], dtype=np.int64)
+        off = self.model.outside(times)
+        inside = np.flatnonzero(off == 0)
+        if inside.size < len(rows):
+            self.outside_span += len(rows) - inside.size
+            self.last_outside_ns = int(off[off != 0][-1])
+        for i in inside.tolist():
+            if rows[i][2] is not None:
+                self.latency.add(rows[i][2] - rows[i][0] - self.delay_ns)
+        if inside.size:
+            chosen = times[inside]
+            if self._first_ns is None:
+                self._first_ns = int(chosen[0])
+            self.estimate_tracker.classify_all(chosen.tolist())
+            self._pair(chosen.tolist(), np.array([rows[i][1] for i in inside.tolist()]),
+                       self.model.at(chosen))
+
+    def _add_timed(self, stamps: List[int], q: NDArray[np.float64],
+                   received_ns: Optional[Sequence[int]]) -> None:
+        arrivals: List[Optional[int]] = (list(np.asarray(received_ns, dtype=np.int64).tolist())
+                                         if received_ns is not None else [None] * len(stamps))
+        for stamp, row, arrival in zip(stamps, q, arrivals):
+            self.unmapped.setdefault(stamp, []).append((row, arrival))
+        excess = len(self.unmapped) - self.buffer_limit
+        for _ in range(max(0, excess)):
+            self.unmatched_estimate += len(self.unmapped.popitem(last=False)[1])
+        self._judge_timed(list(dict.fromkeys(stamps)))
+
     def add_estimate(self, stamps_ns: ArrayLike, quaternions: ArrayLike,
                      received_ns: Optional[Sequence[int]] = None) -> None:
         """
         Take Λ_est (n, 4) at ``stamps_ns`` (n,); pair each with its truth.
 
         ``received_ns``: the arrival of each (wall ns), if known; the latency is arrival −
-        stamp.
+        stamp (under timing faults: arrival − the stamp's true instant − the delay).
         """
         stamps = np.asarray(stamps_ns, dtype=np.int64).tolist()
         q = np.asarray(quaternions, dtype=float).reshape(-1, 4)
         self.estimates += len(stamps)
+        if self.timed:
+            self._add_timed(stamps, q, received_ns)
+            return
         if stamps and self._first_ns is None:
             self._first_ns = stamps[0]
         if received_ns is not None:
@@ -244,7 +330,8 @@ class EvaluatorCore:
         status = EvaluatorStatus(
             matched=self.matched, unmatched_truth=self.unmatched_truth,
             unmatched_estimate=self.unmatched_estimate, pending_truth=len(self.truth),
-            pending_estimate=len(self.estimate), restarts=self.restarts,
+            pending_estimate=len(self.estimate) + sum(map(len, self.unmapped.values())),
+            restarts=self.restarts,
             missing_truth_tacts=self.truth_tracker.missing,
             missing_estimate_tacts=self.estimate_tracker.missing,
             segment_samples=self.accumulator.count, estimates=self.estimates,
@@ -262,6 +349,9 @@ class EvaluatorCore:
             span_s = (last - self._first_ns) * 1e-9 if last and self._first_ns else 0.0
             rate = (self.estimates - 1) / span_s if span_s > 0 else 0.0
             status.attitude = dict(zip(ATTITUDE_KEYS, [*map(float, self._split), rate]))
+        if self.timed:
+            status.timing = {'time_references': self.time_references,
+                             'unmapped_estimates': sum(map(len, self.unmapped.values()))}
         if self.latency.count:
             status.latency = dict(zip(LATENCY_KEYS, (self.latency.percentile_ns(50) / 1e6,
                                                      self.latency.percentile_ns(99) / 1e6,
