@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator, Mapping, Optional, Union
+from typing import Any, Iterator, Mapping, Optional, Union
 
 from qref_ros.checks import named_path, Refusal
 from qref_ros.cli.settings import option, resolve_imu, resolve_run
@@ -34,6 +34,7 @@ from qref_ros.core.codes import FRAMES
 from qref_ros.core.models import PARAMETERS
 from qref_ros.imu.files import parameters_from_config
 from qref_ros.imu.sensor_errors import ImuErrorConfig
+from qref_ros.imu.timing import TimingConfig
 from qref_ros.runs.hil import DEFAULT_THRESHOLDS, HilFailed, HilOptions, HilReport, HilSession
 from qref_ros.runs.settings import DEFAULT_MODEL
 
@@ -52,7 +53,9 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
                 imu: Union[None, str, ImuErrorConfig] = None, seed: Optional[int] = None,
                 thresholds: Optional[Mapping[str, float]] = None,
                 report: Optional[PathLike] = None, overwrite: bool = False,
-                recorder_idle: bool = False) -> Iterator[HilSession]:
+                recorder_idle: bool = False,
+                timing: Union[None, PathLike, Mapping[str, Any], TimingConfig] = None
+                ) -> Iterator[HilSession]:
     """
     Check everything, start the evaluator; yield the session whose ``run()`` judges yours.
 
@@ -60,10 +63,14 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
     (a paper case: ``'paper_fig3'``); ``model``, ``params`` (k1 …), ``dt``, ``duration`` and
     ``frame`` override it; defaults as ``qref hil`` (Δt 0.01 s here, 10 s of model time).
     ``imu``: an error file, a preset name or an ImuErrorConfig; ``seed`` replaces its seed.
-    ``thresholds`` add to (or replace) the default ones (DEFAULT_THRESHOLDS).
+    ``timing``: the sensor's timing faults, a file with a ``timing:`` section, that section
+    as a mapping (``{'stamp_jitter': 2e-4, …}``) or a TimingConfig; seeded by ``seed``, else
+    by the error model's seed, else its own. ``thresholds`` add to (or replace) the default
+    ones (DEFAULT_THRESHOLDS).
     """
     settings = _run_settings(config, model, params, dt, duration, frame)
     errors = _imu_errors(imu, seed, config)
+    faults = _timing(timing, seed if seed is not None else errors.seed if errors else None)
     names = {name: f'thresholds[{name!r}]' for name in (thresholds or {})}
     try:
         options = HilOptions(
@@ -73,7 +80,7 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
             thresholds={**DEFAULT_THRESHOLDS, **(thresholds or {})},
             report=None if report is None else named_path('report', str(report)),
             emulator_extra={} if errors is None else parameters_from_config(errors),
-            recorder_idle=recorder_idle)
+            recorder_idle=recorder_idle, timing=faults)
     except Refusal as refused:
         raise refused.named({**names, 'wait_s': 'wait'}) from None
     with HilSession(settings, options) as session:
@@ -101,6 +108,29 @@ def _run_settings(config: Optional[PathLike], model: Optional[str],
         spelled = {option(name): f'params[{name!r}]' for name in PARAMETERS}
         spelled.update({option(name): name for name in ('model', 'dt', 'duration', 'frame')})
         raise refused.named(spelled) from None
+
+
+def _timing(timing: Union[None, PathLike, Mapping[str, Any], TimingConfig],
+            seed: Optional[int]) -> Optional[TimingConfig]:
+    """Return the timing faults given (None when none is on), seeded as ``hil_session`` says."""
+    from qref_ros.imu.files import load_timing
+
+    if timing is None:
+        return None
+    if isinstance(timing, TimingConfig):
+        config: Optional[TimingConfig] = timing
+    elif isinstance(timing, Mapping):
+        try:
+            config = TimingConfig.from_mapping(timing)
+        except Refusal as refused:
+            raise refused.named({key: f'timing[{key!r}]' for key in timing}) from None
+    else:
+        config = load_timing(named_path('timing', str(timing)))
+        if config is None:
+            raise Refusal('timing', str(timing), 'the file has no timing: section')
+    if config is None or config.is_ideal:
+        return None
+    return config if seed is None else config.with_seed(seed)
 
 
 def _imu_errors(imu: Union[None, str, ImuErrorConfig], seed: Optional[int],

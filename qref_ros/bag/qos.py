@@ -67,3 +67,28 @@ def qos_yaml(profiles: QosProfile | list[QosProfile]) -> str:
         for i, (key, value) in enumerate(profile.to_dict().items()):
             lines.append(f'{"- " if i == 0 else "  "}{key}: {_scalar(value)}')
     return '\n'.join(lines)
+
+
+_ENUMS = {'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all'},
+          'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort'},
+          'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile'}}
+"""rmw's enum values, as rosbag2 wrote them before version 9."""
+
+
+def offered_profile(offered: dict[str, Any]) -> QosProfile:
+    """
+    Return the profile a recording offered (a bag's ``offered_qos_profiles`` entry).
+
+    String or integer enums (rosbag2 v9 or older); a missing or unknown policy takes the
+    default rosbag2 plays with, ``QoS(10)``: keep last 10, reliable, volatile.
+    """
+    values: dict[str, Any] = {}
+    for policy, names in _ENUMS.items():
+        value = offered.get(policy)
+        value = names.get(value, value) if isinstance(value, int) else value
+        if value in ALLOWED[policy]:
+            values[policy] = value
+    depth = offered.get('depth')
+    if isinstance(depth, int) and not isinstance(depth, bool) and depth > 0:
+        values['depth'] = depth
+    return QosProfile(**values)

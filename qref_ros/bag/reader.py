@@ -143,13 +143,21 @@ def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = N
     Damaged chunks are skipped and reading goes on after them; a cut file ends early.
     ``read_bag_info`` says what was skipped. Raises BagError when the path is not an MCAP bag.
     """
+    for topic, msgtype, log_ns, _, data in iter_records(path, topics):
+        yield topic, msgtype, log_ns, data
+
+
+def iter_records(path: str | os.PathLike[str], topics: Iterable[str] | None = None
+                 ) -> Iterator[tuple[str, str, int, int, bytes]]:
+    """Yield what ``iter_messages`` yields with each message's publish time after its log time."""
     wanted = None if topics is None else set(topics)
     found = bag_files(path)
     for file in found.files:
         scan = FileScan(file, meta.known_topics(found.metadata))
         for channel, message in scan.messages():
             if wanted is None or channel.topic in wanted:
-                yield channel.topic, _msgtype(scan, channel), message.log_time, message.data
+                yield (channel.topic, _msgtype(scan, channel), message.log_time,
+                       message.publish_time, message.data)
 
 
 @dataclass

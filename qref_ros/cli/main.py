@@ -10,9 +10,9 @@ from qref_ros.signals import Interrupted, raising
 
 def command_groups() -> tuple:
     """Return the modules whose ``register`` adds their subcommands, in help order."""
-    from qref_ros.cli import allan, bags, live, offline, sweep
+    from qref_ros.cli import allan, bags, live, offline, play, sweep
 
-    return (offline, sweep, bags, live, allan)
+    return (offline, sweep, bags, live, play, allan)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -98,10 +98,10 @@ class LatenessStats:
             self._file.close()
             self._file = None
 
-    def line(self, scheduling: str) -> str:
-        """One line with the figures of the run."""
+    def line(self, scheduling: str, unit: str = 'tacts') -> str:
+        """One line with the figures of the run (``unit``: what was timed)."""
         s = self.summary()
-        return (f'lateness over {s["tacts_timed"]} tacts: p50 {s["lateness_p50_us"]:.0f} us, '
+        return (f'lateness over {s["tacts_timed"]} {unit}: p50 {s["lateness_p50_us"]:.0f} us, '
                 f'p99 {s["lateness_p99_us"]:.0f} us, max {s["lateness_max_us"]:.0f} us; mean of '
                 f'the first/last {WINDOW} {s["lateness_first_window_mean_us"]:.0f}/'
                 f'{s["lateness_last_window_mean_us"]:.0f} us; {s["late_over_1ms"]} over 1 ms '

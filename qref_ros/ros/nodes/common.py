@@ -334,14 +334,16 @@ def _init(args: List[str]) -> Optional[str]:
 
 
 def run_node(name: str, factory: Callable[..., Node], args: Optional[List[str]] = None,
-             finished: Callable[[Node], bool] = lambda node: False) -> int:
+             finished: Callable[[Node], bool] = lambda node: False,
+             signals: Optional[List[int]] = None) -> int:
     """Run one node to completion (``run_nodes`` with one factory)."""
-    return run_nodes(name, [factory], args, lambda nodes: finished(nodes[0]))
+    return run_nodes(name, [factory], args, lambda nodes: finished(nodes[0]), signals)
 
 
 def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
               args: Optional[List[str]] = None,
-              finished: Callable[[List[Node]], bool] = lambda nodes: False) -> int:
+              finished: Callable[[List[Node]], bool] = lambda nodes: False,
+              signals: Optional[List[int]] = None) -> int:
     """
     Run nodes in one executor to completion: the Jazzy shutdown idiom, one-line start errors.
 
@@ -351,7 +353,8 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
     becomes true; 2 when a node refuses its parameters or ROS_DOMAIN_ID (one line on stderr,
     no traceback).
 
-    SIGINT and SIGTERM are handled here, not by rclpy: they end the spin loop (within 0.1 s)
+    SIGINT and SIGTERM are handled here (or noted in the caller's ``signals``, a list its
+    ``signals.noted()`` fills), not by rclpy: they end the spin loop (within 0.1 s)
     while the context is still valid, so ``close`` can still wait for reliable subscribers to
     acknowledge the last messages and finalise a bag. The nodes close in the order they were
     created (upstream first: the integrator's last estimates reach a composed evaluator), each
@@ -371,7 +374,7 @@ def run_nodes(name: str, factories: Sequence[Callable[..., Node]],
               'must be a ROS 2 parameter YAML file, -p must be name:=value)', file=sys.stderr)
         return 2
     handlers = ExitStack()
-    stop = handlers.enter_context(noted())
+    stop = handlers.enter_context(noted()) if signals is None else signals
     nodes: List[Node] = []
 
     def code() -> int:
