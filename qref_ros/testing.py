@@ -54,8 +54,8 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
                 thresholds: Optional[Mapping[str, float]] = None,
                 report: Optional[PathLike] = None, overwrite: bool = False,
                 recorder_idle: bool = False,
-                timing: Union[None, PathLike, Mapping[str, Any], TimingConfig] = None
-                ) -> Iterator[HilSession]:
+                timing: Union[None, PathLike, Mapping[str, Any], TimingConfig] = None,
+                play: Optional[PathLike] = None) -> Iterator[HilSession]:
     """
     Check everything, start the evaluator; yield the session whose ``run()`` judges yours.
 
@@ -65,8 +65,10 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
     ``imu``: an error file, a preset name or an ImuErrorConfig; ``seed`` replaces its seed.
     ``timing``: the sensor's timing faults, a file with a ``timing:`` section, that section
     as a mapping (``{'stamp_jitter': 2e-4, …}``) or a TimingConfig; seeded by ``seed``, else
-    by the error model's seed, else its own. ``thresholds`` add to (or replace) the default
-    ones (DEFAULT_THRESHOLDS).
+    by the error model's seed, else its own. ``play``: a bag written by qref_ros played to the
+    estimator instead of the emulator (its run description gives the model; not with
+    ``imu``, ``timing`` or clock fast). ``thresholds`` add to (or replace) the default ones
+    (DEFAULT_THRESHOLDS).
     """
     settings = _run_settings(config, model, params, dt, duration, frame)
     errors = _imu_errors(imu, seed, config)
@@ -80,7 +82,8 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
             thresholds={**DEFAULT_THRESHOLDS, **(thresholds or {})},
             report=None if report is None else named_path('report', str(report)),
             emulator_extra={} if errors is None else parameters_from_config(errors),
-            recorder_idle=recorder_idle, timing=faults)
+            recorder_idle=recorder_idle, timing=faults,
+            play=None if play is None else named_path('play', str(play)))
     except Refusal as refused:
         raise refused.named({**names, 'wait_s': 'wait'}) from None
     with HilSession(settings, options) as session:

@@ -18,7 +18,11 @@ from qref_ros.signals import noted
 
 CLOCK_HELP = ('realtime: tact n goes out at start + n·Δt/rate-factor on the wall clock, '
               'stamped with the wall clock; fast: as fast as the nodes take them')
+PLAY_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'timing', 'algorithm',
+              'normalize')
+"""What ``qref hil --play`` takes from the played bag, refused as an option."""
 HIL_NAMES = {'estimate_type': '--estimate-type', 'alignment': '--alignment', 'clock': '--clock',
+             'play': '--play',
              'wait_s': '--wait', 'rate_factor': '--rate-factor',
              **{name: '--' + name.replace('_', '-') for name in THRESHOLDS}}
 """HilOptions' names → the ``qref hil`` options that set them."""
@@ -58,6 +62,10 @@ def register(commands: Any) -> None:
                    help=CLOCK_HELP + ' (default realtime)')
     g.add_argument('--rate-factor', type=positive, default=1.0,
                    help='realtime: model seconds per wall second (default 1)')
+    g.add_argument('--play', metavar='BAG',
+                   help='play a bag written by qref_ros (qref record, run, hil) to the stack '
+                   'instead of running the emulator, restamped to now; the model, run, IMU '
+                   'and timing options come from its run description')
     g = hil.add_argument_group('verdict (exit 0 when every threshold holds, 1 if not)')
     for name, (_, meaning, unit) in THRESHOLDS.items():
         default = DEFAULT_THRESHOLDS.get(name)
@@ -83,6 +91,13 @@ def hil_options(args: argparse.Namespace) -> Any:
     from qref_ros.runs.hil import HilOptions
 
     given = {k: getattr(args, k) for k in THRESHOLDS if getattr(args, k) is not None}
+    if args.play is not None:
+        from qref_ros.core.models import PARAMETERS
+
+        fixed = [k for k in (*PLAY_FIXED, *PARAMETERS) if getattr(args, k, None) is not None]
+        if fixed:
+            raise Refusal(f'--{fixed[0].replace("_", "-")}',
+                          rule="--play takes it from the played bag's run description")
     errors = resolve_imu(args)
     try:
         return HilOptions(
@@ -93,7 +108,8 @@ def hil_options(args: argparse.Namespace) -> Any:
             bag=None if args.bag is None else named_path('--bag', args.bag),
             overwrite=args.overwrite, recorder_idle=args.recorder_idle,
             thresholds={**DEFAULT_THRESHOLDS, **given},
-            report=None if args.report is None else named_path('--report', args.report))
+            report=None if args.report is None else named_path('--report', args.report),
+            play=None if args.play is None else named_path('--play', args.play))
     except Refusal as refused:
         raise refused.named(HIL_NAMES) from None
 

@@ -20,22 +20,23 @@ from pathlib import Path
 import signal
 import subprocess
 import time
-from typing import Any, Dict, List, Mapping, Optional, TYPE_CHECKING
+from typing import Any, Dict, List, Mapping, Optional, Tuple, TYPE_CHECKING
 
 from qref_ros.checks import Refusal, refuse
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros import topics
 from qref_ros.ros.environment import SharedDomain
+from qref_ros.runs.hil_play import (evaluator_topics, play_source, played, PLAYER,
+                                    player_parameters, PlaySource)
 from qref_ros.runs.hil_report import (DEFAULT_THRESHOLDS, HilFailed, HilReport,
                                       report_from_status, THRESHOLDS)
 from qref_ros.runs.processes import (check_nodes, check_report, COMMAND_OPTIONS, default_bag,
                                      emulator_parameters, emulator_report, error_line,
-                                     NODE_START_TIMEOUT_S, plot_bag, RunPaths, start_node,
-                                     StatusProbe, stop_nodes)
+                                     NODE_START_TIMEOUT_S, plot_bag, REALTIME_PRIORITY, RunPaths,
+                                     start_node, StatusProbe, stop_nodes)
 from qref_ros.runs.settings import RunSettings
 from qref_ros.signals import Interrupted
 from qref_ros.stream.pacing import START_SETTLE_S
-from qref_ros.stream.status import EmulatorStatus
 
 if TYPE_CHECKING:
     from qref_ros.imu.timing import TimingConfig
@@ -80,6 +81,8 @@ class HilOptions:
     """The evaluator at SCHED_IDLE (processes.RECORDER_IDLE_HELP)."""
     timing: Optional[TimingConfig] = None
     """The sensor's timing faults (imu.timing); None: every sample on time, once, exact."""
+    play: Optional[Path] = None
+    """A recorded qref_ros bag played in place of the emulator (runs.hil_play)."""
 
     def __post_init__(self) -> None:
         if self.estimate_type not in topics.ESTIMATE_TYPES:
@@ -105,6 +108,10 @@ class HilOptions:
         missing = self.thresholds.get('max_missing_percent', 0.0)
         if missing > 100:
             raise refuse('max_missing_percent', missing, 'must be a percentage, 0 to 100')
+        if self.play is not None and (self.clock != 'realtime' or self.timing is not None
+                                      or self.emulator_extra):
+            raise refuse('play', str(self.play), 'a played bag brings its own sensor and runs '
+                         'in real time: not with clock fast, timing faults or IMU errors')
 
 
 class HilSession:
@@ -118,6 +125,8 @@ class HilSession:
                                  else default_bag('qref_hil'))
         self.signals: List[int] = signals if signals is not None else []
         """Signals noted by the caller (signals.noted); one ends the run with a report."""
+        self.source: Optional[PlaySource] = None
+        """The bag played in place of the emulator (``--play``), once checked."""
         self.probe: Optional[StatusProbe] = None
         self.evaluator: Optional[subprocess.Popen] = None
         self.emulator: Optional[subprocess.Popen] = None
@@ -131,6 +140,13 @@ class HilSession:
         """Return the evaluator's and the emulator's parameters."""
         o, run = self.options, self.run_settings
         timing = o.timing.parameters() if o.timing is not None else {}
+        if self.source is not None:
+            sender = {PLAYER: player_parameters(self.source, o.rate_factor, sensor_readers,
+                                                self.paths.report(PLAYER), REALTIME_PRIORITY)}
+        else:
+            sender = {EMULATOR: emulator_parameters(
+                run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),
+                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra, **timing})}
         return {
             EVALUATOR: {
                 'estimate_topic': o.estimate_topic, 'estimate_type': o.estimate_type,
@@ -138,21 +154,20 @@ class HilSession:
                 'bag': str(self.paths.bag), 'overwrite': o.overwrite,
                 'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH,
                                o.estimate_topic, topics.DRIFT_ERROR, topics.DRIFT_STATUS]
-                + ([topics.TIME_REFERENCE] if timing else []),
-                'report_file': str(self.paths.report(EVALUATOR))},
-            EMULATOR: emulator_parameters(
-                run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),
-                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra, **timing})}
+                + evaluator_topics(self.source, bool(timing)),
+                'report_file': str(self.paths.report(EVALUATOR))}, **sender}
 
     def check(self) -> None:
         """Refuse, before anything is created or started, what the run could not do."""
+        if self.options.play is not None:
+            self.source = play_source(self.options.play)
         check_nodes(self.run_settings, self.node_parameters([0, 0, 0]), COMMAND_OPTIONS)
         self.paths.check(self.options.overwrite)
         check_report(None if self.options.report is None else str(self.options.report))
 
     def __enter__(self) -> HilSession:
         self.check()
-        self.paths.create([EVALUATOR, EMULATOR])
+        self.paths.create([EVALUATOR, self._sender])
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         self.probe = StatusProbe(self.signals)
         self.evaluator = start_node(EVALUATOR, self.node_parameters([0, 0, 0])[EVALUATOR],
@@ -197,14 +212,13 @@ class HilSession:
             return self._failed(f'{error}; stopped')
         last = probe.status.values()
         codes = self.close()
-        sent = self._emulator_status()
-        report = report_from_status(self._evaluator_values(last), o.thresholds,
-                                    sent.published_tacts if sent else 0, o.clock,
-                                    sent.timing if sent and o.timing is not None else None)
+        tacts, faults = self._sent()
+        report = report_from_status(self._evaluator_values(last), o.thresholds, tacts, o.clock,
+                                    faults)
         report.bag = str(self.paths.bag)
         report.interrupted = interrupted or None
         if any(code != 0 for code in codes):
-            reasons = [error_line(self.paths.log(n)) for n in (EMULATOR, EVALUATOR)]
+            reasons = [error_line(self.paths.log(n)) for n in (self._sender, EVALUATOR)]
             report.failures.append(f'a node failed (exit codes {codes}): '
                                    + '; '.join(r for r in reasons if r))
             report.passed = False
@@ -235,26 +249,35 @@ class HilSession:
                          f'{topics.DELTA_ANGLE}', raise_it=True)
         probe.spin(START_SETTLE_S)
         probe.guard_domain([self.evaluator], 'qref hil')
-        self.emulator = start_node(EMULATOR, self.node_parameters(self._sensor_subscribers())[
-            EMULATOR], self.paths.log(EMULATOR))
+        sender = self._sender
+        self.emulator = start_node(sender, self.node_parameters(self._sensor_subscribers())[
+            sender], self.paths.log(sender))
+
+    @property
+    def _sender(self) -> str:
+        """The node that sends the stack its samples: the emulator, or the bag player."""
+        return EMULATOR if self.source is None else PLAYER
 
     def _failed(self, reason: str, raise_it: bool = False) -> HilReport:
         """Stop everything; report a run that judged nothing because of ``reason``."""
         self.close()
         report = HilReport(passed=False, failures=[reason],
-                           thresholds=dict(self.options.thresholds), tacts=self._published(),
+                           thresholds=dict(self.options.thresholds), tacts=self._sent()[0],
                            bag=str(self.paths.bag))
         self._write(report)
         if raise_it:
             raise HilFailed(report)
         return report
 
-    def _emulator_status(self) -> Optional[EmulatorStatus]:
-        return emulator_report(self.paths.report(EMULATOR))
-
-    def _published(self) -> int:
-        published = self._emulator_status()
-        return published.published_tacts if published else 0
+    def _sent(self) -> Tuple[int, Optional[Dict[str, int]]]:
+        """Tacts sent, and the timing-fault counts when the sensor had faults."""
+        if self.source is not None:
+            return played(self.paths.report(PLAYER), self.source)
+        published = emulator_report(self.paths.report(EMULATOR))
+        if published is None:
+            return 0, None
+        timed = self.options.timing is not None
+        return published.published_tacts, published.timing if timed else None
 
     def _settle(self) -> None:
         """Let the last estimates arrive: until none came for SETTLE_S (at most a limit)."""

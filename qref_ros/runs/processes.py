@@ -220,12 +220,12 @@ def check_nodes(run: RunSettings, node_params: Mapping[str, Mapping[str, object]
     must fit ROS Time). A refusal names the option or --config key as the user gave it
     (``labels``: node parameter → option).
     """
-    from qref_ros.ros.nodes import attitude_integrator, drift_evaluator, gyro_emulator
+    from qref_ros.ros.nodes import attitude_integrator, bag_player, drift_evaluator, gyro_emulator
     from qref_ros.ros.nodes.parameters import start_checks
 
     check_domain_id()
     modules = {'drift_evaluator': drift_evaluator, 'gyro_emulator': gyro_emulator,
-               'attitude_integrator': attitude_integrator}
+               'attitude_integrator': attitude_integrator, 'bag_player': bag_player}
     spelling: Spelling = run.spelling
     names = {**labels, **spelling.options}
     for node, values in node_params.items():
