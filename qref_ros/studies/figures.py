@@ -46,34 +46,45 @@ def rate_figure(case: PaperCase, dt: float, duration: float) -> Any:
     plt = _pyplot()
     t = np.linspace(0.0, duration, RATE_SAMPLES)
     rates = case.model().angular_velocity(t)
-    fig, ax = plt.subplots(figsize=(9, 4.8))
+    fig, ax = plt.subplots(figsize=(9, 4.8), layout='constrained')
     for axis in range(3):
         ax.plot(t, rates[:, axis], label=f'ω{axis + 1}')
     ax.set_xlabel('t, s')
     ax.set_ylabel('body rate, rad/s')
     ax.set_title(f'Fig. {case.figure}: body rates, eq. (6); {case.label()}\n'
                  f't = 0…{duration:g} s (continuous ω(t); Δt = {dt:g} s in figs. 5–8)',
-                 fontsize=10)
+                 fontsize=10, wrap=True)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
     return fig
 
 
+TITLE_WORD_CHARS = 60
+"""A longer word of a title (a bag's name) is cut into lines of this many characters."""
+
+
+def _breakable(title: str) -> str:
+    """``title`` with every word longer than TITLE_WORD_CHARS cut, so wrapping can fit it."""
+    def cut(word: str) -> str:
+        return '\n'.join(word[k:k + TITLE_WORD_CHARS]
+                         for k in range(0, len(word), TITLE_WORD_CHARS))
+    return '\n'.join(' '.join(cut(word) for word in line.split(' '))
+                     for line in title.split('\n'))
+
+
 def error_figure(t: np.ndarray, e: np.ndarray, title: str) -> Any:
-    """φ1..3 and |φ| against t."""
+    """φ1..3 and |φ| against t; the title wrapped to the figure's width."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.8))
+    fig, ax = plt.subplots(figsize=(9, 4.8), layout='constrained')
     for axis in range(3):
         ax.plot(t, e[:, axis], label=f'φ{axis + 1}', linewidth=1.0)
     ax.plot(t, np.linalg.norm(e, axis=1), 'k', label='|φ|', linewidth=0.8, alpha=0.6)
     ax.set_xlabel('t, s')
     ax.set_ylabel('error vector φ, rad')
-    ax.set_title(title, fontsize=10)
+    ax.set_title(_breakable(title), fontsize=10, wrap=True)
     ax.ticklabel_format(axis='y', style='sci', scilimits=(-3, 3))
     ax.grid(True, alpha=0.3)
     ax.legend(loc='upper left', bbox_to_anchor=(1.0, 1.0))
-    fig.tight_layout()
     return fig
 
 
