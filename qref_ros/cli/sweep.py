@@ -227,8 +227,10 @@ def _plot_title(cases: Sequence[Case], varying: Sequence[Tuple[str, Sequence]]) 
     fixed = [f'{k}={v:.4g}' for k, v in first.params if k not in names
              and not (k == 'eta' and 'xi' in names)]
     fixed += [] if 'algorithm' in names else [first.algorithm]
-    fixed += [] if 'dt' in names else [f'Δt={first.dt:g} s']
-    return f'{first.model}: drift rate over {first.duration:g} s; ' + ', '.join(fixed)
+    fixed += [] if 'dt' in names else [f'Δt={first.dt:g}\N{NO-BREAK SPACE}s']
+    # No-break spaces keep a number with its unit when the plot wraps the title.
+    return (f'{first.model}: drift rate over {first.duration:g}\N{NO-BREAK SPACE}s; '
+            + ', '.join(fixed))
 
 
 def _print_sweep(report: Dict[str, Any], engine: Any) -> None:

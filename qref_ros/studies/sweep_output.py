@@ -15,11 +15,12 @@ import io
 import math
 import os
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, TextIO, Tuple
+from typing import Any, Dict, List, Optional, Sequence, TextIO, Tuple
 
 import numpy as np
 from qref_ros.checks import refuse
 from qref_ros.core.drift import WRAP_WARNING_RAD
+from qref_ros.core.models import PARAMETERS
 from qref_ros.studies.sweep import Case, CaseResult, COLUMNS, PARAMETER_COLUMNS
 
 RESULTS_NAME = 'results.csv'
@@ -136,6 +137,11 @@ def row_values(cells: Cells) -> Dict[str, object]:
 Axis = Tuple[str, Sequence[object]]
 """A varying axis of the grid: its name and its values."""
 
+DPI = 110
+"""Resolution of sweep.png."""
+WRAP_NOTE = f'max error > {WRAP_WARNING_RAD / math.pi:.1f}π (φ wraps; fit meaningless)'
+"""What a greyed or marked case of the plot means (core.drift.WRAP_WARNING_RAD)."""
+
 
 def _axis_value(case: Case, name: str) -> object:
     if name == 'algorithm':
@@ -149,13 +155,57 @@ def _label(value: object) -> str:
     return f'{value:.4g}' if isinstance(value, float) else str(value)
 
 
-def plot_heat_map(path: Path, axes: Sequence[Axis], cases: Sequence[Case],
-                  rows: Dict[Key, Cells], title: str) -> Optional[Path]:
-    """Plot log10 drift rate (deg/h) over two varying axes into ``path``; None if no rows."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+def axis_title(name: str) -> str:
+    """Return the label of a sweep axis with its unit: ``k3, rad/s``, ``Δt, s``."""
+    if name == 'dt':
+        return 'Δt, s'
+    parameter = PARAMETERS.get(name)
+    return f'{name}, {parameter.unit}' if parameter is not None and parameter.unit else name
 
+
+def _categorical(values: Sequence[object]) -> bool:
+    return not all(isinstance(value, (int, float)) for value in values)
+
+
+def _figure(size: Tuple[float, float]) -> Any:
+    """Return a figure with constrained layout on the Agg canvas (no pyplot state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=size, dpi=DPI, layout='constrained')
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def _turn_crowded_x_labels(figure: Any, ax: Any) -> None:
+    """Turn the x tick labels of ``ax`` by 30°, then 90°, while neighbours overlap."""
+    for angle in (30, 90):
+        figure.draw_without_rendering()
+        boxes = sorted((label.get_window_extent() for label in ax.get_xticklabels()
+                        if label.get_text()), key=lambda box: box.x0)
+        if all(a.x1 + 2.0 < b.x0 for a, b in zip(boxes, boxes[1:])):
+            return
+        ax.tick_params(axis='x', labelrotation=angle)
+        for label in ax.get_xticklabels():
+            label.set_horizontalalignment('right' if angle < 90 else 'center')
+            label.set_rotation_mode('anchor' if angle < 90 else 'default')
+
+
+def _save(figure: Any, path: Path) -> Path:
+    figure.savefig(path, dpi=DPI)
+    return path
+
+
+def heat_map_figure(axes: Sequence[Axis], cases: Sequence[Case], rows: Dict[Key, Cells],
+                    title: str) -> Optional[Any]:
+    """
+    Return the heat map of log10 drift rate (deg/h) over two varying axes; None if no rows.
+
+    The first axis is x, the second y, except that a categorical axis (algorithm) goes on y,
+    where its names read level. Cases whose max error exceeds WRAP_WARNING_RAD are grey.
+    """
+    if _categorical(axes[0][1]) and not _categorical(axes[1][1]):
+        axes = (axes[1], axes[0])
     (x_name, x_values), (y_name, y_values) = axes
     grid = np.full((len(y_values), len(x_values)), np.nan)
     wrapped = np.zeros_like(grid, dtype=bool)
@@ -171,7 +221,8 @@ def plot_heat_map(path: Path, axes: Sequence[Axis], cases: Sequence[Case],
         grid[i, j] = math.log10(drift) if drift > 0 else np.nan
     if np.all(np.isnan(grid)):
         return None
-    fig, ax = plt.subplots(figsize=(8, 6))
+    fig = _figure((8, 6))
+    ax = fig.add_subplot()
     image = ax.imshow(np.ma.masked_where(wrapped | np.isnan(grid), grid), origin='lower',
                       aspect='auto', cmap='viridis', interpolation='nearest')
     if wrapped.any():
@@ -179,15 +230,24 @@ def plot_heat_map(path: Path, axes: Sequence[Axis], cases: Sequence[Case],
                   aspect='auto', cmap='Greys', vmin=0, vmax=2, interpolation='nearest')
     fig.colorbar(image, ax=ax, label='log10 drift rate, deg/h')
     for setter, values in ((ax.set_xticks, x_values), (ax.set_yticks, y_values)):
-        step = max(1, math.ceil(len(values) / TICKS))
+        # Every category is named; a numeric axis gets at most TICKS labels.
+        step = 1 if _categorical(values) else max(1, math.ceil(len(values) / TICKS))
         ticks = list(range(0, len(values), step))
         setter(ticks, [_label(values[k]) for k in ticks])
-    ax.set_xlabel(x_name)
-    ax.set_ylabel(y_name)
-    note = (f'\ngrey: {int(wrapped.sum())} cases with max error > 0.9π (φ wraps; fit '
-            'meaningless)' if wrapped.any() else '')
-    ax.set_title(title + note, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    if _categorical(y_values):
+        ax.invert_yaxis()  # the categories top down, in the order given
+    ax.set_xlabel(axis_title(x_name))
+    ax.set_ylabel(axis_title(y_name))
+    note = (f'\ngrey: {int(wrapped.sum())} cases with {WRAP_NOTE}' if wrapped.any() else '')
+    blank = int(np.count_nonzero(np.isnan(grid) & ~wrapped))
+    note += f'\nblank: {blank} cases without a row or of drift rate 0' if blank else ''
+    ax.set_title(title + note, fontsize=10, wrap=True)
+    _turn_crowded_x_labels(fig, ax)
+    return fig
+
+
+def plot_heat_map(path: Path, axes: Sequence[Axis], cases: Sequence[Case],
+                  rows: Dict[Key, Cells], title: str) -> Optional[Path]:
+    """Plot log10 drift rate (deg/h) over two varying axes into ``path``; None if no rows."""
+    fig = heat_map_figure(axes, cases, rows, title)
+    return None if fig is None else _save(fig, path)
