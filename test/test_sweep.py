@@ -247,7 +247,7 @@ def test_heat_map_when_two_axes_vary(tmp_path, capsys):
     assert set(two['axes']) == {'k3', 'algorithm'}
     one = run_json(capsys, 'sweep', '--k3', '-0.01:0.01:3', '--duration', '100', '--out',
                    tmp_path / 'one', '--quiet')
-    assert one['plot'] is None and not (tmp_path / 'one' / 'sweep.png').exists()
+    assert one['plot'] == str(tmp_path / 'one' / 'sweep.png')  # a line over one axis
 
 
 def test_resume_after_ctrl_c_redoes_nothing(tmp_path, capsys):

@@ -153,7 +153,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     """Run every case of a grid and write OUT/results.csv (and OUT/sweep.png)."""
     from qref_ros.studies.engine import open_engine
     from qref_ros.studies.sweep import batch_size_for, run_sweep
-    from qref_ros.studies.sweep_output import (Earlier, OUTPUT_NAMES, plot_heat_map, PLOT_NAME,
+    from qref_ros.studies.sweep_output import (Earlier, OUTPUT_NAMES, PLOT_NAME, plot_sweep,
                                                read_earlier, ResultsFile, row_values)
 
     cases, varying = resolve_cases(args)
@@ -198,9 +198,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     elapsed = time.monotonic() - begin
     results.rewrite(cases)
     plot = None
-    if len(varying) == 2:
-        plot = plot_heat_map(out / PLOT_NAME, varying, cases, results.rows,
-                             _plot_title(cases, varying))
+    if varying:  # a heat map over two axes, a line over one, nothing over three or more
+        plot = plot_sweep(out / PLOT_NAME, varying, cases, results.rows,
+                          _plot_title(cases, varying))
     rows = [row_values(results.rows[case.cells()]) for case in cases]
     report = {'out': str(out), 'results': str(results.path),
               'plot': None if plot is None else str(plot), 'cases': len(cases),

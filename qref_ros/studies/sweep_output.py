@@ -5,7 +5,8 @@ results.csv has the columns of studies.sweep.COLUMNS; floats are written by ``re
 reads back exactly and a case is identified by its parameter cells. Rows are appended and
 flushed as each batch finishes (an interrupted sweep keeps every finished case); at the end
 the file is rewritten in grid order (atomically), so its content does not depend on the
-engine. A trailing line cut by a kill is dropped when the sweep is resumed.
+engine. A trailing line cut by a kill is dropped when the sweep is resumed. sweep.png is a heat
+map of the drift rate when two axes vary, its line (or a dot per category) when one does.
 """
 from __future__ import annotations
 
@@ -191,9 +192,36 @@ def _turn_crowded_x_labels(figure: Any, ax: Any) -> None:
             label.set_rotation_mode('anchor' if angle < 90 else 'default')
 
 
+def _logarithmic(values: np.ndarray) -> bool:
+    """Tell whether positive ``values`` over a decade or more are spaced more evenly in log."""
+    values = np.sort(values)
+    if len(values) < 3 or values[0] <= 0.0 or values[-1] < 10.0 * values[0]:
+        return False
+
+    def unevenness(steps: np.ndarray) -> float:
+        return float(np.std(steps) / np.mean(steps))
+    return unevenness(np.diff(np.log(values))) < unevenness(np.diff(values))
+
+
 def _save(figure: Any, path: Path) -> Path:
     figure.savefig(path, dpi=DPI)
     return path
+
+
+def _drift_by_value(name: str, values: Sequence[object], cases: Sequence[Case],
+                    rows: Dict[Key, Cells]) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the index along the axis, drift rate (deg/h) and wrap flag of cases with rows."""
+    index, drift, wrapped = [], [], []
+    for case in cases:
+        cells = rows.get(case.cells())
+        if cells is None:
+            continue
+        values_of = row_values(cells)
+        index.append(list(values).index(_axis_value(case, name)))
+        drift.append(float(values_of['drift_rate_deg_h']))  # type: ignore[arg-type]
+        wrapped.append(float(values_of['max_error_rad']) > WRAP_WARNING_RAD)  # type: ignore
+    return (np.array(index, dtype=int), np.array(drift, dtype=float),
+            np.array(wrapped, dtype=bool))
 
 
 def heat_map_figure(axes: Sequence[Axis], cases: Sequence[Case], rows: Dict[Key, Cells],
@@ -251,3 +279,73 @@ def plot_heat_map(path: Path, axes: Sequence[Axis], cases: Sequence[Case],
     """Plot log10 drift rate (deg/h) over two varying axes into ``path``; None if no rows."""
     fig = heat_map_figure(axes, cases, rows, title)
     return None if fig is None else _save(fig, path)
+
+
+def line_figure(axis: Axis, cases: Sequence[Case], rows: Dict[Key, Cells],
+                title: str) -> Optional[Any]:
+    """
+    Return the drift rate (deg/h, log axis) against the one varying axis; None if no rows.
+
+    A numeric axis is the x axis (logarithmic when its values are positive and span a
+    decade); a categorical one (algorithm) is a dot per category, named on the y axis. Cases
+    whose max error exceeds WRAP_WARNING_RAD are grey crosses; a drift of 0 is not drawn.
+    """
+    name, values = axis
+    index, drift, wrapped = _drift_by_value(name, values, cases, rows)
+    drawn = drift > 0.0
+    if not drawn.any():
+        return None
+    fig = _figure((8, 5))
+    ax = fig.add_subplot()
+    good, bad = drawn & ~wrapped, drawn & wrapped
+    categorical = _categorical(values)
+    if categorical:
+        position = index.astype(float)
+        ax.set_yticks(range(len(values)), [_label(value) for value in values])
+        ax.set_ylim(len(values) - 0.5, -0.5)
+        ax.set_xscale('log')
+        ax.grid(True, axis='x', which='major', alpha=0.3)
+        ax.grid(True, axis='y', alpha=0.3)
+        ax.set_xlabel('drift rate, deg/h')
+        ax.set_ylabel(axis_title(name))
+        ax.plot(drift[good], position[good], 'o', color='C0', label='drift rate')
+        ax.plot(drift[bad], position[bad], 'x', color='0.45', markersize=8,
+                markeredgewidth=1.5, label=WRAP_NOTE)
+    else:
+        x = np.array([float(values[k]) for k in index])  # type: ignore[arg-type]
+        order = np.argsort(x[drawn])
+        ax.plot(x[drawn][order], drift[drawn][order], '-', color='0.75', linewidth=1.0,
+                zorder=1)
+        ax.plot(x[good], drift[good], 'o', color='C0', markersize=4, label='drift rate')
+        ax.plot(x[bad], drift[bad], 'x', color='0.45', markersize=8, markeredgewidth=1.5,
+                label=WRAP_NOTE)
+        if _logarithmic(np.array(values, dtype=float)):
+            ax.set_xscale('log')
+        ax.set_yscale('log')
+        ax.grid(True, which='major', alpha=0.3)
+        ax.set_xlabel(axis_title(name))
+        ax.set_ylabel('drift rate, deg/h')
+    missing = len(values) - int(drawn.sum())
+    note = (f'\n{missing} of {len(values)} cases not drawn (no row, or drift rate 0 on the '
+            'log axis)' if missing else '')
+    ax.set_title(title + note, fontsize=10, wrap=True)
+    if bad.any():
+        fig.legend(loc='outside lower center', ncols=2, fontsize=9)
+    return fig
+
+
+def plot_line(path: Path, axis: Axis, cases: Sequence[Case], rows: Dict[Key, Cells],
+              title: str) -> Optional[Path]:
+    """Plot drift rate against the one varying axis into ``path`` (line_figure); None if none."""
+    fig = line_figure(axis, cases, rows, title)
+    return None if fig is None else _save(fig, path)
+
+
+def plot_sweep(path: Path, axes: Sequence[Axis], cases: Sequence[Case],
+               rows: Dict[Key, Cells], title: str) -> Optional[Path]:
+    """Write PLOT_NAME's plot: the heat map of two varying axes, the line of one; else None."""
+    if len(axes) == 2:
+        return plot_heat_map(path, axes, cases, rows, title)
+    if len(axes) == 1:
+        return plot_line(path, axes[0], cases, rows, title)
+    return None
