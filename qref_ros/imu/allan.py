@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import allantools
 import numpy as np
@@ -261,57 +261,174 @@ def table_rows(result: AllanResult,
     return rows
 
 
-def plot_allan(result: AllanResult, path: str | Path,
-               configured: Optional[ConfiguredNoise] = None, title: str = '',
-               axis_names: Sequence[str] = ('x', 'y', 'z')) -> Path:
+DPI = 110
+"""Resolution of the written plot."""
+MARKER_SIZE_PT = 3.0
+"""Size of the measured points, points."""
+LABEL_OFFSET_PT = 4.0
+"""Distance of a slope label's corner from the point of its guide it names, points."""
+
+
+def _slope_text(name: str) -> str:
+    slope = TERM_SLOPES[name]
+    return f'{TERM_SYMBOLS[name]} ({"0" if slope == 0 else f"{slope:+g}".replace("-", "−")})'
+
+
+def _display_points(ax: Any, step_px: float = 2.0) -> Dict[str, FloatArray]:
     """
-    Write the log–log Allan plot to ``path`` (PNG, matplotlib Agg) and return the path.
+    Return the points of what ``ax`` shows, in display pixels, by kind.
+
+    'markers' (the measured σ), 'curves' (solid and dashed curves, error bars), 'guides' (the
+    dotted slope guides). Curves are filled in every ``step_px`` so a label cannot sit
+    between two samples of one.
+    """
+    def fill(xy: FloatArray) -> FloatArray:
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        if len(xy) < 2:
+            return xy
+        pieces = [xy[:1]]
+        for a, b in zip(xy[:-1], xy[1:]):
+            count = max(1, int(np.hypot(*(b - a)) / step_px))
+            pieces.append(a + (b - a) * (np.arange(1, count + 1) / count)[:, None])
+        return np.concatenate(pieces)
+
+    kinds: Dict[str, List[FloatArray]] = {'markers': [], 'curves': [], 'guides': []}
+    for line in ax.get_lines():
+        xy = line.get_transform().transform(np.column_stack(line.get_data()).astype(float))
+        if line.get_linestyle() in ('None', ''):
+            kinds['markers'].append(xy)
+        else:
+            kinds['guides' if line.get_linestyle() == ':' else 'curves'].append(fill(xy))
+    for collection in ax.collections:  # the error bars
+        for segment in collection.get_segments():
+            kinds['curves'].append(fill(collection.get_transform().transform(segment)))
+    return {kind: np.concatenate(parts) if parts else np.zeros((0, 2))
+            for kind, parts in kinds.items()}
+
+
+def _inside(points: FloatArray, box: Any, pad: float) -> int:
+    """Count the ``points`` in ``box`` grown by ``pad`` pixels."""
+    if not len(points):
+        return 0
+    x, y = points[:, 0], points[:, 1]
+    return int(np.count_nonzero((x >= box.x0 - pad) & (x <= box.x1 + pad)
+                                & (y >= box.y0 - pad) & (y <= box.y1 + pad)))
+
+
+def _place_slope_labels(figure: Any, ax: Any,
+                        guides: Sequence[Tuple[str, FloatArray, FloatArray, FloatArray]]
+                        ) -> None:
+    """
+    Label each slope guide (name, τ, σ, share of the total) where it is seen.
+
+    Collision avoidance: of the guide's points inside the axes and four corners around each,
+    the label goes where it covers the fewest data points (then guide points), overlaps no
+    label placed before it and stays inside the axes, preferring the τ where its term
+    dominates the total. A guide seen nowhere, or with no free place, stays unlabelled.
+    """
+    figure.draw_without_rendering()  # the layout, and so every transform, is final
+    renderer = figure.canvas.get_renderer()
+    frame = ax.get_window_extent(renderer)
+    points = _display_points(ax)
+    marker_pad = MARKER_SIZE_PT * figure.dpi / 72.0 / 2.0 + 3.0
+    placed: List[Any] = []
+    corners = ((1, 1, 'left', 'bottom'), (1, -1, 'left', 'top'),
+               (-1, 1, 'right', 'bottom'), (-1, -1, 'right', 'top'))
+    for name, tau, sigma, share in guides:
+        label = ax.annotate(_slope_text(name), (tau[0], sigma[0]), textcoords='offset points',
+                            xytext=(0, 0), fontsize=8, color='0.25')
+        anchors = ax.transData.transform(np.column_stack([tau, sigma]))
+        best: Optional[Tuple[float, Tuple[float, float], Tuple[float, float], str, str]] = None
+        seen = ((anchors[:, 0] >= frame.x0) & (anchors[:, 0] <= frame.x1)
+                & (anchors[:, 1] >= frame.y0) & (anchors[:, 1] <= frame.y1))
+        # A point of the guide counts when the guide is seen on to a neighbour of it.
+        visible = seen & (np.roll(seen, 1) | np.roll(seen, -1))
+        visible[0] = seen[0] and len(seen) > 1 and seen[1]
+        visible[-1] = seen[-1] and len(seen) > 1 and seen[-2]
+        for i in np.flatnonzero(visible):
+            for sx, sy, ha, va in corners:
+                offset = (sx * LABEL_OFFSET_PT, sy * LABEL_OFFSET_PT)
+                label.xy = (tau[i], sigma[i])
+                label.set_position(offset)
+                label.set_horizontalalignment(ha)
+                label.set_verticalalignment(va)
+                box = label.get_window_extent(renderer)
+                if (box.x0 < frame.x0 or box.x1 > frame.x1 or box.y0 < frame.y0
+                        or box.y1 > frame.y1 or any(box.overlaps(p) for p in placed)):
+                    continue
+                cost = (100.0 * (_inside(points['markers'], box, marker_pad)
+                                 + _inside(points['curves'], box, 3.0))
+                        + _inside(points['guides'], box, 1.0) - 10.0 * float(share[i]))
+                if best is None or cost < best[0]:
+                    best = (cost, (float(tau[i]), float(sigma[i])), offset, ha, va)
+        if best is None:
+            label.remove()  # nowhere free inside the axes: the guide is unlabelled
+            continue
+        _, label.xy, offset, ha, va = best
+        label.set_position(offset)
+        label.set_horizontalalignment(ha)
+        label.set_verticalalignment(va)
+        placed.append(label.get_window_extent(renderer))
+
+
+def allan_figure(result: AllanResult, configured: Optional[ConfiguredNoise] = None,
+                 title: str = '', axis_names: Sequence[str] = ('x', 'y', 'z')) -> Any:
+    """
+    Return the log–log Allan plot (a matplotlib Figure on the Agg canvas).
 
     Measured σ(τ) per axis with error bars, the fitted sum per axis (solid), the configured
     model (dashed, when given), the slope guide of each fitted term on the axis mean (dotted,
-    labelled with its symbol and slope), and a box with the fitted and configured values.
+    labelled with its symbol and slope where it covers no data), and below the axes a table
+    of the fitted and configured values beside the legend.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    figure = Figure(figsize=(7.5, 6.6))
+    figure = Figure(figsize=(7.5, 6.6), dpi=DPI, layout='constrained')
     FigureCanvasAgg(figure)
-    ax = figure.add_subplot()
+    ax, strip = figure.subplots(2, 1, height_ratios=(5.0, 1.25))
+    strip.set_axis_off()
     tau = result.tau
     unit = unit_of(result.sensor, 'bias')
+    handles: List[Any] = []
     for axis in range(result.adev.shape[1]):
         name = axis_names[axis] if axis < len(axis_names) else str(axis)
         line = ax.errorbar(tau, result.adev[:, axis], yerr=result.adev_error[:, axis],
-                           fmt='o', markersize=3, label=f'measured {name}')
+                           fmt='o', markersize=MARKER_SIZE_PT, label=f'measured {name}')
+        handles.append(line)
         ax.plot(tau, result.fit.adev(tau)[:, axis], '-', color=line[0].get_color(),
                 linewidth=1.0)
+    handles.append(Line2D([], [], color='0.3', linewidth=1.0, label='fitted sum, per axis'))
     mean_fit = NoiseTerms(**{name: np.array([float(np.mean(getattr(result.fit, name)))])
                              for name in TERM_NAMES})
     total = mean_fit.adev(tau)[:, 0]
     units = term_units(result.sensor)
-    lines = ['term   fitted (axis mean)   configured']
+    lines = [f'{"":3}{"fitted, axis mean":>18}{"configured":>12}  unit']
+    guides = []
     for name in TERM_NAMES:
         value = float(getattr(mean_fit, name)[0])
         wanted = getattr(configured, name, None) if configured is not None else None
         shown = '—' if wanted is None else f'{wanted:.3g}'
-        lines.append(f'{TERM_SYMBOLS[name]}  {value:10.3g}  {shown:>10}  {units[name]}')
+        lines.append(f'{TERM_SYMBOLS[name]:3}{value:>18.3g}{shown:>12}  {units[name]}')
         if value <= 0.0:
             continue
         guide = mean_fit.term_adev(name, tau)[:, 0]
         ax.plot(tau, guide, ':', color='0.45', linewidth=1.0)
-        where = int(np.argmax(guide / np.where(total > 0.0, total, 1.0)))
-        ax.annotate(f'{TERM_SYMBOLS[name]} ({TERM_SLOPES[name]:+g})', (tau[where], guide[where]),
-                    textcoords='offset points', xytext=(4, -10), fontsize=8, color='0.3')
+        guides.append((name, tau, guide, guide / np.where(total > 0.0, total, 1.0)))
+    if guides:
+        handles.append(Line2D([], [], color='0.45', linestyle=':', linewidth=1.0,
+                              label='one fitted term (slope guide)'))
     if configured is not None and configured.bias_stability > 0.0:
         lines.append(f'Gauss–Markov σ {configured.bias_stability:.3g} '
                      f'{unit_of(result.sensor, "bias_stability")}, '
                      f'T_c {configured.bias_correlation_time:.3g} s (in the dashed curve)')
     if configured is not None:
-        ax.plot(tau, configured.adev(tau), '--', color='black', linewidth=1.2,
-                label='configured')
-    figure.subplots_adjust(bottom=0.27, top=0.93)
-    figure.text(0.1, 0.02, '\n'.join(lines), fontsize=8, family='monospace',
-                verticalalignment='bottom')
+        handles.append(ax.plot(tau, configured.adev(tau), '--', color='black', linewidth=1.2,
+                               label='configured')[0])
+    strip.text(0.0, 1.0, '\n'.join(lines), fontsize=8, family='monospace',
+               verticalalignment='top', transform=strip.transAxes)
+    strip.legend(handles=handles, loc='upper right', fontsize=8, borderaxespad=0.0)
     low = float(np.min(result.adev[result.adev > 0.0])) if np.any(result.adev > 0.0) else 1.0
     high = float(np.max(result.adev)) if np.any(result.adev > 0.0) else 1.0
     ax.set_xscale('log')
@@ -321,9 +438,17 @@ def plot_allan(result: AllanResult, path: str | Path,
     ax.set_ylabel(f'Allan deviation σ(τ) ({unit})')
     ax.grid(True, which='both', linewidth=0.3)
     ax.set_title(title or f'{result.sensor}: overlapping Allan deviation, '
-                 f'{result.samples} samples at Δt = {result.dt:g} s (fit: solid)')
-    ax.legend(fontsize=8)
+                 f'{result.samples} samples at Δt = {result.dt:g} s', fontsize=11, wrap=True)
+    _place_slope_labels(figure, ax, guides)
+    return figure
+
+
+def plot_allan(result: AllanResult, path: str | Path,
+               configured: Optional[ConfiguredNoise] = None, title: str = '',
+               axis_names: Sequence[str] = ('x', 'y', 'z')) -> Path:
+    """Write the log–log Allan plot of ``allan_figure`` to ``path`` (PNG); return the path."""
+    figure = allan_figure(result, configured, title, axis_names)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=110)
+    figure.savefig(out, dpi=DPI)
     return out
