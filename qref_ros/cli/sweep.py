@@ -277,6 +277,8 @@ def worst_command(args: argparse.Namespace) -> int:
 
 
 def _print_worst(report: Dict[str, Any]) -> None:
+    from qref_ros.studies.worst_report import exclusion_text
+
     w = report['worst']
     print(f'worst of {report["algorithm"]} at Δt = {report["dt"]:g} s over '
           f'{report["duration"]:g} s, {report["evaluations"]} runs, seed {report["seed"]}'
@@ -287,6 +289,7 @@ def _print_worst(report: Dict[str, Any]) -> None:
           f'max |ω| {w["max_rate_rad_s"]:.4g} rad/s')
     print('paper cases, evaluated the same way:')
     for c in report['paper_cases']:
+        why = exclusion_text(c['excluded_by'], report['max_rate'])
         print(f'  fig. {c["figure"]}: drift {c["drift_rate_deg_h"]:.6e} deg/h, max |ω| '
               f'{c["max_rate_rad_s"]:.4g} rad/s, worst/case {c["worst_to_case"]:.3g}'
-              + ('' if c['inside_bounds'] and c['admissible'] else ' (outside the bounds)'))
+              + (f' ({why})' if why else ''))

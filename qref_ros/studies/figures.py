@@ -282,7 +282,7 @@ def find_worst(settings: Any) -> Dict[str, Any]:
 def worst_lines(report: Dict[str, Any]) -> List[str]:
     """Return the summary.md section that answers the paper's question with a search."""
     from qref_ros.core.drift import WRAP_WARNING_RAD
-    from qref_ros.studies.worst_report import at_edges
+    from qref_ros.studies.worst_report import at_edges, exclusion_text
 
     w, b = report['worst'], report['bounds']
     by_figure = {c['figure']: c for c in report['paper_cases']}
@@ -315,9 +315,9 @@ def worst_lines(report: Dict[str, Any]) -> List[str]:
         '| worst ÷ case |', '|---|---|---|---|---|---|---|',
         row('worst found', w, '—')]
     for figure, c in sorted(by_figure.items()):
-        inside = c['inside_bounds'] and c['admissible']
+        why = exclusion_text(c['excluded_by'], report['max_rate'])
         lines.append(row(f'figure {figure}', c, f'{c["worst_to_case"]:.3g}'
-                         + ('' if inside else ' (outside the bounds)')))
+                         + (f' ({why})' if why else '')))
     lines += [
         '', '- The worst motion found drifts '
         f'{w["drift_rate_deg_h"] / fig8["drift_rate_deg_h"]:.3g}× as fast as regular '

@@ -102,6 +102,22 @@ class Objective:
         """Return whether a result keeps within the rate bound and away from the wrap."""
         return self.value(result) <= 0.0
 
+    def exclusion(self, result: CaseResult) -> Optional[str]:
+        """
+        Return why a result is not admissible, None when it is.
+
+        ``'rate'``: |ω| above ``max_rate_rad_s`` somewhere in the run; ``'wrap'``: a max error
+        above WRAP_WARNING_RAD (0.9π); ``'nonfinite'``: a drift rate that is not finite. The
+        first that applies, in that order.
+        """
+        if self.max_rate_rad_s is not None and result.max_rate_rad_s > self.max_rate_rad_s:
+            return 'rate'
+        if result.max_error_rad > WRAP_WARNING_RAD:
+            return 'wrap'
+        if not math.isfinite(result.drift_rate_deg_h):
+            return 'nonfinite'
+        return None
+
     def __call__(self, point: np.ndarray) -> float:
         """Run the point's case and return its objective."""
         return self.value(run_case(self.case(point)))

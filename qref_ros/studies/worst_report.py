@@ -13,6 +13,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from qref_ros.checks import refuse
 from qref_ros.core.algorithms import ALGORITHMS
+from qref_ros.core.drift import WRAP_WARNING_RAD
 from qref_ros.core.experiment import check_run_length
 from qref_ros.studies.paper import paper_cases
 from qref_ros.studies.sweep import Case, CaseResult, run_case
@@ -62,16 +63,44 @@ def _summary(result: CaseResult) -> Dict[str, Any]:
             'max_rate_rad_s': result.max_rate_rad_s}
 
 
+EXCLUSIONS: Tuple[str, ...] = ('box', 'rate', 'wrap', 'nonfinite')
+"""Why a case is excluded (``excluded_by``), the first that applies in this order."""
+
+
+def excluded_by(inside: bool, objective: Objective, result: CaseResult) -> Optional[str]:
+    """
+    Return why a case is excluded from the search's answer, None when it is not.
+
+    ``'box'``: its parameters lie outside the box searched; else Objective.exclusion's reason:
+    ``'rate'`` (|ω| above ``--max-rate``), ``'wrap'`` (max error above 0.9π) or
+    ``'nonfinite'`` (a drift rate that is not finite).
+    """
+    return 'box' if not inside else objective.exclusion(result)
+
+
+def exclusion_text(reason: Optional[str], max_rate: Optional[float]) -> str:
+    """Return a case's ``excluded_by`` in words ('' for None), with no ``|`` (a table cell's)."""
+    if reason is None:
+        return ''
+    return {'box': 'outside the box',
+            'rate': f'excluded by the rate bound: peak rate above {max_rate or 0.0:g} rad/s',
+            'wrap': f'excluded by the π-wrap rule: max error above '
+                    f'{WRAP_WARNING_RAD / math.pi:.1f}π',
+            'nonfinite': 'excluded: drift rate not finite'}[reason]
+
+
 def find_worst(settings: WorstSettings, map_fn: Map = map,
                progress: Optional[Progress] = None) -> Dict[str, Any]:
     """
     Search for the worst motion and evaluate the paper's cases; return the report.
 
     Keys: ``worst`` (k1, k2, k3, xi, eta, drift_rate_deg_h, harmonic_amplitude_rad,
-    growth_ratio, max_error_rad, max_rate_rad_s, admissible), ``evaluations`` (runs of the
-    search, the final run of the answer included), ``generations``, ``paper_cases`` (figure
-    5–8, parameters, the same results, inside_bounds, admissible, worst_to_case) and the
-    settings. ``map_fn`` is an executor's map (default: this process, one case at a time).
+    growth_ratio, max_error_rad, max_rate_rad_s, admissible, excluded_by), ``evaluations``
+    (runs of the search, the final run of the answer included), ``generations``,
+    ``paper_cases`` (figure 5–8, parameters, the same results, inside_bounds, admissible,
+    excluded_by, worst_to_case) and the settings. ``excluded_by`` is None or one of
+    EXCLUSIONS (``excluded_by``). ``map_fn`` is an executor's map (default: this process,
+    one case at a time).
     """
     settings.check()
     objective = settings.objective()
@@ -87,11 +116,13 @@ def find_worst(settings: WorstSettings, map_fn: Map = map,
     worst = results[0]
     return {
         'worst': {**dict(worst_case.params), **_summary(worst),
-                  'admissible': objective.admissible(worst)},
+                  'admissible': objective.admissible(worst),
+                  'excluded_by': objective.exclusion(worst)},
         'evaluations': found.evaluations + 1, 'generations': found.generations,
         'paper_cases': [
             {'figure': c.figure + 4, **c.params, **_summary(r), 'inside_bounds': ok,
              'admissible': objective.admissible(r),
+             'excluded_by': excluded_by(ok, objective, r),
              'worst_to_case': worst.drift_rate_deg_h / r.drift_rate_deg_h
              if r.drift_rate_deg_h > 0 else math.inf}
             for c, ok, r in zip(cases, inside, results[1:])],
