@@ -16,7 +16,7 @@ import sys
 import time
 from typing import Any, Callable, Collection, Dict, Optional, TYPE_CHECKING
 
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.config import load_parameter_file, ros_scalar
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, make_algorithm
 from qref_ros.core.codes import FRAMES
@@ -213,19 +213,29 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
     """
     from qref_ros.imu.files import config_from_parameters, load_imu_errors
 
-    config = load_parameter_file(args.config) if getattr(args, 'config', None) else {}
+    path = getattr(args, 'config', None)
+    config = load_parameter_file(path) if path else {}
     source = getattr(args, 'imu', None)
-    if source is None and config.get(IMU_SOURCE_KEY):
+    in_file = source is None and bool(config.get(IMU_SOURCE_KEY))
+    if in_file:
         source = config[IMU_SOURCE_KEY]
         if not isinstance(source, str):
-            raise refuse(IMU_SOURCE_KEY, source, 'must be an error file or a preset name')
+            raise refuse(IMU_SOURCE_KEY, source, 'must be an error file or a preset name'
+                         ).within(f'--config {path!r}')
     flat = _imu_parameters(config)
     seed = getattr(args, 'seed', None)
     if source is None and not flat:
         if seed is not None:
-            raise refuse('seed', seed, 'needs --imu (an ideal sensor draws no random numbers)')
+            raise refuse('--seed', seed, 'needs --imu (an ideal sensor draws no random '
+                         'numbers)')
         return None
-    base = load_imu_errors(source) if source is not None else None
+    try:
+        base = load_imu_errors(source) if source is not None else None
+    except Refusal as refused:  # the file or preset itself: named as the user gave it
+        if refused.name != 'imu' or refused.source:
+            raise
+        raise (refused.named({'imu': IMU_SOURCE_KEY}).within(f'--config {path!r}') if in_file
+               else refused.named({'imu': '--imu'})) from None
     errors = config_from_parameters(flat, base)
     return errors if seed is None else errors.with_seed(seed)
 
