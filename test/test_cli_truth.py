@@ -7,13 +7,19 @@ runs, and checks the one line or the table it prints and its exit code.
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
+import subprocess
+import sys
 
+import pytest
 from qref_ros.cli import main as cli
 from qref_ros.studies.figures import worst_lines
 from qref_ros.studies.sweep import CaseResult
 from qref_ros.studies.worst import DEFAULT_BOUNDS
 from qref_ros.studies.worst_report import exclusion_text, find_worst, WorstSettings
 
+ROOT = Path(__file__).resolve().parents[1]
 SHORT_WORST = ['worst', '--dt', '1', '--duration', '200', '--max-evaluations', '103',
                '--max-rate', '0.04', '--workers', '1', '--quiet']
 """The default box, the paper's rate bound: figure 5's case (peak 0.095 rad/s) breaks it."""
@@ -86,3 +92,94 @@ def test_summary_md_section_says_the_true_reason():
             if line.startswith('| figure ')}
     assert 'excluded by the π-wrap rule' in rows['figure 6']
     assert 'outside the box' in rows['figure 7'] and rows['figure 8'].count('(') == 1
+
+
+# --- qref allan: no errors, short runs, the option named, no library warnings --------------
+
+def _one_error_line(err: str, command: str) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f'qref {command}: error: '), err
+    return lines[0]
+
+
+@pytest.fixture(scope='module')
+def ideal_bag(tmp_path_factory):
+    """Return a bag of 100 tacts written without --imu (an ideal sensor)."""
+    bag = tmp_path_factory.mktemp('allan') / 'ideal'
+    assert cli.main(['record', '--bag', str(bag), '--duration', '1', '--quiet']) == 0
+    return bag
+
+
+def test_allan_of_an_ideal_bag_is_one_line_and_writes_nothing(ideal_bag, tmp_path, capsys):
+    for extra in ([], ['--gyro-topic', 'data_raw'], ['--sensor', 'accelerometer']):
+        capsys.readouterr()
+        code, out, err = run(capsys, 'allan', ideal_bag, '--out', tmp_path / 'plots', *extra)
+        line = _one_error_line(err, 'allan')
+        assert code == 2 and out == '' and not (tmp_path / 'plots').exists()
+        assert 'no sensor errors in' in line and str(ideal_bag) in line, line
+        assert 'Warning' not in err and 'positive values' not in err
+
+
+@pytest.mark.parametrize('text, words', [
+    (None, ["--imu = 'ideal'", 'no sensor errors in it', 'ideal sensor']),
+    ('gyroscope:\n  bias: [0.001, 0.0, 0.0]\naccelerometer:\n  bias: [0.0, 0.02, 0.0]\n',
+     ['--imu = ', 'no sensor errors in it that vary', 'constant']),
+    ('gyroscope:\n  noise_density: 1.0e-3\n',
+     ['--imu = ', 'no accelerometer errors in it', '--sensor gyroscope']),
+])
+def test_allan_of_a_model_without_varying_errors_is_refused(tmp_path, capsys, text, words):
+    source = 'ideal'
+    if text is not None:
+        source = str(tmp_path / 'errors.yaml')
+        (tmp_path / 'errors.yaml').write_text(text)
+    code, out, err = run(capsys, 'allan', '--imu', source, '--duration', '2', '--out',
+                         tmp_path / 'plots')
+    line = _one_error_line(err, 'allan')
+    assert code == 2 and out == '' and not (tmp_path / 'plots').exists()
+    for word in words:
+        assert word in line, (word, line)
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['--imu', 'stim300', '--duration', '0.05'], ['--duration = 0.05', '>= 0.08 s', '8']),
+    (['--imu', 'stim300', '--dt', '0.1', '--duration', '0.5'], ['--duration', '>= 0.8 s']),
+    ([], ['BAG or --imu']),
+    (['--imu', 'stim300', '--dt', '0'], ['--dt = 0.0']),
+    (['--imu', 'stim300', '--k1', '1e5'], ['--k1 = 100000.0']),
+    (['--imu', 'stim300', '--model', 'coning', '--k1', '0.1'], ['--k1', 'no such parameter']),
+    (['--imu', 'no_such_preset'], ["--imu = 'no_such_preset'", 'not a preset']),
+    (['--seed', '3'], ['--seed = 3', 'needs --imu']),
+    (['--imu', 'stim300', '--out', '/proc/qref-allan'], ['--out', 'cannot be created']),
+])
+def test_allan_refusals_name_the_option_given(capsys, argv, words):
+    code, out, err = run(capsys, 'allan', *argv)
+    line = _one_error_line(err, 'allan')
+    assert code == 2 and out == ''
+    for word in words:
+        assert word in line, (word, line)
+
+
+def test_allan_of_a_bag_of_too_few_tacts_names_the_bag(tmp_path, capsys):
+    bag = tmp_path / 'short'
+    assert cli.main(['record', '--bag', str(bag), '--duration', '0.05', '--imu', 'stim300',
+                     '--quiet']) == 0
+    capsys.readouterr()
+    code, out, err = run(capsys, 'allan', bag, '--no-plot')
+    line = _one_error_line(err, 'allan')
+    assert code == 2 and str(bag) in line and '5 /imu/delta_angle' in line and '>= 8' in line
+
+
+def test_allan_prints_no_library_warning(tmp_path):
+    """With every warning shown (PYTHONWARNINGS=always), a run prints nothing on stderr."""
+    # One axis of error (a scale error of x alone): the other axes' σ(τ) are all zero.
+    (tmp_path / 'x.yaml').write_text(
+        'gyroscope:\n  scale_misalignment: [0.01, 0, 0, 0, 0, 0, 0, 0, 0]\n')
+    env = {**os.environ, 'PYTHONPATH': str(ROOT), 'PYTHONWARNINGS': 'always'}
+    for argv in (['--imu', 'stim300', '--duration', '0.08'],
+                 ['--imu', str(tmp_path / 'x.yaml'), '--duration', '5', '--sensor',
+                  'gyroscope']):
+        done = subprocess.run([sys.executable, '-m', 'qref_ros', 'allan', *argv, '--out',
+                               str(tmp_path / 'plots')], env=env, capture_output=True,
+                              text=True, timeout=120)
+        assert done.returncode == 0 and done.stderr == '', done.stderr
+        assert (tmp_path / 'plots' / 'allan_gyroscope.png').stat().st_size > 10_000

@@ -39,6 +39,9 @@ TERM_SLOPES = {'quantization': -1.0, 'noise_density': -0.5, 'bias_instability': 
                'random_walk': 0.5, 'rate_ramp': 1.0}
 """Slope of each term's σ(τ) on a log–log plot."""
 
+MIN_SAMPLES = 8
+"""Fewest samples of a series ``allan_deviation`` takes."""
+
 _QUANTIZATION_UNITS = {'gyroscope': 'rad', 'accelerometer': 'm/s', 'magnetometer': 'T·s'}
 
 
@@ -140,9 +143,9 @@ def allan_deviation(errors: ArrayLike, dt: float, *, sensor: str = 'gyroscope',
     series = np.asarray(errors, dtype=float)
     if series.ndim == 1:
         series = series[:, None]
-    if series.ndim != 2 or series.shape[0] < 8:
+    if series.ndim != 2 or series.shape[0] < MIN_SAMPLES:
         raise Refusal(f'errors of shape {np.shape(errors)}',
-                      rule='must be (n,) or (n, axes) with n >= 8')
+                      rule=f'must be (n,) or (n, axes) with n >= {MIN_SAMPLES}')
     if not (math.isfinite(dt) and dt > 0.0):
         raise refuse('dt', dt, 'must be a finite number > 0 s')
     if kind not in ('rate', 'increment'):
@@ -315,8 +318,8 @@ def plot_allan(result: AllanResult, path: str | Path,
     low = float(np.min(result.adev[result.adev > 0.0])) if np.any(result.adev > 0.0) else 1.0
     high = float(np.max(result.adev)) if np.any(result.adev > 0.0) else 1.0
     ax.set_xscale('log')
+    ax.set_ylim(low / 3.0, high * 3.0)  # before the log scale, which then autoscales nothing
     ax.set_yscale('log')
-    ax.set_ylim(low / 3.0, high * 3.0)
     ax.set_xlabel('τ (s)')
     ax.set_ylabel(f'Allan deviation σ(τ) ({unit})')
     ax.grid(True, which='both', linewidth=0.3)
