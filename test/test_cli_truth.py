@@ -9,11 +9,17 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import re
+import resource
+import signal
 import subprocess
 import sys
 
 import pytest
+from qref_ros.bag import read_bag_info
 from qref_ros.cli import main as cli
+from qref_ros.cli.main import build_parser
+from qref_ros.signals import Interrupted
 from qref_ros.studies.figures import worst_lines
 from qref_ros.studies.sweep import CaseResult
 from qref_ros.studies.worst import DEFAULT_BOUNDS
@@ -183,3 +189,92 @@ def test_allan_prints_no_library_warning(tmp_path):
                               text=True, timeout=120)
         assert done.returncode == 0 and done.stderr == '', done.stderr
         assert (tmp_path / 'plots' / 'allan_gyroscope.png').stat().st_size > 10_000
+
+
+# --- exit codes: one table, every command and node; a failed write is 1, bad input 2 -------
+
+def _exit_code_section() -> str:
+    text = (ROOT / 'docs' / 'cli.md').read_text(encoding='utf-8')
+    return text.split('\n## Exit codes\n', 1)[1].split('\n## ', 1)[0]
+
+
+def test_exit_code_table_has_every_command_and_node_once():
+    section = _exit_code_section()
+    codes = [row.split('|')[1].strip() for row in section.splitlines()
+             if row.startswith('| ') and row.split('|')[1].strip()[:1].isdigit()]
+    assert codes == ['0', '1', '2', '130, 143']
+    assert (cli.SUCCESS, cli.FAILED, cli.BAD_INPUT) == (0, 1, 2)
+    assert Interrupted(signal.SIGINT).exit_code == 130
+    assert Interrupted(signal.SIGTERM).exit_code == 143
+    rows = [row.split('|')[1] for row in section.splitlines() if row.startswith('| `')]
+    named = [word.removeprefix('qref ') for row in rows for word in re.findall(r'`([^`]+)`', row)]
+    commands = build_parser()._subparsers._group_actions[0].choices
+    scripts = re.findall(r"'(\w+) = qref_ros\.ros\.nodes\.\w+:main'",
+                         (ROOT / 'setup.py').read_text())
+    assert set(scripts) == {'gyro_emulator', 'attitude_integrator', 'drift_evaluator'}
+    for name in [*commands, *scripts, 'consumers']:
+        assert named.count(name) == 1, (name, named)
+    assert (ROOT / 'docs' / 'cli.md').read_text().count('\n## Exit codes\n') == 1
+
+
+def _limited(limit: int):
+    def apply() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG from write(), not a signal
+    return apply
+
+
+def _qref(argv, limit: int = 0, cwd=None):
+    return subprocess.run([sys.executable, '-m', 'qref_ros', *map(str, argv)],
+                          env={**os.environ, 'PYTHONPATH': str(ROOT)}, capture_output=True,
+                          text=True, timeout=180, cwd=cwd,
+                          preexec_fn=_limited(limit) if limit else None)
+
+
+@pytest.fixture
+def tiny_dir(tmp_path):
+    """Mount a 200 kB tmpfs (needs root); skip the test where that is not possible."""
+    path = tmp_path / 'tiny'
+    path.mkdir()
+    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=200k', 'tmpfs', str(path)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip('cannot mount a tmpfs here (not root); the RLIMIT_FSIZE case covers it')
+    yield path
+    subprocess.run(['umount', '-l', str(path)], capture_output=True)
+
+
+def test_disk_full_under_qref_record_is_exit_1_one_line_bag_readable(tiny_dir):
+    bag = tiny_dir / 'bag'
+    done = _qref(['record', '--bag', bag, '--duration', '20', '--quiet'])
+    assert done.returncode == 1, done.stderr
+    line = _one_error_line(done.stderr, 'record')
+    assert 'the disk is full' in line and 'bag-repair' in line and done.stdout == ''
+    read_bag_info(bag)  # closed with what is complete: readable
+
+
+def test_file_size_limit_under_qref_record_is_exit_1(tmp_path):
+    bag = tmp_path / 'bag'
+    done = _qref(['record', '--bag', bag, '--duration', '20', '--quiet'], limit=300_000)
+    assert done.returncode == 1, done.stderr
+    line = _one_error_line(done.stderr, 'record')
+    assert 'the file size limit is reached' in line and str(bag) in line
+    read_bag_info(bag)
+
+
+def test_bad_input_to_qref_record_stays_exit_2(tmp_path, capsys):
+    (tmp_path / 'file').write_text('not a bag')
+    for argv in (['--bag', tmp_path / 'file'], ['--bag', tmp_path / 'b', '--duration', '-1'],
+                 ['--bag', tmp_path / 'b', '--imu', 'no_such_preset']):
+        code, out, err = run(capsys, 'record', *argv, '--quiet')
+        assert code == 2 and out == '', err
+        _one_error_line(err, 'record')
+    assert not (tmp_path / 'b').exists()
+
+
+def test_a_failed_write_of_qref_sweep_is_exit_1(tmp_path):
+    done = _qref(['sweep', '--out', tmp_path / 'out', '--duration', '50', '--k1',
+                  '-0.02:0.02:3', '--workers', '1', '--quiet'], limit=200)
+    assert done.returncode == 1, done.stderr
+    line = _one_error_line(done.stderr, 'sweep')
+    assert 'File too large' in line, line

@@ -15,7 +15,7 @@ from mcap.opcode import Opcode
 from mcap.records import Header
 from qref_ros import __version__
 from qref_ros.bag import metadata as meta
-from qref_ros.bag.errors import BagError, shown
+from qref_ros.bag.errors import BagError, BagWriteFailed, shown
 from qref_ros.bag.in_use import being_written, hold_while_writing
 from qref_ros.bag.mcap_file import McapFile
 from qref_ros.bag.mcap_format import (COMPRESSIONS, HEAD_BYTES, HEADER_PROBE_BYTES, MAGIC,
@@ -445,9 +445,9 @@ class BagWriter:
             self._fail(err)
 
     def _fail(self, err: OSError) -> None:
-        """Keep what is complete, leave a repairable bag, raise a BagError saying so."""
+        """Keep what is complete, leave a repairable bag, raise a BagWriteFailed saying so."""
         if self._closed:
-            raise BagError(f'bag {shown(self.path)}: {err.strerror}') from err
+            raise BagWriteFailed(f'bag {shown(self.path)}: {err.strerror}') from err
         self._closed = True
         self._ids = {}
         stored = sum(self._durable[0])
@@ -461,7 +461,7 @@ class BagWriter:
         except OSError:
             pass
         reason = FULL_ERRNOS.get(err.errno or 0, f'writing failed ({err.strerror})')
-        raise BagError(
+        raise BagWriteFailed(
             f'{reason} while writing {self.mcap_path}: {stored} of {self.message_count} '
             f'messages are stored in complete chunks, the rest is lost; the bag is closed '
             f'and readable; with free space, run `qref bag-repair {shown(self.path)}` '

@@ -65,6 +65,7 @@ def check_bag_option(bag: str, overwrite: bool) -> None:
 
 def record_command(args: argparse.Namespace) -> int:
     """Write the pipeline's bag directly, without DDS; SIGINT/SIGTERM finalise it early."""
+    from qref_ros.bag.errors import BagWriteFailed
     from qref_ros.runs.record import record_bag
 
     if args.reproduce is not None:
@@ -87,6 +88,8 @@ def record_command(args: argparse.Namespace) -> int:
                                 overwrite=args.overwrite, compression=args.compression,
                                 progress=bar, command_line=shlex.join(['qref', *args.argv]),
                                 stop=lambda: bool(signals), **settings)  # type: ignore[arg-type]
+        except BagWriteFailed:  # data lost during the run (exit 1), not bad input
+            raise
         except ValueError as error:
             if spelling is None:
                 raise

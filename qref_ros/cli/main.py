@@ -8,6 +8,11 @@ from typing import Callable, Optional, Sequence, TextIO
 from qref_ros.signals import Interrupted, raising
 
 
+SUCCESS, FAILED, BAD_INPUT = 0, 1, 2
+"""Exit codes (docs/cli.md, Exit codes): done; failed or data lost; bad input, refused before
+any work. A signal ends a command with 128 + its number (signals.Interrupted.exit_code)."""
+
+
 def command_groups() -> tuple:
     """Return the modules whose ``register`` adds their subcommands, in help order."""
     from qref_ros.cli import allan, bags, live, offline, sweep
@@ -46,8 +51,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     Run the ``qref`` command; bad input gives one line on stderr and exit code 2.
 
-    SIGINT and SIGTERM end a command with one line saying what was kept and exit code 130 or
-    143 (128 + the signal); from the start, so even one while loading ends that way.
+    A failure during the run, after the input was accepted (a bag write that lost data, an
+    output that could not be written: BagWriteFailed, OSError), gives one line and exit code
+    1. SIGINT and SIGTERM end a command with one line saying what was kept and exit code 130
+    or 143 (128 + the signal); from the start, so even one while loading ends that way.
     """
     for stream in (sys.stdout, sys.stderr):
         _tolerant(stream)
@@ -61,18 +68,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             if extra:
                 print(f'{name}: error: unrecognized arguments: {" ".join(extra)}',
                       file=sys.stderr)
-                return 2
+                return BAD_INPUT
             handler: Callable[[argparse.Namespace], int] = args.handler
             return handler(args)
     except Interrupted as stop:
         print(f'{name}: {stop}', file=sys.stderr)
         return stop.exit_code
     except ValueError as error:  # BagError included
+        from qref_ros.bag.errors import BagWriteFailed
+
         print(f'{name}: error: {error}', file=sys.stderr)
-        return 2
+        return FAILED if isinstance(error, BagWriteFailed) else BAD_INPUT
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
         sys.stderr.close()
-        return 0
+        return SUCCESS
+    except OSError as error:  # writing an output failed during the run (a full disk, EIO)
+        where = f': {error.filename}' if error.filename else ''
+        print(f'{name}: error: {error.strerror or error}{where}', file=sys.stderr)
+        return FAILED
 
 
 if __name__ == '__main__':

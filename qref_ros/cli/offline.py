@@ -237,8 +237,9 @@ def figures_command(args: argparse.Namespace) -> int:
                 moved.append(out / path.name)
         if signals:
             raise Interrupted(signals[0], f'the {len(moved)} files in {out} are complete')
-    except OSError as error:
-        raise refuse('--out', args.out, f'cannot write there: {error.strerror}') from None
+    except OSError as error:  # a failure during the work (a full disk): exit 1, not 2
+        raise OSError(error.errno, f'writing in --out {args.out!r} failed ({error.strerror}); '
+                      'it is left as it was') from None
     finally:
         with noted():
             _clean_up(staging, out if not moved else None, created)

@@ -22,6 +22,7 @@ from typing import Callable, Dict, List, Optional, TYPE_CHECKING
 
 import numpy as np
 from qref_ros.bag import QosProfile
+from qref_ros.bag.errors import BagWriteFailed
 from qref_ros.bag.recorder import Recorder
 from qref_ros.checks import refuse
 from qref_ros.core.algorithms import CoefficientAlgorithm
@@ -103,6 +104,8 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     ``imu_errors`` corrupts the sensor topics (None: an ideal sensor); ``magnetometer`` also
     records ``/imu/mag``; ``command_line`` goes into the run description. Raises ValueError
     (BagError included) naming what is wrong; an existing bag is refused unless ``overwrite``.
+    A write that fails during the run (a full disk) raises BagWriteFailed, a BagError, once
+    the bag is closed with what is complete.
     ``stop`` is asked after each piece of tacts (at most ``chunk_tacts``, or one model
     second): when it returns true, the bag is finalised with the tacts written so far (each
     with its status, updates and error) and the result says how many (``tacts``,
@@ -151,7 +154,7 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
                 recorder.write(t.DRIFT_STATUS, int(stamps[-1]),
                                status.cdr(int(stamps[-1])))
             if recorder.error:
-                raise ValueError(recorder.error)
+                raise BagWriteFailed(recorder.error)
             written = last
             if progress is not None:
                 progress(last, steps)
@@ -161,7 +164,7 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     finally:
         recorder.close()
     if recorder.error:
-        raise ValueError(recorder.error)
+        raise BagWriteFailed(recorder.error)
     elapsed = time.perf_counter() - begin
     counts = recorder.counts
     total = sum(counts.values())

@@ -30,7 +30,7 @@ from typing import Any, Optional
 
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from qref_ros.bag import metadata as meta
-from qref_ros.bag.errors import BagError, shown
+from qref_ros.bag.errors import BagError, BagWriteFailed, shown
 from qref_ros.bag.in_use import being_written
 from qref_ros.bag.reader import (assess_loss, bag_files, BagInfo, damage_problems, FileLoss,
                                  loss_sentence, read_bag_info)
@@ -117,8 +117,8 @@ def repair_bag(path: str | os.PathLike[str], keep_original: bool = True) -> Repa
     try:
         loss, kept = _rebuild(bag_dir, src, scan, old, keep_original)
     except OSError as err:
-        raise BagError(f'cannot repair bag {shown(bag_dir)}: {err.strerror}; the original is '
-                       'unchanged') from None
+        raise BagWriteFailed(f'cannot repair bag {shown(bag_dir)}: {err.strerror}; the '
+                             'original is unchanged') from None
     report = _report(read_bag_info(bag_dir), src.name, changed=True, original=kept)
     _add_loss(report, scan, loss, found.metadata_problem)
     if scan.intact:  # only metadata.yaml was rewritten
