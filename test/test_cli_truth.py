@@ -6,6 +6,7 @@ runs, and checks the one line or the table it prints and its exit code.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -278,3 +279,43 @@ def test_a_failed_write_of_qref_sweep_is_exit_1(tmp_path):
     assert done.returncode == 1, done.stderr
     line = _one_error_line(done.stderr, 'sweep')
     assert 'File too large' in line, line
+
+
+# --- options are taken only as spelt; a misspelt one gets the nearest name ------------------
+
+def _parsers(parser):
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _parsers(sub)
+
+
+def test_no_parser_takes_abbreviations():
+    parsers = list(_parsers(build_parser()))
+    assert len(parsers) == 1 + len(build_parser()._subparsers._group_actions[0].choices)
+    assert all(p.allow_abbrev is False for p in parsers)
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['eval', '--duraton', '1'], ['--duraton', 'did you mean --duration?']),
+    (['eval', '--duraton=1'], ['--duraton', 'did you mean --duration?']),
+    (['eval', '--dur', '1'], ['--dur', 'abbreviations are not taken', '--duration']),
+    (['eval', '--d', '1'], ['--d ', '--dt or --duration']),
+    (['worst', '--max-eval', '200'], ['--max-eval', '--max-evaluations']),
+    (['allan', '--imu', 'stim300', '--duraton', '1'], ['--duraton', '--duration']),
+    (['--quiet', 'eval'], ['--quiet', 'goes after it: qref eval --quiet']),
+    (['eval', '--bogus'], ['unrecognized arguments: --bogus']),
+])
+def test_a_misspelt_or_shortened_option_is_one_line_with_the_nearest_name(capsys, argv, words):
+    code, out, err = run(capsys, *argv)
+    line = _one_error_line(err, argv[0] if argv[0] != '--quiet' else 'eval')
+    assert code == 2 and out == ''
+    for word in words:
+        assert word in line, (word, line)
+
+
+def test_a_shortened_option_of_record_writes_no_bag(tmp_path, capsys):
+    code, out, err = run(capsys, 'record', '--bag', tmp_path / 'bag', '--dur', '1', '--quiet')
+    assert code == 2 and not (tmp_path / 'bag').exists()
+    assert '--duration' in _one_error_line(err, 'record')

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
-from typing import Callable, Optional, Sequence, TextIO
+from typing import Any, Callable, Optional, Sequence, TextIO
 
 from qref_ros.signals import Interrupted, raising
 
@@ -21,7 +22,17 @@ def command_groups() -> tuple:
 
 
 class _Parser(argparse.ArgumentParser):
-    """Argparse that reports a usage error as one line and exit code 2."""
+    """
+    Argparse that reports a usage error as one line and exit code 2, and takes no abbreviation.
+
+    ``--dur`` is not ``--duration``: an option is taken only as spelt (``allow_abbrev`` is
+    off for the parser and every subparser), and one not spelt right is refused with the
+    nearest names (``unknown_options``).
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs['allow_abbrev'] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # noqa: D102 - argparse hook
         name = self.prog.split()[-1]
@@ -34,6 +45,48 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
     for group in command_groups():
         group.register(commands)
+    return parser
+
+
+def unknown_options(command: str, extra: Sequence[str],
+                    parser: argparse.ArgumentParser) -> str:
+    """
+    Return the one error line of the words ``parser`` did not take, with the nearest names.
+
+    As a node suggests the parameter it has (``did you mean duration?``), each unknown option
+    gets the options it begins (an abbreviation, which is not taken), else difflib's closest
+    match; an option of the command given before it is told to go after it.
+    """
+    options = sorted(o for o in parser._option_string_actions if o.startswith('--'))
+    hints = []
+    for word in extra:
+        given = word.split('=', 1)[0]
+        if not given.startswith('--') or given == '--':
+            continue
+        if given in options:
+            hints.append((given, f'an option of {command} goes after it: {command} {given}'))
+            continue
+        begun = [o for o in options if o.startswith(given)]
+        if begun:
+            hints.append((given, f'abbreviations are not taken: did you mean '
+                                 f'{" or ".join(begun)}?'))
+            continue
+        near = difflib.get_close_matches(given, options, n=1, cutoff=0.6)
+        if near:
+            hints.append((given, f'did you mean {near[0]}?'))
+    line = f'unrecognized arguments: {" ".join(extra)}'
+    if len(hints) == 1:
+        return f'{line} ({hints[0][1]})'
+    if hints:
+        return f'{line} (' + '; '.join(f'{given}: {hint}' for given, hint in hints) + ')'
+    return line
+
+
+def _chosen(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    """Return the subparser of ``command``."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
     return parser
 
 
@@ -62,12 +115,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     name = f'qref {words[0]}' if words and words[0].replace('-', '').isalpha() else 'qref'
     try:
         with raising():
-            args, extra = build_parser().parse_known_args(argv)
+            parser = build_parser()
+            args, extra = parser.parse_known_args(argv)
             args.argv = list(sys.argv[1:] if argv is None else argv)  # the run description's
             name = f'qref {args.command}'
             if extra:
-                print(f'{name}: error: unrecognized arguments: {" ".join(extra)}',
-                      file=sys.stderr)
+                line = unknown_options(name, extra, _chosen(parser, args.command))
+                print(f'{name}: error: {line}', file=sys.stderr)
                 return BAD_INPUT
             handler: Callable[[argparse.Namespace], int] = args.handler
             return handler(args)
