@@ -169,7 +169,7 @@ def test_wrap_warning(capsys):
 
 def test_progress_bar_draws_after_threshold():
     stream = io.StringIO()
-    bar = Progress('eval', stream=stream, after_s=0.0)
+    bar = Progress('eval', stream=stream, after_s=0.0, terminal=True)
     bar(50, 100)
     bar(100, 100)
     bar.close()

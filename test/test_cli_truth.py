@@ -7,9 +7,11 @@ runs, and checks the one line or the table it prints and its exit code.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 from pathlib import Path
+import pty
 import re
 import resource
 import signal
@@ -20,6 +22,8 @@ import pytest
 from qref_ros.bag import read_bag_info
 from qref_ros.cli import main as cli
 from qref_ros.cli.main import build_parser
+from qref_ros.cli.ui import is_terminal, Progress
+from qref_ros.runs.pipeline import MatchedLines
 from qref_ros.signals import Interrupted
 from qref_ros.studies.figures import worst_lines
 from qref_ros.studies.sweep import CaseResult
@@ -319,3 +323,59 @@ def test_a_shortened_option_of_record_writes_no_bag(tmp_path, capsys):
     code, out, err = run(capsys, 'record', '--bag', tmp_path / 'bag', '--dur', '1', '--quiet')
     assert code == 2 and not (tmp_path / 'bag').exists()
     assert '--duration' in _one_error_line(err, 'record')
+
+
+# --- progress: a bar on a terminal, plain lines by tenths elsewhere ------------------------
+
+def test_progress_off_a_terminal_is_a_plain_line_per_tenth():
+    stream = io.StringIO()  # not a terminal: a log file, CI
+    bar = Progress('record', stream=stream, after_s=0.0, unit='tacts')
+    assert not bar.terminal
+    for done in range(0, 1001, 7):
+        bar(done, 1000)
+    bar(1000, 1000)
+    bar.close()
+    lines = stream.getvalue().splitlines()
+    assert '\r' not in stream.getvalue() and stream.getvalue().endswith('\n')
+    assert [line.split(' %')[0] for line in lines] == [f'record: {p}' for p in range(10, 101, 10)]
+    assert lines[-1].startswith('record: 100 % (1000 of 1000 tacts, ')
+
+
+def test_progress_on_a_terminal_is_the_bar():
+    leader, follower = pty.openpty()
+    try:
+        with os.fdopen(follower, 'w', closefd=False) as tty:
+            assert is_terminal(tty) and Progress('x', stream=tty).terminal
+    finally:
+        os.close(leader)
+        os.close(follower)
+    stream = io.StringIO()
+    bar = Progress('eval', stream=stream, after_s=0.0, terminal=True)
+    bar(50, 100)
+    bar(100, 100)
+    bar.close()
+    assert stream.getvalue().startswith('\reval [') and stream.getvalue().endswith('\n')
+    assert not is_terminal(io.StringIO())
+
+
+def test_qref_run_progress_off_a_terminal_is_plain_lines():
+    stream = io.StringIO()
+    shown = MatchedLines(200, terminal=False)
+    for matched in (0, 5, 20, 21, 90, 150, 199, 200, 200):
+        shown(matched, stream)
+    assert '\r' not in stream.getvalue()
+    assert stream.getvalue().splitlines() == [
+        'qref run: 20 / 200 tacts matched (10 %)', 'qref run: 90 / 200 tacts matched (40 %)',
+        'qref run: 150 / 200 tacts matched (70 %)', 'qref run: 199 / 200 tacts matched (90 %)',
+        'qref run: 200 / 200 tacts matched (100 %)']
+    terminal = io.StringIO()
+    MatchedLines(200, terminal=True)(20, terminal)
+    assert terminal.getvalue() == '\rqref run: 20 / 200 tacts matched'
+
+
+def test_qref_record_into_a_log_writes_no_carriage_return(tmp_path):
+    done = _qref(['record', '--bag', tmp_path / 'bag', '--duration', '300'])
+    assert done.returncode == 0, done.stderr
+    assert '\r' not in done.stderr
+    assert all(re.fullmatch(r'record: \d+0 % \(\d+ of 30000, [\d.]+ s, [\d.]+ s left\)', line)
+               for line in done.stderr.splitlines()), done.stderr

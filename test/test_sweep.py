@@ -289,7 +289,7 @@ def test_progress_shows_rate_and_time_left():
     import io
 
     stream = io.StringIO()
-    bar = Progress('sweep', stream=stream, after_s=0.0, unit='cases')
+    bar = Progress('sweep', stream=stream, after_s=0.0, unit='cases', terminal=True)
     time.sleep(0.01)
     bar(5, 10)
     assert 'cases/s' in stream.getvalue() and 's left' in stream.getvalue()

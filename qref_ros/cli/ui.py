@@ -11,27 +11,57 @@ from qref_ros.core.drift import DriftSummary, WRAP_WARNING_RAD
 PROGRESS_AFTER_S = 2.0
 
 
+def is_terminal(stream: TextIO) -> bool:
+    """Tell whether ``stream`` is a terminal (a closed or detached stream is not)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
 class Progress:
-    """A one-line progress bar on stderr, drawn only once a run has taken ``after_s``."""
+    """
+    Progress on stderr, shown only once a run has taken ``after_s``.
+
+    On a terminal: a one-line bar redrawn in place (carriage return). Elsewhere (a log
+    file, CI, a pipe): no carriage return, a plain line at each tenth of the run reached
+    (``record: 30 % (150 of 500, 2.6 s, 6.1 s left)``), so a log holds a few readable lines.
+    ``terminal`` None: ask the stream (``isatty``).
+    """
 
     def __init__(self, label: str, stream: TextIO = sys.stderr,
-                 after_s: float = PROGRESS_AFTER_S, unit: Optional[str] = None) -> None:
+                 after_s: float = PROGRESS_AFTER_S, unit: Optional[str] = None,
+                 terminal: Optional[bool] = None) -> None:
         self.label = label
         self.stream = stream
         self.after_s = after_s
         self.unit = unit
         """Name of the units counted (e.g. 'cases'): the bar then shows their rate."""
+        self.terminal = is_terminal(stream) if terminal is None else terminal
         self.begin = time.monotonic()
         self.last_draw = -1.0
         self.drawn = False
+        self.tenths = 0
+        """Tenths of the run already reported by a plain line (off a terminal)."""
 
     def __call__(self, done: int, total: int) -> None:
         """Report ``done`` of ``total`` units."""
         now = time.monotonic() - self.begin
-        if now < self.after_s or (now - self.last_draw < 0.2 and done < total):
+        if now < self.after_s:
             return
-        fraction = done / total if total else 1.0
+        fraction = min(done / total, 1.0) if total else 1.0
         eta = now / fraction - now if fraction > 0 else 0.0
+        if not self.terminal:
+            tenths = int(10 * fraction + 1e-9)
+            if tenths > self.tenths:
+                self.tenths = tenths
+                unit = f' {self.unit}' if self.unit else ''
+                self.stream.write(f'{self.label}: {10 * tenths} % ({done} of {total}{unit}, '
+                                  f'{now:.1f} s, {eta:.1f} s left)\n')
+                self.stream.flush()
+            return
+        if now - self.last_draw < 0.2 and done < total:
+            return
         bar = '#' * int(30 * fraction)
         rate = f' {done / now:,.1f} {self.unit}/s,' if self.unit and now > 0 else ''
         self.stream.write(f'\r{self.label} [{bar:<30}] {100 * fraction:5.1f}%{rate} '
@@ -41,7 +71,7 @@ class Progress:
         self.drawn = True
 
     def close(self) -> None:
-        """End the bar's line if one was drawn."""
+        """End the bar's line if one was drawn (plain lines end themselves)."""
         if self.drawn:
             self.stream.write('\n')
             self.stream.flush()

@@ -23,7 +23,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Any, Dict, List, Optional
 
 from qref_ros.ros import topics
 from qref_ros.ros.environment import SharedDomain
@@ -158,7 +158,7 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
             codes = stop_nodes(procs) + codes
             probe.close()
     if shared:
-        if emulator is not None and not options.quiet:
+        if emulator is not None and not options.quiet and _is_terminal(sys.stderr):
             print(file=sys.stderr)  # end the progress line
         print(f'qref run: error: {shared}', file=sys.stderr)
         return 1
@@ -180,19 +180,53 @@ def _start_consumers(params: Dict[str, Dict[str, object]], paths: RunPaths,
 
 def _follow(emulator: subprocess.Popen, procs: List[subprocess.Popen], probe: StatusProbe,
             steps: int, quiet: bool, started: float) -> float:
-    """Spin until the emulator ends (or a consumer dies); return the wall time it took."""
+    """
+    Spin until the emulator ends (or a consumer dies); return the wall time it took.
+
+    Unless ``quiet``, the tacts matched are shown on stderr: on a terminal one line redrawn
+    in place (carriage return), elsewhere (a log file, CI) a plain line at each tenth of the run.
+    """
     consumer_died = False
+    terminal = _is_terminal(sys.stderr)
+    shown = MatchedLines(steps, terminal)
     while emulator.poll() is None:
         consumer_died = any(p.poll() is not None for p in procs)
         if consumer_died:
             break  # e.g. the recorder's disk is full: no point publishing on
         probe.spin(0.5)
         if not quiet:
-            print(f'\rqref run: {probe.status.matched} / {steps} tacts matched', end='',
-                  file=sys.stderr)
-    if not quiet:
+            shown(probe.status.matched, sys.stderr)
+    if not quiet and terminal:
         print(file=sys.stderr)
     return 0.0 if consumer_died else time.monotonic() - started
+
+
+def _is_terminal(stream: Any) -> bool:
+    """Tell whether ``stream`` is a terminal (a closed or detached stream is not)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
+class MatchedLines:
+    """``qref run``'s count of tacts matched: redrawn in place on a terminal, else by tenths."""
+
+    def __init__(self, steps: int, terminal: bool) -> None:
+        self.steps = steps
+        self.terminal = terminal
+        self.tenths = 0
+
+    def __call__(self, matched: int, stream: Any) -> None:
+        """Show ``matched`` of the run's tacts on ``stream``."""
+        if self.terminal:
+            print(f'\rqref run: {matched} / {self.steps} tacts matched', end='', file=stream)
+            return
+        tenths = int(10 * min(matched / self.steps, 1.0) + 1e-9) if self.steps else 10
+        if tenths > self.tenths:
+            self.tenths = tenths
+            print(f'qref run: {matched} / {self.steps} tacts matched ({10 * tenths} %)',
+                  file=stream, flush=True)
 
 
 def _drain_after_interrupt(probe: StatusProbe, procs: List[subprocess.Popen],
