@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from qref_ros.bag import read_bag_info
 from qref_ros.cli import main as cli
@@ -379,3 +380,58 @@ def test_qref_record_into_a_log_writes_no_carriage_return(tmp_path):
     assert '\r' not in done.stderr
     assert all(re.fullmatch(r'record: \d+0 % \(\d+ of 30000, [\d.]+ s, [\d.]+ s left\)', line)
                for line in done.stderr.splitlines()), done.stderr
+
+
+# --- imu/mag's covariance: N²/Δt plus the rounding term, as the Imu's ----------------------
+
+MAG_ERRORS = ('magnetometer:\n  noise_density: 2.0e-8\n  resolution: 1.0e-7\n'
+              'gyroscope:\n  noise_density: 1.0e-4\n  resolution: 1.0e-6\n')
+
+
+def _covariances(messages):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu, MagneticField
+
+    imu = deserialize_message(messages[0][0], Imu)
+    mag = deserialize_message(messages[0][3], MagneticField)
+    return (np.array(imu.angular_velocity_covariance),
+            np.array(imu.linear_acceleration_covariance),
+            np.array(mag.magnetic_field_covariance))
+
+
+def test_mag_covariance_is_filled_like_the_imu_covariances(tmp_path):
+    pytest.importorskip('rclpy')
+    from qref_ros.core.models import make_model, MODELS
+    from qref_ros.imu.files import load_imu_errors
+    from qref_ros.stream.processors import EmulatorCore
+
+    (tmp_path / 'mag.yaml').write_text(MAG_ERRORS)
+    dt = 0.01
+    model = make_model('precession', **MODELS['precession'].defaults())
+    core = EmulatorCore(model, dt, 1.0, start_ns=1, imu_errors=load_imu_errors(
+        str(tmp_path / 'mag.yaml')))
+    rate, force, mag = _covariances(core.batch(1, 5).messages())
+    diagonal, off = [0, 4, 8], [1, 2, 3, 5, 6, 7]
+    # The magnetometer rounds each sample (r²/12); the gyroscope carries the remainder (r²/6).
+    assert np.allclose(mag[diagonal], (2e-8) ** 2 / dt + (1e-7) ** 2 / 12, rtol=1e-12)
+    assert np.allclose(rate[diagonal], (1e-4) ** 2 / dt + (1e-6) ** 2 / 6, rtol=1e-12)
+    assert not np.any(mag[off]) and not np.any(rate[off]) and not np.any(force)
+    ideal = EmulatorCore(model, dt, 1.0, start_ns=1)
+    assert not any(np.any(c) for c in _covariances(ideal.batch(1, 5).messages()))
+
+
+def test_recorded_imu_mag_carries_the_covariance(tmp_path, capsys):
+    from qref_ros.bag import iter_messages
+    from qref_ros.stream import cdr
+
+    (tmp_path / 'mag.yaml').write_text(MAG_ERRORS)
+    bag = tmp_path / 'bag'
+    assert cli.main(['record', '--bag', str(bag), '--duration', '0.1', '--imu',
+                     str(tmp_path / 'mag.yaml'), '--mag', '--quiet']) == 0
+    capsys.readouterr()
+    data = [d for _, _, _, d in iter_messages(bag, ['/imu/mag'])]
+    _, rows = cdr.decode(data, 'sensor_msgs/msg/MagneticField')
+    layout = cdr.MESSAGES['sensor_msgs/msg/MagneticField']
+    covariance = rows[:, layout['magnetic_field_covariance']]
+    assert len(data) == 10
+    assert np.allclose(covariance[:, [0, 4, 8]], (2e-8) ** 2 / 0.01 + (1e-7) ** 2 / 12)
