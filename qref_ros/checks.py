@@ -126,15 +126,21 @@ def _writable(path: Path) -> bool:
     Tell whether entries can be created in the directory ``path``.
 
     Permissions first; then, because they do not tell for root, a read-only mount or a
-    pseudo file system (/proc, /sys), a directory is made there and removed at once.
+    pseudo file system (/proc, /sys), a directory is made there and removed at once, and the
+    directory's access and modification times are put back as they were.
     """
     if not os.access(path, os.W_OK | os.X_OK,
                      effective_ids=os.access in os.supports_effective_ids):
         return False
     try:
+        times = os.stat(path)
         os.rmdir(tempfile.mkdtemp(prefix='.qref-write-probe-', dir=path))
     except OSError:
         return False
+    try:
+        os.utime(path, ns=(times.st_atime_ns, times.st_mtime_ns))
+    except OSError:
+        pass  # the probe is gone; only its timestamp stays
     return True
 
 
