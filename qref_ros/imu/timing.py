@@ -217,8 +217,8 @@ class TimingModel:
         """P(drop | the tact before kept); the chain's stationary share of drops is p."""
         self._dropped_before: Optional[bool] = None
         self._next = 1
-        self._fifo: List[Tuple[int, int]] = []
-        """(tact, copies) of kept samples waiting for their read-out."""
+        self._fifo: List[Tuple[int, ...]] = []
+        """(tact, copies, read-out tact) of kept samples waiting for their read-out."""
         self._max_stamp: Optional[int] = None
         self.counts = TimingCounts()
 
@@ -228,12 +228,6 @@ class TimingModel:
         drift = np.rint(self.config.clock_drift * PPM * elapsed.astype(np.float64))
         jump = np.where(elapsed >= self.jump_at_ns, self.jump_ns, 0)
         return start_ns + elapsed + self.offset_ns + drift.astype(np.int64) + jump
-
-    def read_tact(self, tact: int) -> int:
-        """Tact whose end reads out ``tact``'s sample: the end of its burst (or of the run)."""
-        size = self.config.burst_size
-        end = -(-tact // size) * size
-        return end if self.steps is None else min(end, self.steps)
 
     def _drops(self, count: int) -> NDArray[np.bool_]:
         p = self.config.drop_probability
@@ -256,41 +250,41 @@ class TimingModel:
             raise refuse('first', first, f'the timing streams are at tact {self._next}, so the '
                          'batch must start there')
         self._next = first + count
+        tacts = np.arange(first, first + count, dtype=np.int64)
         dropped = self._drops(count)
         copies = np.ones(count, dtype=np.int64)
         if self.config.duplicate_probability > 0.0:
             copies += self._generators['duplicate'].random(count) \
                 < self.config.duplicate_probability
-        tacts = np.arange(first, first + count, dtype=np.int64)
-        reads = [n for n in tacts.tolist() if self.read_tact(n) == n]
-        noise = (self._generators['stamp_jitter'].standard_normal(len(reads))
-                 if self.jitter_ns > 0.0 else np.zeros(len(reads)))
-        read_stamp = dict(zip(reads, (self.clock_ns(np.array(reads, dtype=np.int64), start_ns)
-                                      + np.rint(self.jitter_ns * noise).astype(np.int64)
-                                      ).tolist()))
-        out: List[Tuple[int, int, int]] = []
-        for i, n in enumerate(tacts.tolist()):
-            if dropped[i]:
-                self.counts.dropped_samples += 1
-            else:
-                self._fifo.append((n, int(copies[i])))
-            if n in read_stamp:
-                for tact, times in self._fifo:
-                    out += [(tact, read_stamp[n], n)] * times
-                    self.counts.duplicated_samples += times - 1
-                self._fifo = []
-        rows = np.array(out, dtype=np.int64).reshape(-1, 3)
-        stamps = rows[:, 1]
+        size = self.config.burst_size
+        reads = -(-tacts // size) * size
+        if self.steps is not None:
+            reads = np.minimum(reads, self.steps)
+        read_tacts = tacts[reads == tacts]
+        noise = (self._generators['stamp_jitter'].standard_normal(read_tacts.size)
+                 if self.jitter_ns > 0.0 else np.zeros(read_tacts.size))
+        read_stamps = (self.clock_ns(read_tacts, start_ns)
+                       + np.rint(self.jitter_ns * noise).astype(np.int64))
+        self.counts.dropped_samples += int(np.count_nonzero(dropped))
+        waiting = np.array(self._fifo, dtype=np.int64).reshape(-1, 3)
+        candidates = np.concatenate([waiting, np.stack([tacts, copies, reads], 1)[~dropped]])
+        last = int(tacts[-1]) if count else first - 1
+        released = candidates[candidates[:, 2] <= last]
+        self._fifo = [tuple(row) for row in candidates[candidates[:, 2] > last].tolist()]
+        times = released[:, 1]
+        self.counts.duplicated_samples += int(np.sum(times - 1))
+        read = np.repeat(released[:, 2], times)
+        stamps = read_stamps[np.searchsorted(read_tacts, read)] if read.size else read
         if stamps.size:
             before = np.maximum.accumulate(np.r_[self._max_stamp if self._max_stamp is not None
                                                  else stamps[0], stamps])[:-1]
             self.counts.late_samples += int(np.count_nonzero(stamps < before))
             self._max_stamp = int(max(before[-1], stamps[-1]))
-        self.counts.samples_sent += len(stamps)
-        return Release(rows[:, 0], stamps, start_ns + rows[:, 2] * self.dt_ns,
-                       rows[:, 2] * self.dt_ns + self.delay_ns)
+        self.counts.samples_sent += int(stamps.size)
+        return Release(np.repeat(released[:, 0], times), stamps, start_ns + read * self.dt_ns,
+                       read * self.dt_ns + self.delay_ns)
 
     @property
     def waiting_tacts(self) -> List[int]:
         """Tacts of the kept samples waiting for their read-out (a burst still filling)."""
-        return [tact for tact, _ in self._fifo]
+        return [row[0] for row in self._fifo]

@@ -388,16 +388,46 @@ def _time_reference_at(message: bytes) -> int:
     return end + (-(end - 4) % 4)
 
 
-def encode_time_reference(stamp_ns: int, frame_id: str, time_ref_ns: int,
-                          source: str) -> bytes:
-    """sensor_msgs/TimeReference CDR: header (stamp, frame_id), time_ref, source."""
-    sec, nanosec = split_stamps([stamp_ns, time_ref_ns])
-    out = bytearray(ENCAPSULATION)
-    out += _STAMP_LE.pack(int(sec[0]), int(nanosec[0]))
-    _string(out, frame_id)
-    out += bytes(-(len(out) - 4) % 4) + _STAMP_LE.pack(int(sec[1]), int(nanosec[1]))
-    _string(out, source)
-    return bytes(out)
+def encode_time_reference(stamp_ns: ArrayLike, frame_id: str, time_ref_ns: ArrayLike,
+                          source: str) -> List[bytes]:
+    """sensor_msgs/TimeReference CDR, one per stamp (n,): header (stamp, frame_id), time_ref
+    (n,), source."""
+    sec, nanosec = split_stamps(stamp_ns)
+    ref_sec, ref_nanosec = split_stamps(time_ref_ns)
+    head = bytearray(ENCAPSULATION + bytes(8))
+    _string(head, frame_id)
+    head += bytes(-(len(head) - 4) % 4)
+    at = len(head)
+    row = bytes(head) + bytes(8)
+    tail = bytearray(row)
+    _string(tail, source)
+    size = len(tail)
+    raw = np.empty((sec.size, size), dtype=np.uint8)
+    raw[:] = np.frombuffer(bytes(tail), dtype=np.uint8)
+    fields = np.dtype({'names': ['sec', 'nanosec', 'ref_sec', 'ref_nanosec'],
+                       'formats': ['<i4', '<u4', '<i4', '<u4'],
+                       'offsets': [4, 8, at, at + 4], 'itemsize': size})
+    rows = raw.reshape(-1).view(fields)
+    rows['sec'], rows['nanosec'] = sec, nanosec
+    rows['ref_sec'], rows['ref_nanosec'] = ref_sec, ref_nanosec
+    flat = raw.tobytes()
+    return [flat[i:i + size] for i in range(0, len(flat), size)]
+
+
+def restamp_many(messages: Sequence[bytes], stamp_ns: ArrayLike) -> List[bytes]:
+    """``restamp`` of each message (n) with its stamp (n,), at once when they are alike."""
+    sizes = {len(m) for m in messages}
+    if len(sizes) != 1 or any(m[1] != 1 for m in messages):
+        return [restamp(m, s) for m, s in zip(messages, np.asarray(stamp_ns).tolist())]
+    sec, nanosec = split_stamps(stamp_ns)
+    size = sizes.pop()
+    raw = np.frombuffer(b''.join(messages), dtype=np.uint8).reshape(-1, size).copy()
+    stamps = raw.reshape(-1).view(np.dtype({'names': ['sec', 'nanosec'],
+                                            'formats': ['<i4', '<u4'], 'offsets': [4, 8],
+                                            'itemsize': size}))
+    stamps['sec'], stamps['nanosec'] = sec, nanosec
+    flat = raw.tobytes()
+    return [flat[i:i + size] for i in range(0, len(flat), size)]
 
 
 def decode_time_reference(messages: Sequence[bytes]

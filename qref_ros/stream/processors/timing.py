@@ -73,14 +73,14 @@ class TimingFaults:
             items.append((tact * self.dt_ns, 1, self._next(), tact, only_truth))
         if tacts:
             release = self.model.plan(int(tacts[0]), len(tacts), start_ns)
-            for tact, stamp, read, due in zip(release.tacts.tolist(), release.stamp_ns.tolist(),
-                                              release.read_ns.tolist(),
-                                              release.release_ns.tolist()):
-                sample = tuple(None if i == truth else cdr.restamp(m, stamp)
-                               for i, m in enumerate(self._held[tact]))
-                reference = cdr.encode_time_reference(stamp, self.sensor_frame, read,
-                                                      TIME_SOURCE)
-                items.append((due, 0, self._next(), 0, sample + (reference,)))
+            held = [self._held[tact] for tact in release.tacts.tolist()]
+            columns = [[None] * len(held) if i == truth else
+                       cdr.restamp_many([row[i] for row in held], release.stamp_ns)
+                       for i in range(len(held[0]) if held else 0)]
+            references = cdr.encode_time_reference(release.stamp_ns, self.sensor_frame,
+                                                   release.read_ns, TIME_SOURCE)
+            for due, *sample in zip(release.release_ns.tolist(), *columns, references):
+                items.append((due, 0, self._next(), 0, tuple(sample)))
             waiting = set(self.model.waiting_tacts)
             self._held = {t: row for t, row in self._held.items() if t in waiting}
         horizon = None if final or not tacts else int(tacts[-1]) * self.dt_ns

@@ -1,0 +1,179 @@
+"""
+A standalone gyro_emulator with timing faults, as an outside rclpy subscriber sees it.
+
+Each arriving increment is identified by its value among the exact increments of the run
+(core.tacts.GyroStream, bit for bit), so its true tact is known without trusting its stamp;
+the stamps, arrivals and counts are then checked against the faults' definitions. The seeds
+fix the draws, so every figure here is the same from run to run.
+
+Durations: 5000 tacts with 1 % drops give the share of missing tacts a standard error of
+0.14 %, so the 0.6–1.4 % band is 2.8 standard errors each side, and the jitter's σ is
+estimated to 1 % against the 25 % allowed. 2000 tacts with 2 % duplicates: a standard error
+of 0.31 %, the 1–3 % band 3.2 of them.
+"""
+from __future__ import annotations
+
+from fractions import Fraction
+import itertools
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Tuple
+
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+import pytest
+from qref_ros.core.models import make_model
+from qref_ros.core.tacts import GyroStream
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu, TimeReference
+from std_msgs.msg import String
+
+pytestmark = pytest.mark.ros
+
+FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
+DT_NS = 1_000_000
+_DOMAINS = itertools.count()
+
+
+def _domain() -> int:
+    return 150 + (os.getpid() * 13 + next(_DOMAINS) * 7) % 80
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def _listen(params: Dict[str, object], tmp_path: Path, timeout_s: float = 40.0
+            ) -> Tuple[Dict[str, List[tuple]], dict, dict]:
+    """Start the emulator, subscribe before tact 0, take everything; return it, the
+    description and the emulator's report."""
+    domain = _domain()
+    report = tmp_path / 'emulator.json'
+    args = [sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args',
+            '-p', 'dt:=0.001', '-p', f'report_file:={report}']
+    for key, value in params.items():
+        args += ['-p', f'{key}:={value}']
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('outside_stack', context=context)
+    got: Dict[str, List[tuple]] = {'imu': [], 'delta': [], 'reference': [], 'truth': [],
+                                   'description': []}
+    qos = QoSProfile(depth=20000)
+    for key, kind, topic in (('imu', Imu, 'imu/data_raw'), ('delta', Vector3Stamped,
+                                                              'imu/delta_angle'),
+                             ('reference', TimeReference, 'imu/time_reference'),
+                             ('truth', QuaternionStamped, 'truth/orientation')):
+        node.create_subscription(kind, topic, lambda m, i, k=key: got[k].append(
+            (m, i['received_timestamp'])), qos)
+    node.create_subscription(String, 'emulator/description',
+                             lambda m: got['description'].append(m.data),
+                             QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    emulator = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while emulator.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert emulator.poll() == 0, 'the emulator did not finish cleanly'
+        sent = json.loads(report.read_text())['timing']['samples_sent']
+        while len(got['delta']) < sent and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        if emulator.poll() is None:
+            emulator.send_signal(signal.SIGINT)
+            emulator.wait(timeout=10)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return got, json.loads(got['description'][-1]), json.loads(report.read_text())
+
+
+def _exact_tacts(got: Dict[str, List[tuple]], start_ns: int, steps: int) -> np.ndarray:
+    """Identify each arriving increment by its value among the exact ones; check imu alike."""
+    stream = GyroStream(make_model('precession', **FIG3), 0.001, start_ns, steps * 0.001)
+    exact = stream.batch(1, steps)
+    index = {tuple(v): n for n, v in zip(exact.index.tolist(), exact.increment.tolist())}
+    assert len(index) == steps
+    tacts = []
+    for (delta, _), (imu, _) in zip(got['delta'], got['imu']):
+        value = (delta.vector.x, delta.vector.y, delta.vector.z)
+        assert value in index, 'an increment that is not the exact one of any tact'
+        n = index[value]
+        tacts.append(n)
+        rate = (imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z)
+        assert rate == tuple(exact.rate[n - 1]) and _ns(imu.header.stamp) == _ns(
+            delta.header.stamp), 'imu/data_raw is not the same exact sample'
+    assert len(got['imu']) == len(got['delta'])
+    return np.array(tacts)
+
+
+def test_stamp_jitter_and_drops_seen_by_an_outside_subscriber(tmp_path):
+    got, description, report = _listen({'duration': 5.0, 'timing.stamp_jitter': 2e-4,
+                                        'timing.drop_probability': 0.01, 'seed': 5}, tmp_path)
+    start = description['start_ns']
+    assert description['timing']['seed'] == 5 and description['imu_errors'] is None
+    tacts = _exact_tacts(got, start, 5000)
+    assert np.all(np.diff(tacts) > 0), 'a sample out of order or twice'
+    missing = 1.0 - tacts.size / 5000
+    assert 0.006 <= missing <= 0.014, missing
+    stamps = np.array([_ns(m.header.stamp) for m, _ in got['delta']])
+    scatter = stamps - (start + tacts * DT_NS)
+    assert 150e3 <= scatter.std() <= 250e3, scatter.std()
+    assert abs(scatter.mean()) < 20e3
+    late = int(np.count_nonzero(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
+    assert report['timing'] == {'samples_sent': tacts.size, 'dropped_samples': 5000 - tacts.size,
+                                'duplicated_samples': 0, 'late_samples': late}
+    print(f'missing {100 * missing:.2f} % of tacts, stamp scatter σ {scatter.std() / 1e3:.1f} '
+          f'µs, {late} stamped before an earlier sample')
+
+
+def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(tmp_path):
+    offset_s, drift_ppm, jump_at_s, jump_s, delay_s = 2.5, 150.0, 1.0, -0.4, 0.03
+    got, description, report = _listen({
+        'duration': 2.0, 'seed': 8, 'timing.burst_size': 4, 'timing.duplicate_probability': 0.02,
+        'timing.delay': delay_s, 'timing.clock_offset': offset_s,
+        'timing.clock_drift': drift_ppm, 'timing.clock_jump_at': jump_at_s,
+        'timing.clock_jump': jump_s}, tmp_path)
+    start = description['start_ns']
+    tacts = _exact_tacts(got, start, 2000)
+    assert np.all(np.diff(tacts) >= 0) and set(tacts.tolist()) == set(range(1, 2001))
+    twice = np.flatnonzero(np.diff(tacts) == 0)
+    assert all(got['delta'][i][0] == got['delta'][i + 1][0] for i in twice)
+    assert len(twice) == report['timing']['duplicated_samples']
+    assert 0.01 <= len(twice) / 2000 <= 0.03, len(twice)
+    read = -(-tacts // 4) * 4  # each sample is read out with its burst of 4
+    stamps = np.array([_ns(m.header.stamp) for m, _ in got['delta']])
+    for n, r, stamp in zip(tacts.tolist(), read.tolist(), stamps.tolist()):
+        elapsed = r * DT_NS
+        clock = (elapsed + round(Fraction(offset_s) * 10 ** 9)
+                 + round(Fraction(drift_ppm) * elapsed / 10 ** 6)
+                 + (round(Fraction(jump_s) * 10 ** 9) if elapsed >= jump_at_s * 1e9 else 0))
+        assert stamp == start + clock, n
+    assert len(set(stamps.tolist())) == 500, 'a burst of 4 not stamped alike'
+    # The delay against the same run's baseline: the truth, on time, crosses the same path.
+    arrivals = np.array([a for _, a in got['delta']])
+    after_read_ms = (arrivals - (start + read * DT_NS)) * 1e-6
+    truth_ms = np.array([a - _ns(m.header.stamp) for m, a in got['truth']]) * 1e-6
+    assert after_read_ms.min() >= delay_s * 1e3, 'a sample went out before its delay'
+    delay_ms = np.median(after_read_ms) - np.median(truth_ms)
+    assert delay_s * 1e3 - 1.0 < delay_ms < delay_s * 1e3 + 1.0, delay_ms
+    spread_ms = [np.ptp(after_read_ms[read == r]) for r in range(4, 2001, 4)]
+    assert np.median(spread_ms) < 1.0, 'a burst is not released together (bursts are 4 ms apart)'
+    pairs = {(_ns(m.header.stamp), _ns(m.time_ref)) for m, _ in got['reference']}
+    assert pairs == set(zip(stamps.tolist(), (start + read * DT_NS).tolist()))
+    late = int(np.count_nonzero(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
+    assert late == report['timing']['late_samples'] and late >= 390
+    print(f'{len(twice)} duplicates, delay {delay_ms:.3f} ms beyond the truth\'s age '
+          f'(p50 {np.median(truth_ms):.3f} ms), burst spread p50 {np.median(spread_ms):.3f} ms, '
+          f'{late} late')
