@@ -390,8 +390,7 @@ def _time_reference_at(message: bytes) -> int:
 
 def encode_time_reference(stamp_ns: ArrayLike, frame_id: str, time_ref_ns: ArrayLike,
                           source: str) -> List[bytes]:
-    """sensor_msgs/TimeReference CDR, one per stamp (n,): header (stamp, frame_id), time_ref
-    (n,), source."""
+    """sensor_msgs/TimeReference CDR per stamp (n,): header (stamp, frame_id), time_ref, source."""
     sec, nanosec = split_stamps(stamp_ns)
     ref_sec, ref_nanosec = split_stamps(time_ref_ns)
     head = bytearray(ENCAPSULATION + bytes(8))
