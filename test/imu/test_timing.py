@@ -131,7 +131,7 @@ def test_each_term_draws_from_its_own_stream_and_the_error_model_is_untouched():
 
 def test_drops_in_runs_have_the_chains_share_and_mean_length():
     """
-    p = 0.05 in runs of mean length L = 4 over 400000 tacts: about 5000 runs.
+    Drop p = 0.05 in runs of mean length L = 4 over 400000 tacts: about 5000 runs.
 
     A run's length is geometric with mean L and standard deviation √(L(L − 1)) ≈ 3.5, so the
     mean over 5000 runs has a standard error of 0.05 (0.2 is four of them); the share of

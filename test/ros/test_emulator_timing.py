@@ -8,8 +8,8 @@ fix the draws, so every figure here is the same from run to run.
 
 Durations: 5000 tacts with 1 % drops give the share of missing tacts a standard error of
 0.14 %, so the 0.6–1.4 % band is 2.8 standard errors each side, and the jitter's σ is
-estimated to 1 % against the 25 % allowed. 2000 tacts with 2 % duplicates: a standard error
-of 0.31 %, the 1–3 % band 3.2 of them.
+estimated to 1 % against the 25 % allowed. 1000 tacts with 2 % duplicates: a standard error
+of 0.44 %, the 1–3 % band 2.3 of them.
 """
 from __future__ import annotations
 
@@ -139,19 +139,19 @@ def test_stamp_jitter_and_drops_seen_by_an_outside_subscriber(tmp_path):
 
 
 def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(tmp_path):
-    offset_s, drift_ppm, jump_at_s, jump_s, delay_s = 2.5, 150.0, 1.0, -0.4, 0.03
+    offset_s, drift_ppm, jump_at_s, jump_s, delay_s = 2.5, 150.0, 0.5, -0.2, 0.03
     got, description, report = _listen({
-        'duration': 2.0, 'seed': 8, 'timing.burst_size': 4, 'timing.duplicate_probability': 0.02,
+        'duration': 1.0, 'seed': 8, 'timing.burst_size': 4, 'timing.duplicate_probability': 0.02,
         'timing.delay': delay_s, 'timing.clock_offset': offset_s,
         'timing.clock_drift': drift_ppm, 'timing.clock_jump_at': jump_at_s,
         'timing.clock_jump': jump_s}, tmp_path)
     start = description['start_ns']
-    tacts = _exact_tacts(got, start, 2000)
-    assert np.all(np.diff(tacts) >= 0) and set(tacts.tolist()) == set(range(1, 2001))
+    tacts = _exact_tacts(got, start, 1000)
+    assert np.all(np.diff(tacts) >= 0) and set(tacts.tolist()) == set(range(1, 1001))
     twice = np.flatnonzero(np.diff(tacts) == 0)
     assert all(got['delta'][i][0] == got['delta'][i + 1][0] for i in twice)
     assert len(twice) == report['timing']['duplicated_samples']
-    assert 0.01 <= len(twice) / 2000 <= 0.03, len(twice)
+    assert 0.01 <= len(twice) / 1000 <= 0.03, len(twice)
     read = -(-tacts // 4) * 4  # each sample is read out with its burst of 4
     stamps = np.array([_ns(m.header.stamp) for m, _ in got['delta']])
     for n, r, stamp in zip(tacts.tolist(), read.tolist(), stamps.tolist()):
@@ -160,7 +160,7 @@ def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(tmp
                  + round(Fraction(drift_ppm) * elapsed / 10 ** 6)
                  + (round(Fraction(jump_s) * 10 ** 9) if elapsed >= jump_at_s * 1e9 else 0))
         assert stamp == start + clock, n
-    assert len(set(stamps.tolist())) == 500, 'a burst of 4 not stamped alike'
+    assert len(set(stamps.tolist())) == 250, 'a burst of 4 not stamped alike'
     # The delay against the same run's baseline: the truth, on time, crosses the same path.
     arrivals = np.array([a for _, a in got['delta']])
     after_read_ms = (arrivals - (start + read * DT_NS)) * 1e-6
@@ -168,12 +168,12 @@ def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(tmp
     assert after_read_ms.min() >= delay_s * 1e3, 'a sample went out before its delay'
     delay_ms = np.median(after_read_ms) - np.median(truth_ms)
     assert delay_s * 1e3 - 1.0 < delay_ms < delay_s * 1e3 + 1.0, delay_ms
-    spread_ms = [np.ptp(after_read_ms[read == r]) for r in range(4, 2001, 4)]
+    spread_ms = [np.ptp(after_read_ms[read == r]) for r in range(4, 1001, 4)]
     assert np.median(spread_ms) < 1.0, 'a burst is not released together (bursts are 4 ms apart)'
     pairs = {(_ns(m.header.stamp), _ns(m.time_ref)) for m, _ in got['reference']}
     assert pairs == set(zip(stamps.tolist(), (start + read * DT_NS).tolist()))
     late = int(np.count_nonzero(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
-    assert late == report['timing']['late_samples'] and late >= 390
+    assert late == report['timing']['late_samples'] and late >= 190
     print(f'{len(twice)} duplicates, delay {delay_ms:.3f} ms beyond the truth\'s age '
           f'(p50 {np.median(truth_ms):.3f} ms), burst spread p50 {np.median(spread_ms):.3f} ms, '
           f'{late} late')

@@ -99,9 +99,12 @@ class BagEvents:
                                       self.start_offset_ns))
         return next(self._stream, None)
 
-    def begin(self, stamp_ns: int) -> None:
-        """Open the bag; with ``now`` the first stamped message is stamped ``stamp_ns``."""
+    def prepare(self) -> None:
+        """Open the bag and read ahead (the reordering queue fills) before the start."""
         self._ahead = self._open()
+
+    def begin(self, stamp_ns: int) -> None:
+        """With ``now``, stamp the first stamped message ``stamp_ns``; move the description."""
         if self._ahead is None:
             return
         self._first_ns = self._ahead[0]

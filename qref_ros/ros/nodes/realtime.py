@@ -44,6 +44,9 @@ class EventSource(Protocol):
     def ready(self) -> bool:
         """Tell whether the first event may go (its subscribers are there)."""
 
+    def prepare(self) -> None:
+        """Do what may take long before the first event (reading ahead): before the anchor."""
+
     def begin(self, stamp_ns: int) -> None:
         """Take that the first event goes out at wall-clock ``stamp_ns``; compute ahead."""
 
@@ -122,6 +125,7 @@ class PacedLoop:
     def _schedule(self) -> None:
         """Sleep until ``spin_before`` ahead of each due time, spin, publish, compute ahead."""
         source, stop, clock, lateness = self.source, self._stop, time.monotonic_ns, self.lateness
+        source.prepare()
         anchor_ns = clock() + START_LEAD_NS
         source.begin(time.time_ns() + START_LEAD_NS)
         event = source.next_event()
@@ -167,6 +171,9 @@ class _EmulatorEvents:
         self._first = 1
         self._ahead: List[Event] = []
         self._initial: Optional[bytes] = None
+
+    def prepare(self) -> None:
+        """Nothing to do before the anchor: a batch is computed within the start's lead."""
 
     def begin(self, stamp_ns: int) -> None:
         """Stamp tact 0 with ``stamp_ns`` unless the core has a fixed start; compute ahead."""

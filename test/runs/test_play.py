@@ -1,0 +1,164 @@
+"""
+``qref play`` as an outside subscriber sees it: every message, in order, its bytes, on time.
+
+A 20 s, 1 kHz bag written by ``qref record`` is played to an rclpy subscriber of
+/imu/data_raw and /imu/delta_angle taking raw CDR, which is compared with the bag's own bytes
+(read with the ``mcap`` library) outside the 8 stamp bytes. A cut bag plays what is readable
+and says what is not; SIGINT stops a playback with the line of what was played.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from typing import Dict, List, Tuple
+
+from geometry_msgs.msg import Vector3Stamped
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu
+
+pytestmark = pytest.mark.ros
+
+TOPICS = {'/imu/data_raw': Imu, '/imu/delta_angle': Vector3Stamped}
+_DOMAINS = itertools.count()
+
+
+def _domain() -> int:
+    return 150 + (os.getpid() * 19 + next(_DOMAINS) * 23) % 80
+
+
+def _record(path: Path, duration: float) -> None:
+    run = subprocess.run([sys.executable, '-m', 'qref_ros', 'record', '--dt', '0.001',
+                          '--duration', str(duration), '--bag', str(path), '--quiet'],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+
+
+def _bag_messages(bag: Path, topic: str) -> List[bytes]:
+    (file,) = bag.glob('*.mcap')
+    with open(file, 'rb') as stream:
+        return [bytes(m.data) for _, _, m in
+                make_reader(stream).iter_messages(topics=[topic], log_time_order=False)]
+
+
+def _stamp(data: bytes) -> int:
+    return int.from_bytes(data[4:8], 'little', signed=True) * 10 ** 9 + int.from_bytes(
+        data[8:12], 'little')
+
+
+def _play(args: List[str], domain: int, expected: int, timeout_s: float
+          ) -> Tuple[subprocess.CompletedProcess, Dict[str, List[Tuple[bytes, int]]]]:
+    """Subscribe (raw CDR) to TOPICS, then run ``qref play``; take everything it sends."""
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('outside_player_subscriber', context=context)
+    got: Dict[str, List[Tuple[bytes, int]]] = {topic: [] for topic in TOPICS}
+    for topic, kind in TOPICS.items():
+        node.create_subscription(kind, topic, lambda m, i, t=topic: got[t].append(
+            (bytes(m), i['received_timestamp'])), QoSProfile(depth=30000), raw=True)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    play = subprocess.Popen([sys.executable, '-m', 'qref_ros', 'play', *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while play.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        while min(map(len, got.values())) < expected and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        if play.poll() is None:
+            play.kill()
+        out, err = play.communicate()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return subprocess.CompletedProcess(play.args, play.returncode, out, err), got
+
+
+def test_a_20_s_record_bag_reaches_an_outside_subscriber_whole_in_order_and_fresh(tmp_path):
+    bag = tmp_path / 'dataset'
+    _record(bag, 20.0)
+    run, got = _play([str(bag), '--report', str(tmp_path / 'play.json')], _domain(), 20000,
+                     60.0)
+    assert run.returncode == 0, run.stdout + run.stderr
+    for topic in TOPICS:
+        recorded = _bag_messages(bag, topic)
+        received = [data for data, _ in got[topic]]
+        assert len(received) == len(recorded) == 20000
+        # the bag's bytes, in the bag's order, outside the stamp (bytes 4 to 12)
+        assert [d[:4] + d[12:] for d in received] == [d[:4] + d[12:] for d in recorded]
+        stamps = np.array([_stamp(d) for d in received])
+        assert np.all(np.diff(stamps) == 1_000_000), 'not 1 kHz stamps'
+        offset = stamps[0] - _stamp(recorded[0])
+        assert np.all(stamps - np.array([_stamp(d) for d in recorded]) == offset)
+        arrivals = np.array([a for _, a in got[topic]])
+        rate_hz = (len(arrivals) - 1) / ((arrivals[-1] - arrivals[0]) * 1e-9)
+        age_ms = (arrivals - stamps) * 1e-6
+        assert rate_hz == pytest.approx(1000.0, rel=0.01)
+        assert np.median(age_ms) < 2.0, np.median(age_ms)
+        print(f'{topic}: {rate_hz:.2f} Hz, age p50 {np.median(age_ms):.3f} ms, p99 '
+              f'{np.percentile(age_ms, 99):.3f} ms')
+    report = json.loads((tmp_path / 'play.json').read_text())
+    assert report['finished'] and report['events'] == 20001
+    assert report['played']['/imu/data_raw'] == 20000
+    assert report['lateness']['tacts_timed'] == 20000
+    lines = [line for line in run.stdout.splitlines() if 'lateness over 20000 events' in line]
+    assert len(lines) == 1 and lines[0].startswith('qref play: lateness over'), run.stdout
+    print(lines[0])
+
+
+def test_a_cut_bag_plays_what_is_readable_and_says_what_is_skipped(tmp_path):
+    bag = tmp_path / 'cut'
+    _record(bag, 3.0)
+    (file,) = bag.glob('*.mcap')
+    data = file.read_bytes()
+    file.write_bytes(data[:len(data) * 2 // 3])  # a writer killed two thirds in
+    readable = len(_bag_messages_scanned(bag, '/imu/delta_angle'))
+    assert 0 < readable < 3000
+    run, got = _play([str(bag), '--restamp', 'keep', '--start-on', 'now', '--report',
+                      str(tmp_path / 'cut.json')], _domain(), 0, 30.0)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'damaged bag, skipped:' in run.stderr and 'is cut' in run.stderr, run.stderr
+    report = json.loads((tmp_path / 'cut.json').read_text())
+    assert report['played']['/imu/delta_angle'] == readable
+    assert report['restamp_offset_ns'] == 0 and report['skipped']
+
+
+def _bag_messages_scanned(bag: Path, topic: str) -> List[bytes]:
+    from qref_ros.bag import iter_messages
+
+    return [data for _, _, _, data in iter_messages(bag, [topic])]
+
+
+def test_sigint_stops_a_playback_and_says_what_was_played(tmp_path):
+    bag = tmp_path / 'long'
+    _record(bag, 10.0)
+    copy = tmp_path / 'copy'
+    shutil.copytree(bag, copy)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(_domain()))
+    play = subprocess.Popen([sys.executable, '-m', 'qref_ros', 'play', str(bag), '--start-on',
+                             'now', '--topics', 'imu/delta_angle'], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.5)  # started, playing (the bag lasts 10 s)
+    play.send_signal(signal.SIGINT)
+    out, err = play.communicate(timeout=20)
+    assert play.returncode == 130, out + err
+    assert err.strip().splitlines()[-1].startswith(
+        'qref play: interrupted by SIGINT; played '), err
+    played = int(err.strip().splitlines()[-1].split('played ')[1].split()[0])
+    assert 0 < played < 10000
+    assert _bag_messages(bag, '/imu/delta_angle') == _bag_messages(copy, '/imu/delta_angle')
