@@ -53,8 +53,11 @@ def _ns(stamp) -> int:
 
 def _listen(params: Dict[str, object], tmp_path: Path, timeout_s: float = 40.0
             ) -> Tuple[Dict[str, List[tuple]], dict, dict]:
-    """Start the emulator, subscribe before tact 0, take everything; return it, the
-    description and the emulator's report."""
+    """
+    Start the emulator, subscribe before tact 0, take everything it sends.
+
+    Return what came, the run description and the emulator's closing report.
+    """
     domain = _domain()
     report = tmp_path / 'emulator.json'
     args = [sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args',
