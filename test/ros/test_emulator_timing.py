@@ -71,8 +71,8 @@ def _listen(params: Dict[str, object], tmp_path: Path, timeout_s: float = 40.0
     got: Dict[str, List[tuple]] = {'imu': [], 'delta': [], 'reference': [], 'truth': [],
                                    'description': []}
     qos = QoSProfile(depth=20000)
-    for key, kind, topic in (('imu', Imu, 'imu/data_raw'), ('delta', Vector3Stamped,
-                                                              'imu/delta_angle'),
+    for key, kind, topic in (('imu', Imu, 'imu/data_raw'),
+                             ('delta', Vector3Stamped, 'imu/delta_angle'),
                              ('reference', TimeReference, 'imu/time_reference'),
                              ('truth', QuaternionStamped, 'truth/orientation')):
         node.create_subscription(kind, topic, lambda m, i, k=key: got[k].append(
@@ -177,6 +177,6 @@ def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(tmp
     assert pairs == set(zip(stamps.tolist(), (start + read * DT_NS).tolist()))
     late = int(np.count_nonzero(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
     assert late == report['timing']['late_samples'] and late >= 190
-    print(f'{len(twice)} duplicates, delay {delay_ms:.3f} ms beyond the truth\'s age '
+    print(f"{len(twice)} duplicates, delay {delay_ms:.3f} ms beyond the truth's age "
           f'(p50 {np.median(truth_ms):.3f} ms), burst spread p50 {np.median(spread_ms):.3f} ms, '
           f'{late} late')
