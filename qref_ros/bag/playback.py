@@ -15,6 +15,7 @@ import itertools
 import os
 from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
+from qref_ros.bag.errors import BagError
 from qref_ros.bag.reader import BagInfo, iter_records, read_bag_info
 from qref_ros.checks import Refusal
 
@@ -52,11 +53,14 @@ def absolute(topic: str) -> str:
 
 def play_plan(path: str | os.PathLike[str], topics: Sequence[str] = ()) -> PlayPlan:
     """
-    Check the bag and the topics asked for (all when none); raise BagError or a Refusal.
+    Check the bag and the topics asked for (all when none); a Refusal names what is wrong.
 
     A damaged or cut bag is played as far as it is readable; ``skipped`` says what is not.
     """
-    info = read_bag_info(path)
+    try:
+        info = read_bag_info(path)
+    except BagError as error:
+        raise Refusal('bag', os.fspath(path), str(error)) from None
     wanted = [absolute(t) for t in topics]
     unknown = [t for t in wanted if t not in info.topics]
     if unknown:

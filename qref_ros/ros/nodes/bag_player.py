@@ -15,6 +15,7 @@ from typing import Any, Dict, List, Optional
 
 from qref_ros.bag.description import bag_description
 from qref_ros.bag.playback import MESSAGE_ORDERS, play_plan, PlayPlan
+from qref_ros.checks import Refusal
 from qref_ros.ros import topics as names
 from qref_ros.ros.nodes.common import LATCHED, message_class, run_node, write_report
 from qref_ros.ros.nodes.parameters import configuration_line, declare, Spec
@@ -56,7 +57,10 @@ class BagPlayer(Node):
         self.values: Dict[str, Any] = declare(self, SPECS, on_change=self._on_change)
         v = self.values
         chosen = [] if v['topics'] == [ALL] else v['topics']
-        self.plan: PlayPlan = play_plan(v['input_bag'], chosen)
+        try:
+            self.plan: PlayPlan = play_plan(v['input_bag'], chosen)
+        except Refusal as refused:
+            raise refused.named({'bag': 'input_bag', '--topics': 'topics'}) from None
         self.policy = StartPolicy(v['start_on'], tuple(v['min_subscribers']))
         self._met_since: Optional[float] = None
         self.pubs: Dict[str, Any] = {}
