@@ -272,6 +272,13 @@ def description_lines(description: Any, outcome: Any = None,
                  if value not in (0.0, [0.0] * 3, [0.0] * 9)]
         lines.append(f'  IMU errors        seed {errors.get("seed")}: '
                      + ('; '.join(terms) if terms else 'every term zero'))
+    timing = d.get('timing')
+    if isinstance(timing, dict):
+        from qref_ros.imu.timing import timing_keys
+
+        faults = [f'{key} = {timing[key]!r}' for key, default in timing_keys()
+                  if key in timing and timing[key] != default]
+        lines.append(f'  timing faults     seed {timing.get("seed")}: ' + '; '.join(faults))
     if d.get('command_line'):
         lines.append(f'  command line      {d["command_line"]}')
     return lines

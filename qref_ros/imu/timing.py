@@ -2,7 +2,7 @@
 Seeded timing faults of a sensor on an exact truth: stamps, drops, duplicates, bursts, delay.
 
 The sample of tact n is still the exact increment of [t_{n−1}, t_n]; what the faults change is
-when it goes out, how often, and the stamp it carries (docs/imu-errors.md, section 10). The
+when it goes out, how often, and the stamp it carries (docs/imu-errors.md, section 11). The
 sensor clock reads s(t) = t + offset + drift·(t − t_0) + jump·[t − t_0 ≥ jump_at]; a sample
 is stamped s(t_r) + σ·z at the instant t_r it is read out: its own tact end, or, in a burst,
 the end of the burst's last tact (a driver reading a FIFO stamps the whole read alike). It is
