@@ -124,6 +124,15 @@ def test_each_term_draws_from_its_own_stream_and_the_error_model_is_untouched():
     ra, rb = a.plan(1, 5000, START), b.plan(1, 5000, START)
     stamps = dict(zip(ra.tacts.tolist(), ra.stamp_ns.tolist()))
     assert all(stamps[t] == s for t, s in zip(rb.tacts.tolist(), rb.stamp_ns.tolist()))
+    # the documented streams: spawn key (3, 0) the jitter, one normal per read-out; (3, 1)
+    # the drops and (3, 2) the duplicates, one uniform per tact
+    streams = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(11, spawn_key=(3, t))))
+               for t in range(3)]
+    jitter = np.rint(2e-4 * 1e9 * streams[0].standard_normal(5000)).astype(np.int64)
+    kept = np.flatnonzero(streams[1].random(5000) >= 0.2) + 1
+    twice = streams[2].random(5000) < 0.3
+    assert ra.stamp_ns.tolist() == (START + np.arange(1, 5001) * DT_NS + jitter).tolist()
+    assert rb.tacts.tolist() == np.repeat(kept, 1 + twice[kept - 1]).tolist()
     errors = ImuErrorConfig(seed=11, gyroscope=SensorTermConfig(noise_density=1e-3))
     with_faults = _core(both, errors).batch(1, 200).increment
     np.testing.assert_array_equal(with_faults, _core(None, errors).batch(1, 200).increment)

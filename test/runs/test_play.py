@@ -95,6 +95,7 @@ def test_a_20_s_record_bag_reaches_an_outside_subscriber_whole_in_order_and_fres
     run, got = _play([str(bag), '--report', str(tmp_path / 'play.json')], _domain(), 20000,
                      60.0)
     assert run.returncode == 0, run.stdout + run.stderr
+    offsets = []
     for topic in TOPICS:
         recorded = _bag_messages(bag, topic)
         received = [data for data, _ in got[topic]]
@@ -103,8 +104,8 @@ def test_a_20_s_record_bag_reaches_an_outside_subscriber_whole_in_order_and_fres
         assert [d[:4] + d[12:] for d in received] == [d[:4] + d[12:] for d in recorded]
         stamps = np.array([_stamp(d) for d in received])
         assert np.all(np.diff(stamps) == 1_000_000), 'not 1 kHz stamps'
-        offset = stamps[0] - _stamp(recorded[0])
-        assert np.all(stamps - np.array([_stamp(d) for d in recorded]) == offset)
+        offsets.append(stamps - np.array([_stamp(d) for d in recorded]))
+        assert np.all(offsets[-1] == offsets[0][0]), 'not one offset on every topic'
         arrivals = np.array([a for _, a in got[topic]])
         rate_hz = (len(arrivals) - 1) / ((arrivals[-1] - arrivals[0]) * 1e-9)
         age_ms = (arrivals - stamps) * 1e-6
