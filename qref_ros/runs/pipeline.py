@@ -49,6 +49,9 @@ docs/performance.md)."""
 FAST_FLOW_WINDOW = 400
 """Fast mode: tacts the emulator may run ahead of drift/error; well inside the history depth
 (topics.QOS_DEPTH), so a slow consumer never makes a writer drop what it has not taken."""
+FAULTY_FLOW_TIMEOUT_S = 1.0
+"""Fast mode with timing faults: the emulator moves on a batch after this long without
+drift/error, since the integrator, a stack like any other, may answer few faulty samples."""
 CONSUMERS = ('attitude_integrator', 'drift_evaluator')
 """The nodes ros.nodes.consumers composes (upstream first), by their parameter sections."""
 EMULATOR = 'gyro_emulator'
@@ -118,6 +121,8 @@ def node_parameters(run: RunSettings, options: PipelineOptions,
     poll = FAST_POLL_S if fast else REALTIME_POLL_S
     pacing: Dict[str, object] = ({'flow_control_topic': topics.DRIFT_ERROR, 'poll_period': poll,
                                   'flow_control_window': FAST_FLOW_WINDOW} if fast else {})
+    if fast and options.timing is not None:  # the integrator may answer few faulty samples
+        pacing['flow_control_timeout'] = FAULTY_FLOW_TIMEOUT_S
     return {
         'drift_evaluator': {'bag': str(paths.bag), 'overwrite': bool(options.overwrite),
                             'frame': run.frame, 'poll_period': poll,

@@ -95,17 +95,20 @@ class DriftEvaluator(Node):
                 self.core.add_estimate(stamps, rows[:, self.orientation], arrivals)
             if is_time:
                 self.core.add_time_references(*cdr.decode_time_reference(batch))
-            if not (is_truth or is_estimate or is_time):
-                return
-            matches = self.core.flush()
-            errors = self.core.error_messages(matches)
-            for data in errors:
-                self.error_pub.publish(data)
-            if self.recorder is not None:
-                self.recorder.write_many(topics.DRIFT_ERROR, matches[0].tolist(), errors,
-                                         time.time_ns())
-            self._check_recorder()
+            if is_truth or is_estimate or is_time:
+                self._publish_errors()
         return handle
+
+    def _publish_errors(self) -> None:
+        """Publish and record drift/error of the pairs judged since the last call."""
+        matches = self.core.flush()
+        errors = self.core.error_messages(matches)
+        for data in errors:
+            self.error_pub.publish(data)
+        if self.recorder is not None:
+            self.recorder.write_many(topics.DRIFT_ERROR, matches[0].tolist(), errors,
+                                     time.time_ns())
+        self._check_recorder()
 
     def _on_description(self, msg: String) -> None:
         try:
@@ -114,6 +117,7 @@ class DriftEvaluator(Node):
             self.get_logger().warn(f'{topics.EMULATOR_DESCRIPTION}: {error}; ignored')
             return
         self.core.set_model(ModelTruth(self.description))
+        self._publish_errors()  # the estimates that waited for the model are judged now
         if self.recorder is not None:  # the bag says what produced it (record --reproduce)
             v = self.values
             self.recorder.describe(replace(
