@@ -3,9 +3,10 @@ Age of the emulator's messages at an outside subscriber started after it (stale 
 
 A standalone real-time gyro_emulator (defaults but ``dt``) is started; after ``--late`` s an
 rclpy subscriber on ``imu/data_raw`` (another process's view: this one) takes ``--seconds``
-of tacts. Age = the rmw reception time − header stamp. Beside it, the same subscriber's age of
-a plain rclpy publisher that stamps each message with time.time_ns() just before publishing:
-the transport's own floor, in the same run. Prints p50/p99/max of both.
+of tacts. Age = the rmw reception time − header stamp. Beside it, ``qref play`` of a bag that
+``qref record`` wrote at the same rate (restamped to now, all its topics played), and the same
+subscriber's age of a plain rclpy publisher that stamps each message with time.time_ns() just
+before publishing: the transport's own floor, in the same run. Prints p50/p99/max of each.
 
     .venv/bin/python benchmarks/message_age.py [--rate 1000] [--late 3] [--seconds 10]
 """
@@ -16,6 +17,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from typing import List
@@ -88,12 +90,20 @@ def main() -> None:
     emulator = [sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args', '-p',
                 f'dt:={1.0 / args.rate!r}']
     baseline = [sys.executable, '-c', BASELINE_PUBLISHER, repr(args.rate)]
+    folder = tempfile.mkdtemp(prefix='message_age_')
+    bag = os.path.join(folder, 'bag')
+    subprocess.run([sys.executable, '-m', 'qref_ros', 'record', '--bag', bag, '--dt',
+                    repr(1.0 / args.rate), '--duration', repr(float(args.seconds + 10)),
+                    '--quiet'], check=True, stdout=subprocess.DEVNULL)
+    player = [sys.executable, '-m', 'qref_ros', 'play', bag]
     print(f'load average {os.getloadavg()[0]:.2f}; subscriber {args.late:g} s late, '
           f'{args.seconds:g} s at {args.rate:g} Hz')
-    for name, command in (('gyro_emulator', emulator), ('baseline rclpy publisher', baseline)):
+    for name, command in (('gyro_emulator', emulator), ('qref play', player),
+                          ('baseline rclpy publisher', baseline)):
         age = ages(command, args.late, args.seconds, args.rate)
         print(f'{name:26s} {age.size} messages: age p50 {np.median(age):.3f} ms, '
               f'p99 {np.percentile(age, 99):.3f} ms, max {age.max():.3f} ms')
+    print(f'load average {os.getloadavg()[0]:.2f} at the end')
 
 
 if __name__ == '__main__':
