@@ -4,11 +4,10 @@ gyro_emulator: a reference model published as a delta-angle IMU with exact truth
 Topics: ``imu/data_raw`` (sensor_msgs/Imu, REP-145), ``imu/delta_angle`` (Vector3Stamped,
 θ*_n in rad), ``imu/mag`` (MagneticField, T), ``truth/orientation`` (QuaternionStamped,
 Λ(t_n)), ``emulator/description`` (latched JSON, core.description), ``/clock`` in fast mode,
-``emulator/status`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor topics
-only; timing faults (``timing.<key>``) time and stamp them, with ``imu/time_reference``.
-``realtime`` publishes tact n at start + n·Δt/rate_factor (ros.nodes.realtime); ``fast`` as fast
-as the consumers take (ros.nodes.fast). Tact 0 goes out as ``start_on`` says; the numbers and
-messages are EmulatorCore's (docs/architecture.md).
+``emulator/status`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor
+topics; timing faults (``timing.<key>``) time and stamp them, with ``imu/time_reference``.
+``realtime`` publishes tact n at start + n·Δt/rate_factor (ros.nodes.realtime), ``fast`` as the
+consumers take (ros.nodes.fast); tact 0 as ``start_on`` says; EmulatorCore's messages.
 """
 from __future__ import annotations
 
