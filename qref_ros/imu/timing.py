@@ -31,6 +31,8 @@ PPM = 1e-6
 MAX_DRIFT_PPM = 1e5
 """|clock_drift| allowed: 10 % (a faster drift is no clock)."""
 MAX_DELAY_S = 3600.0
+MAX_CLOCK_STEP_S = 2 ** 31 - 1
+"""|clock_offset| and |clock_jump| allowed: the span of builtin_interfaces/Time."""
 MAX_BURST = 100_000
 
 UNITS = {'stamp_jitter': 's', 'drop_probability': '', 'drop_burst_length': 'tacts',
@@ -98,7 +100,11 @@ class TimingConfig:
                 raise refuse(name, getattr(self, name), 'must be a probability, 0 to 1')
             object.__setattr__(self, name, value)
         for name in ('clock_offset', 'clock_jump'):
-            object.__setattr__(self, name, _real(name, getattr(self, name)))
+            value = _real(name, getattr(self, name))
+            if abs(value) > MAX_CLOCK_STEP_S:
+                raise refuse(name, getattr(self, name),
+                             f'must be within ±{MAX_CLOCK_STEP_S} (s, the span of ROS Time)')
+            object.__setattr__(self, name, value)
         drift = _real('clock_drift', self.clock_drift)
         if abs(drift) > MAX_DRIFT_PPM:
             raise refuse('clock_drift', self.clock_drift,

@@ -32,7 +32,8 @@ def box(tmp_path, monkeypatch):
 
     monkeypatch.chdir(tmp_path)
     for name, section in (('jitter', 'stamp_jitter: -1.0e-4'), ('drop', 'drop_probability: 1.5'),
-                          ('burst', 'burst_size: 0'), ('runs', 'drop_burst_length: 0.5')):
+                          ('burst', 'burst_size: 0'), ('runs', 'drop_burst_length: 0.5'),
+                          ('early', 'clock_offset: -2.0e9')):
         (tmp_path / f'{name}.yaml').write_text(f'timing:\n  {section}\n')
     (tmp_path / 'none.yaml').write_text('seed: 3\n')
     (tmp_path / 'c.yaml').write_text('/**:\n  ros__parameters:\n    timing:\n'
@@ -58,6 +59,9 @@ def box(tmp_path, monkeypatch):
     (['hil', '--timing', 'runs.yaml', '--bag', 'b'], ['timing.drop_burst_length = 0.5']),
     (['record', '--config', 'c.yaml', '--bag', 'b'],
      ["--config 'c.yaml': timing.duplicate_probability = 2.0 is not allowed"]),
+    (['record', '--timing', 'early.yaml', '--bag', 'b'],
+     ['timing.clock_offset = -2000000000.0 is not allowed: the sensor clock would stamp '
+      'from -']),
     (['record', '--timing', 'none.yaml', '--bag', 'b'],
      ["--timing = 'none.yaml' is not allowed: the file has no timing: section"]),
     (['play', 'notes'], ["bag = 'notes' is not allowed: no bag at notes", 'neither a '

@@ -35,6 +35,7 @@ DT_NS = 1_000_000
      'drop_burst_length/(1 + drop_burst_length) = 0.666667'),
     ({'delay': float('nan')}, 'delay', 'must be a finite number'),
     ({'clock_drift': 2e5}, 'clock_drift', 'within ±100000 (ppm)'),
+    ({'clock_offset': -1e10}, 'clock_offset', 'within ±2147483647 (s'),
     ({'clock_jump_at': -1.0}, 'clock_jump_at', '>= 0 (s)'),
     ({'seed': -3}, 'seed', 'an integer >= 0'),
 ])

@@ -18,7 +18,7 @@ from qref_ros.core.description import RunDescription
 from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD, magnetic_field, STANDARD_GRAVITY
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.tacts import GyroStream, StreamBatch
-from qref_ros.core.timegrid import check_stamps
+from qref_ros.core.timegrid import check_stamps, MAX_STAMP_NS, NS_PER_S
 from qref_ros.stream import cdr
 
 if TYPE_CHECKING:
@@ -137,10 +137,15 @@ class EmulatorCore:
         last = start_ns + (self.steps or 0) * self.dt_ns
         check_stamps('start_time', int(start_ns), last)
         if self.faults is not None:  # the sensor clock's stamps, 10 σ of jitter either side
-            clock = self.faults.model.clock_ns(np.array([0, self.steps or 0]), int(start_ns))
-            margin = round(10 * self.faults.model.jitter_ns)
-            check_stamps('timing', int(clock.min()) - abs(self.faults.model.jump_ns) - margin,
-                         int(clock.max()) + abs(self.faults.model.jump_ns) + margin)
+            model = self.faults.model
+            clock = model.clock_ns(np.array([0, self.steps or 0]), int(start_ns))
+            margin = abs(model.jump_ns) + round(10 * model.jitter_ns)
+            low, high = int(clock.min()) - margin, int(clock.max()) + margin
+            if low < 0 or high > MAX_STAMP_NS:
+                raise refuse('timing.clock_offset', self.timing.clock_offset,
+                             f'the sensor clock would stamp from {low / NS_PER_S:.0f} s to '
+                             f'{high / NS_PER_S:.0f} s; builtin_interfaces/Time holds 0 … '
+                             f'{MAX_STAMP_NS // NS_PER_S} s')
         self.stream.start_ns = int(start_ns)
         self.started = True
 
