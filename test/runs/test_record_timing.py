@@ -28,8 +28,8 @@ def _messages(bag: Path) -> Dict[str, List[Tuple[int, int, bytes]]]:
     out: Dict[str, List[Tuple[int, int, bytes]]] = {}
     with open(file, 'rb') as stream:
         for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
-            out.setdefault(channel.topic, []).append((message.log_time, message.publish_time,
-                                                       bytes(message.data)))
+            row = (message.log_time, message.publish_time, bytes(message.data))
+            out.setdefault(channel.topic, []).append(row)
     return out
 
 

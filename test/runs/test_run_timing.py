@@ -1,4 +1,4 @@
-"""``qref run --timing``: the pipeline on a faulty sensor completes, its bag holds what was sent."""
+"""``qref run --timing``: the pipeline on a faulty sensor completes, its bag has what was sent."""
 from __future__ import annotations
 
 import itertools
