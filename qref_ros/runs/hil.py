@@ -255,7 +255,7 @@ class HilSession:
 
     @property
     def _sender(self) -> str:
-        """The node that sends the stack its samples: the emulator, or the bag player."""
+        """Name the node that sends the stack its samples: the emulator, or the bag player."""
         return EMULATOR if self.source is None else PLAYER
 
     def _failed(self, reason: str, raise_it: bool = False) -> HilReport:

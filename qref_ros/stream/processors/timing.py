@@ -54,7 +54,7 @@ class TimingFaults:
 
     @property
     def counts(self) -> TimingCounts:
-        """What the faults did so far."""
+        """Count what the faults did so far."""
         return self.model.counts
 
     def events(self, tacts: Sequence[int], messages: Sequence[Row], start_ns: int,
