@@ -34,7 +34,7 @@ from qref_ros.core.description import RunOutcome
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.timegrid import NS_PER_S
 from qref_ros.ros import topics as t
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from qref_ros.stream.processors import EmulatorBatch, EmulatorCore, EvaluatorCore, IntegratorCore
 from qref_ros.stream.processors.emulator import REFERENCE_FRAME
 
@@ -247,7 +247,7 @@ def _record_events(recorder: Recorder, emulator: EmulatorCore, integrator: Integ
         sample_stamps, increments = cdr.decode_vector3_stamped(deltas)
         out = integrator.take_increments(sample_stamps, increments,
                                          [emulator.sensor_frame] * len(deltas))
-        evaluator.add_time_references(*cdr.decode_time_reference(references))
+        evaluator.add_time_references(*stamping.decode_time_reference(references))
         evaluator.add_estimate(out.stamps, out.quaternions)
         matches = evaluator.flush()
         errors = evaluator.error_messages(matches)

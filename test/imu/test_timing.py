@@ -15,7 +15,7 @@ from qref_ros.checks import Refusal
 from qref_ros.core.models import make_model
 from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
 from qref_ros.imu.timing import TimingConfig, TimingModel
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from qref_ros.stream.processors import EmulatorCore
 
 FIG3 = make_model('precession', k1=-0.015, k2=0.025, k3=0.005, xi=0.6, eta=0.8)
@@ -108,9 +108,9 @@ def test_stamps_bursts_and_releases_follow_the_clock_definition():
         expected.append(START + _expected_clock(read * DT_NS, timing))
         assert stamp == expected[-1], tact
         assert due == read * DT_NS + 12_300_000
-        assert row[1] == cdr.restamp(exact.delta[i], stamp)
-        assert row[0] == cdr.restamp(exact.imu[i], stamp) and row[2] is None
-        assert cdr.decode_time_reference([row[-1]]) == ([stamp], [START + read * DT_NS])
+        assert row[1] == stamping.restamp(exact.delta[i], stamp)
+        assert row[0] == stamping.restamp(exact.imu[i], stamp) and row[2] is None
+        assert stamping.decode_time_reference([row[-1]]) == ([stamp], [START + read * DT_NS])
     # the −40 ms jump at 100 ms makes the samples after it older than those sent before
     late = sum(stamp < max(expected[:i]) for i, stamp in enumerate(expected) if i)
     assert 30 <= late == core.faults.counts.late_samples

@@ -19,7 +19,7 @@ from qref_ros.bag.description import bag_description
 from qref_ros.bag.playback import play_plan
 from qref_ros.core.description import RunDescription
 from qref_ros.ros.nodes.player_support import BagEvents, restamper
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import TimeReference
 
@@ -93,9 +93,9 @@ def test_a_loop_goes_on_a_step_after_the_end_and_keep_repeats_the_stamps(bag):
 
 
 def test_time_references_and_clock_are_restamped_as_a_whole():
-    reference = cdr.encode_time_reference([10 ** 18], 'imu_link', [10 ** 18 - 5], 'x')[0]
+    reference = stamping.encode_time_reference([10 ** 18], 'imu_link', [10 ** 18 - 5], 'x')[0]
     moved = restamper(TimeReference)(reference, 7)
-    assert cdr.decode_time_reference([moved]) == ([10 ** 18 + 7], [10 ** 18 + 2])
+    assert stamping.decode_time_reference([moved]) == ([10 ** 18 + 7], [10 ** 18 + 2])
     assert cdr.header_stamp_ns(restamper(Clock)(cdr.encode_clock(10 ** 18), 3)) == 10 ** 18 + 3
     from std_msgs.msg import String
     assert restamper(String) is None

@@ -14,7 +14,7 @@ from typing import Dict, List, Tuple
 
 from mcap.reader import make_reader
 from qref_ros.bag.description import bag_description
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 
 
 def _record(*argv: str) -> None:
@@ -50,7 +50,7 @@ def test_a_bag_with_timing_faults_holds_what_was_sent_and_reproduces_bit_for_bit
     assert 1800 < len(samples) == len(src['/imu/data_raw']) == len(src['/imu/time_reference'])
     for (log, publish, data), (_, _, reference) in zip(samples, src['/imu/time_reference']):
         stamp = cdr.header_stamp_ns(data)
-        stamps, instants = cdr.decode_time_reference([reference])
+        stamps, instants = stamping.decode_time_reference([reference])
         assert log == stamp == stamps[0]  # logged at its sensor stamp
         assert publish == instants[0] + 2_000_000  # published at its read-out + the delay
     _record('--reproduce', str(tmp_path / 'src'), '--bag', str(tmp_path / 'again'))

@@ -13,7 +13,7 @@ import pytest
 from qref_ros.core.models import make_model
 from qref_ros.core.reference import ModelTruth
 from qref_ros.imu.timing import TimingConfig
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from qref_ros.stream.processors import EmulatorCore, EvaluatorCore
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import TimeReference
@@ -25,21 +25,21 @@ START = 1_700_000_000_000_000_000
 @pytest.mark.parametrize('frame, source', [('imu_link', 'qref_ros true time'), ('', ''),
                                            ('ab', 'xyz')])
 def test_time_reference_reads_back_through_rclpy_and_moves_as_a_whole(frame, source):
-    data = cdr.encode_time_reference([1_700_000_000_123_456_789], frame,
-                                     [1_700_000_001_000_000_007], source)[0]
+    data = stamping.encode_time_reference([1_700_000_000_123_456_789], frame,
+                                          [1_700_000_001_000_000_007], source)[0]
     message = deserialize_message(data, TimeReference)
     assert (message.header.stamp.sec, message.header.stamp.nanosec, message.header.frame_id,
             message.time_ref.sec, message.time_ref.nanosec, message.source) == (
         1_700_000_000, 123_456_789, frame, 1_700_000_001, 7, source)
-    moved = cdr.shift_time_reference(data, 2_999_999_999)
-    stamps, times = cdr.decode_time_reference([moved])
+    moved = stamping.shift_time_reference(data, 2_999_999_999)
+    stamps, times = stamping.decode_time_reference([moved])
     assert (stamps[0], times[0]) == (1_700_000_003_123_456_788, 1_700_000_004_000_000_006)
     assert deserialize_message(moved, TimeReference).source == source
 
 
 def test_restamping_changes_the_stamp_bytes_only():
     data = cdr.encode_vector3_stamped([START + 5], 'imu_link', [[0.1, -2.0, 3e-9]])[0]
-    moved = cdr.restamp(data, START + 987_654_321)
+    moved = stamping.restamp(data, START + 987_654_321)
     assert cdr.header_stamp_ns(moved) == START + 987_654_321
     assert moved[:4] == data[:4] and moved[12:] == data[12:]
 
@@ -64,7 +64,7 @@ def test_a_perfect_stack_under_timing_faults_is_judged_without_error():
     core, rows = _released(timing, 600)
     evaluator = EvaluatorCore(alignment='none')
     evaluator.set_model(ModelTruth(core.description()))
-    stamps, times = cdr.decode_time_reference([row[-1] for _, row in rows])
+    stamps, times = stamping.decode_time_reference([row[-1] for _, row in rows])
     truth = FIG3.quaternion((times - START) * 1e-9)
     arrivals = START + np.array([due for due, _ in rows]) + 300_000  # the stack takes 0.3 ms
     half = len(rows) // 2
@@ -87,7 +87,7 @@ def test_a_perfect_stack_under_timing_faults_is_judged_without_error():
 def test_estimates_sharing_a_burst_stamp_are_each_judged_at_its_read_out():
     timing = TimingConfig(burst_size=4)
     core, rows = _released(timing, 40)
-    stamps, times = cdr.decode_time_reference([row[-1] for _, row in rows])
+    stamps, times = stamping.decode_time_reference([row[-1] for _, row in rows])
     assert len(set(stamps.tolist())) == 10 and np.all(times == stamps)
     evaluator = EvaluatorCore()
     evaluator.set_model(ModelTruth(core.description()))

@@ -25,7 +25,7 @@ from qref_ros.ros.nodes.common import decode, LATCHED, message_class, publisher,
 from qref_ros.ros.nodes.common import run_node, subscribe_batches, Throttled, write_report
 from qref_ros.ros.nodes.evaluator_support import check_values, SPECS
 from qref_ros.ros.nodes.parameters import configuration_line, declare
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from qref_ros.stream.processors import EvaluatorCore
 from qref_ros.stream.status import EvaluatorStatus
 from rclpy.node import Node
@@ -94,7 +94,7 @@ class DriftEvaluator(Node):
                 stamps, rows, _ = decode(batch, self.estimate_type)
                 self.core.add_estimate(stamps, rows[:, self.orientation], arrivals)
             if is_time:
-                self.core.add_time_references(*cdr.decode_time_reference(batch))
+                self.core.add_time_references(*stamping.decode_time_reference(batch))
             if is_truth or is_estimate or is_time:
                 self._publish_errors()
         return handle

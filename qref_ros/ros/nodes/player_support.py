@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple
 from qref_ros.bag.playback import events, ordered, PlayPlan
 from qref_ros.bag.qos import offered_profile
 from qref_ros.core.description import RunDescription
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 Restamp = Callable[[bytes, int], bytes]
@@ -41,7 +41,7 @@ def rclpy_qos(offered: Dict[str, Any]) -> QoSProfile:
 
 
 def _header(data: bytes, offset_ns: int) -> bytes:
-    return cdr.restamp(data, cdr.header_stamp_ns(data) + offset_ns)
+    return stamping.restamp(data, cdr.header_stamp_ns(data) + offset_ns)
 
 
 def _kept(data: bytes, offset_ns: int) -> bytes:
@@ -57,7 +57,7 @@ def restamper(msg_type: type) -> Optional[Restamp]:
     """
     fields = list(msg_type.get_fields_and_field_types().items())
     if msg_type.__name__ == 'TimeReference':
-        return cdr.shift_time_reference
+        return stamping.shift_time_reference
     if fields and fields[0][1] in ('std_msgs/Header', 'builtin_interfaces/Time'):
         return _header
     return None

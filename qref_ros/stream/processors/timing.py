@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from qref_ros.imu.timing import TimingConfig, TimingCounts, TimingModel
-from qref_ros.stream import cdr
+from qref_ros.stream import stamping
 
 Row = Tuple[Optional[bytes], ...]
 """One set of messages aligned with the emulator's publishers; None: nothing on that topic."""
@@ -75,10 +75,10 @@ class TimingFaults:
             release = self.model.plan(int(tacts[0]), len(tacts), start_ns)
             held = [self._held[tact] for tact in release.tacts.tolist()]
             columns = [[None] * len(held) if i == truth else
-                       cdr.restamp_many([row[i] for row in held], release.stamp_ns)
+                       stamping.restamp_many([row[i] for row in held], release.stamp_ns)
                        for i in range(len(held[0]) if held else 0)]
-            references = cdr.encode_time_reference(release.stamp_ns, self.sensor_frame,
-                                                   release.read_ns, TIME_SOURCE)
+            references = stamping.encode_time_reference(release.stamp_ns, self.sensor_frame,
+                                                        release.read_ns, TIME_SOURCE)
             for due, *sample in zip(release.release_ns.tolist(), *columns, references):
                 items.append((due, 0, self._next(), 0, tuple(sample)))
             waiting = set(self.model.waiting_tacts)
