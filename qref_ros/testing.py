@@ -71,7 +71,7 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
     (DEFAULT_THRESHOLDS).
     """
     settings = _run_settings(config, model, params, dt, duration, frame)
-    errors = _imu_errors(imu, seed, config)
+    errors = _imu_errors(imu, seed, config, timing)
     faults = _timing(timing, seed if seed is not None else errors.seed if errors else None)
     names = {name: f'thresholds[{name!r}]' for name in (thresholds or {})}
     try:
@@ -137,11 +137,15 @@ def _timing(timing: Union[None, PathLike, Mapping[str, Any], TimingConfig],
 
 
 def _imu_errors(imu: Union[None, str, ImuErrorConfig], seed: Optional[int],
-                config: Optional[PathLike]) -> Optional[ImuErrorConfig]:
-    """Return the sensor's error model: ``imu`` itself, or what its file or preset says."""
+                config: Optional[PathLike], timing: object) -> Optional[ImuErrorConfig]:
+    """
+    Return the sensor's error model: ``imu`` itself, or what its file or preset says.
+
+    ``seed`` without an error model is allowed when ``timing`` is given (it seeds the faults).
+    """
     if isinstance(imu, ImuErrorConfig):
         return imu if seed is None else imu.with_seed(seed)
-    args = argparse.Namespace(imu=imu, seed=seed,
+    args = argparse.Namespace(imu=imu, seed=seed, timing=timing,
                               config=None if config is None else str(config))
     try:
         return resolve_imu(args)

@@ -21,6 +21,7 @@ from typing import Dict, Iterator, List, Tuple
 
 import numpy as np
 import pytest
+from qref_ros.bag.description import description_mapping
 from qref_ros.checks import Refusal
 from qref_ros.testing import hil_session
 from rosbags.rosbag2 import Reader
@@ -155,6 +156,25 @@ def test_a_recorded_bag_with_faults_played_to_madgwick_is_judged_exactly(madgwic
     assert report.samples_sent == recorded == report.estimates_judged
     tilt, judged = _independent_tilt_deg(tmp_path / 'judged')
     assert judged == recorded
+    assert report.tilt_error_deg_max == pytest.approx(tilt, rel=1e-6, abs=1e-6)
+
+
+def test_hil_session_with_timing_faults_judges_the_stack_and_counts_what_it_saw(
+        madgwick, tmp_path):
+    """The Python entry point takes the faults as a mapping, seeded by ``seed``."""
+    faults = {'stamp_jitter': 5e-4, 'drop_probability': 0.05, 'duplicate_probability': 0.05}
+    with hil_session(tmp_path / 'hil', config='paper_fig3', duration=1.0, timing=faults,
+                     seed=4, thresholds={'max_tilt_deg': 0.5}) as session:
+        report = session.run()
+    assert report.passed, report.verdict()
+    written = {**dict.fromkeys(FAULTS, 0.0), 'drop_burst_length': 0.0, 'burst_size': 1,
+               **faults, 'seed': 4}
+    assert description_mapping(tmp_path / 'hil')['timing'] == written
+    sent = _arrival_order(tmp_path / 'hil', '/imu/delta_angle')
+    assert report.samples_sent == len(sent) == report.estimates_judged
+    assert report.dropped_samples == 100 - len({raw[-24:] for raw in sent}) > 0
+    assert report.duplicated_samples == sum(a == b for a, b in zip(sent, sent[1:])) > 0
+    tilt, _ = _independent_tilt_deg(tmp_path / 'hil')
     assert report.tilt_error_deg_max == pytest.approx(tilt, rel=1e-6, abs=1e-6)
 
 
