@@ -44,7 +44,7 @@ def one_line_error(call, *args, **kwargs) -> str:
 # --- presets ---------------------------------------------------------------------------------
 
 def test_every_preset_loads_and_names_its_source():
-    assert {p.stem for p in SOURCE_CONFIG_DIR / 'imu'.glob('*.yaml')} == set(PRESETS)
+    assert {p.stem for p in (SOURCE_CONFIG_DIR / 'imu').glob('*.yaml')} == set(PRESETS)
     for name in PRESETS:
         config = load_imu_errors(name)
         assert config.is_ideal == (name == 'ideal'), name
