@@ -1,4 +1,20 @@
-"""Test-wide settings: DDS isolated to this host, one ROS domain per test process."""
+"""
+The test suite's layout and the settings every test shares.
+
+The folders mirror the package: test/core, imu, stream, bag, studies, ros, runs and cli test
+qref_ros/<the same name>; test/system holds the whole-pipeline tests that cross the layers
+(faults, real time, bad input everywhere) and test/package the checks of the package as a
+whole (flake8, pep257, the layers, colcon, the dependencies, a pip install). test/support is
+the one package of helpers (no tests): node processes, the probe node, ROS domains, bags.
+
+Each test folder is a package (an ``__init__.py``), so test modules are imported by their
+folder (``core.test_models``) and two of one name in different folders cannot clash. test/
+itself is not a package: pytest puts it first on sys.path, which makes ``support``
+importable from every test.
+
+DDS stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); one ROS domain per test
+process for the tests that do not ask for one of their own.
+"""
 import os
 
 import pytest
@@ -19,7 +35,7 @@ def pytest_configure(config) -> None:
 @pytest.fixture
 def graph(tmp_path):
     """Domain, probe and node processes that are killed at the end whatever happened."""
-    from test_faults_support import new_domain, NodeProcess, Probe
+    from support.nodes import new_domain, NodeProcess, Probe
 
     domain = new_domain()
     probe = Probe(domain)

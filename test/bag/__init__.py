@@ -1,0 +1,1 @@
+"""Tests of qref_ros.bag: writing, reading, damage and repair of MCAP bags."""

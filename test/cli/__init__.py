@@ -1,0 +1,1 @@
+"""Tests of qref_ros.cli: the qref command line."""

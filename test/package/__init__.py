@@ -1,0 +1,1 @@
+"""Checks of the package as a whole: style, layers, dependencies, builds, installs."""

@@ -1,0 +1,1 @@
+"""Tests of qref_ros.studies: figures, sweeps and the worst case."""

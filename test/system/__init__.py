@@ -1,0 +1,1 @@
+"""Whole-pipeline tests across layers: faults, real time, bad input everywhere."""
