@@ -1,8 +1,8 @@
 """
 ``qref hil`` as a CI gate: a verdict a broken stack cannot pass, refusals before the run.
 
-The stacks under test are test/madgwick_node.py (the ahrs Madgwick filter as a node) run
-whole, answering 2 of every 3 samples, or stamping an hour late.
+The stacks under test are test/support/madgwick_node.py (the ahrs Madgwick filter as a
+node) run whole, answering 2 of every 3 samples, or stamping an hour late.
 """
 from __future__ import annotations
 
@@ -17,11 +17,11 @@ from typing import Iterator, List
 import pytest
 from qref_ros.checks import Refusal
 from qref_ros.testing import hil_session
-from test_faults_support import new_domain, node_env, PYTHON, ROOT
+from support.nodes import new_domain, node_env, PYTHON, ROOT
 
 pytestmark = pytest.mark.ros
 
-MADGWICK = ROOT / 'test' / 'madgwick_node.py'
+MADGWICK = ROOT / 'test' / 'support' / 'madgwick_node.py'
 
 
 @pytest.fixture
@@ -35,7 +35,7 @@ def domain(monkeypatch) -> int:
 
 @pytest.fixture
 def stack(domain: int, tmp_path: Path) -> Iterator:
-    """Start test/madgwick_node.py with flags; stopped at the end."""
+    """Start test/support/madgwick_node.py with flags; stopped at the end."""
     procs: List[subprocess.Popen] = []
 
     def start(*flags: str) -> subprocess.Popen:
