@@ -8,16 +8,9 @@ from qref_ros.core import quaternion as quat
 from qref_ros.core.codes import FRAME_CODES
 from qref_ros.core.drift import (drift_rate, DriftAccumulator, error_vector, RAD_S_TO_DEG_H,
                                  summarize)
+from support.rotations import rotation_matrix
 
 EPS = np.finfo(float).eps
-
-
-def _matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (body to reference), independent of quat.rotate."""
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def _log(r: np.ndarray) -> np.ndarray:
@@ -44,9 +37,9 @@ def test_error_vector_against_rotation_matrices() -> None:
     got_i = error_vector(est_inertial, ref)
     got_b = error_vector(est_body, ref, frame='body')
     for k in range(50):
-        r_est, r_ref = _matrix(quat.normalize(est_inertial[k])), _matrix(ref[k])
+        r_est, r_ref = rotation_matrix(quat.normalize(est_inertial[k])), rotation_matrix(ref[k])
         want_i = _log(r_est @ r_ref.T)
-        want_b = _log(_matrix(ref[k]).T @ _matrix(est_body[k]))
+        want_b = _log(rotation_matrix(ref[k]).T @ rotation_matrix(est_body[k]))
         # arccos of the trace loses digits near 0 and π: 1e-7 rad covers both here.
         assert np.allclose(got_i[k], want_i, rtol=0, atol=1e-7)
         assert np.allclose(got_b[k], want_b, rtol=0, atol=1e-7)

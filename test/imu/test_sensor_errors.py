@@ -22,6 +22,7 @@ from qref_ros.imu.allan import allan_deviation, gauss_markov_adev
 from qref_ros.imu.sensor_errors import (body_magnetic_field, gauss_markov_integral_coefficients,
                                         ImuErrorConfig, SensorErrorModel, SensorTermConfig)
 from scipy.linalg import expm
+from support.rotations import rotation_matrix
 
 EPS = np.finfo(float).eps
 DT = 0.01
@@ -118,16 +119,6 @@ def test_ideal_model_returns_the_exact_inputs_bit_for_bit():
     assert np.count_nonzero(model.rate_covariance(DT)) == 0
     assert np.count_nonzero(model.force_covariance(DT)) == 0
     assert np.count_nonzero(model.magnetic_covariance(DT)) == 0
-
-
-def rotation_matrix(q: np.ndarray) -> np.ndarray:
-    """Body-to-reference direction cosine matrices of unit quaternions (n, 4)."""
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=1)
 
 
 def test_magnetometer_reads_the_reference_field_rotated_into_the_body():

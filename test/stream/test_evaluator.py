@@ -15,6 +15,7 @@ from qref_ros.core import quaternion as quat
 from qref_ros.core.description import RunDescription
 from qref_ros.core.reference import ModelTruth
 from qref_ros.stream.processors import EvaluatorCore
+from support.rotations import rotation_matrix
 
 FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 START_NS = 1_700_000_000_000_000_000
@@ -23,15 +24,8 @@ EPS = np.finfo(float).eps
 
 
 def matrix(q: np.ndarray) -> np.ndarray:
-    """Body-to-reference rotation matrices of scalar-first unit quaternions (n, 3, 3)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z),
-                               2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z),
-                               2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x),
-                               1 - 2 * (x * x + y * y)], -1)], -2)
+    """Body-to-reference rotation matrices of scalar-first quaternions, normalised (n, 3, 3)."""
+    return rotation_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def independent_tilt_heading(q_est: np.ndarray, q_ref: np.ndarray):
