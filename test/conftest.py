@@ -12,16 +12,18 @@ folder (``core.test_models``) and two of one name in different folders cannot cl
 itself is not a package: pytest puts it first on sys.path, which makes ``support``
 importable from every test.
 
-DDS stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); one ROS domain per test
-process for the tests that do not ask for one of their own.
+DDS stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). Every test process holds a
+ROS domain of its own (support.domains), which tests without a ``domain`` fixture share; a
+test that starts nodes takes a fresh one (the ``domain`` and ``graph`` fixtures).
 """
 import os
 
 import pytest
+from support import domains
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-# A domain of its own per test run, so parallel runs on one machine do not see each other.
-os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+os.environ['ROS_DOMAIN_ID'] = str(domains.claim())
+"""This process's domain, held until it exits: for the tests that take no domain fixture."""
 
 markers = ('flake8', 'linter', 'pep257', 'ros')
 
@@ -33,16 +35,23 @@ def pytest_configure(config) -> None:
 
 
 @pytest.fixture
-def graph(tmp_path):
-    """Domain, probe and node processes that are killed at the end whatever happened."""
-    from support.nodes import new_domain, NodeProcess, Probe
+def domain():
+    """Give the test a ROS domain no other running test has (support.domains)."""
+    with domains.claimed() as number:
+        yield number
 
-    domain = new_domain()
+
+@pytest.fixture
+def graph(domain, tmp_path):
+    """Domain, probe and node processes that are killed at the end whatever happened."""
+    from support.nodes import NodeProcess
+    from support.probe import Probe
+
     probe = Probe(domain)
     nodes = []
 
-    def start(name, params, **popen):
-        node = NodeProcess(name, params, domain, tmp_path, **popen)
+    def start(name, params, **options):
+        node = NodeProcess(name, params, domain, tmp_path, **options)
         nodes.append(node)
         return node
 

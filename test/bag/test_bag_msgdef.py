@@ -91,23 +91,16 @@ def test_type_hash_matches_rosbags(msgtype):
 
 def test_type_hash_matches_rclpy_graph():
     """The hash rclpy reports for a live publisher is the one we record."""
-    import rclpy
-    from rclpy.context import Context
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    context = Context()
-    rclpy.init(context=context, domain_id=100 + os.getpid() % 100)
-    try:
-        node = rclpy.create_node('qref_bag_hash_probe', context=context)
+    from support.probe import Probe
+
+    with Probe(name='qref_bag_hash_probe', watch=False) as probe:
         for topic, cls, msgtype in [('probe_imu', Imu, 'sensor_msgs/msg/Imu'),
                                     ('probe_clock', Clock, 'rosgraph_msgs/msg/Clock')]:
-            node.create_publisher(cls, topic, 10)
-            (info,) = node.get_publishers_info_by_topic('/' + topic)
+            probe.node.create_publisher(cls, topic, 10)
+            (info,) = probe.node.get_publishers_info_by_topic('/' + topic)
             assert str(info.topic_type_hash) == type_hash(msgtype)
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 def test_definitions_come_from_the_install():

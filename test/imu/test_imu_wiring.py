@@ -29,7 +29,9 @@ from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
 from qref_ros.runs.record import record_bag
 from qref_ros.stream import cdr
 from qref_ros.stream.processors import EmulatorCore
-from support.nodes import bag_stamps, FIG3, recorded as recorded_count, run_qref
+from support import FIG3
+from support.bags import bag_stamps
+from support.nodes import run_qref
 
 PARAMS = {k: v for k, v in FIG3.items() if k != 'model'}
 START = 1_700_000_000_000_000_000
@@ -357,7 +359,7 @@ def test_live_run_with_errors_equals_record_and_its_nodes_take_the_nested_parame
                                   'flow_control_topic': 'drift/error', **params})
     assert emu.wait(timeout=60) == 0, emu.output()
     steps = round(duration / dt)
-    probe.wait_for(lambda: all(recorded_count(probe, t) >= steps for t in PER_TACT
+    probe.wait_for(lambda: all(probe.recorded(t) >= steps for t in PER_TACT
                                + ('/imu/mag',)), what='all recorded', nodes=[ev])
     ev.signal(signal.SIGINT)
     it.signal(signal.SIGINT)

@@ -17,7 +17,9 @@ import pytest
 from qref_ros.config import find_config
 from qref_ros.ros.nodes.common import DDS_PROFILE_VARIABLES
 from qref_ros.runs.pipeline import sensor_readers
-from support.nodes import bag_counts, new_domain, node_env, NodeProcess
+from support.bags import bag_counts
+from support.domains import node_env
+from support.nodes import NodeProcess
 import yaml
 
 PROFILE = find_config('fastdds.xml').resolve()
@@ -46,9 +48,9 @@ def test_nodes_use_the_package_profile_unless_the_user_names_one(tmp_path):
     assert user == ['None', str(theirs)]
 
 
-def test_fast_dds_accepts_the_profile(tmp_path):
+def test_fast_dds_accepts_the_profile(tmp_path, domain):
     def log(profile: Path) -> str:
-        env = node_env(new_domain(), FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
+        env = node_env(domain, FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
         done = subprocess.run([sys.executable, '-c', PUBLISH], env=env, capture_output=True,
                               text=True, timeout=60)
         return done.stdout + done.stderr  # Fast DDS logs its errors to stdout
@@ -60,20 +62,15 @@ def test_fast_dds_accepts_the_profile(tmp_path):
     assert 'XML' in log(broken)
 
 
-def _emulator_transports(scope: str, **extra: str) -> Tuple[set, set]:
+def _emulator_transports(domain: int, logs: Path, scope: str,
+                         **extra: str) -> Tuple[set, set]:
     """Thread names and UDP addresses of a standalone emulator waiting for subscribers."""
-    env = node_env(new_domain(), ROS_AUTOMATIC_DISCOVERY_RANGE=scope)
-    for name in ('FASTDDS_BUILTIN_TRANSPORTS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
-                 'FASTDDS_DEFAULT_PROFILES_FILE'):
-        env.pop(name, None)
-    env.update(extra)
-    emulator = subprocess.Popen([sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator'],
-                                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                text=True)
+    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': scope, 'FASTDDS_BUILTIN_TRANSPORTS': None,
+           'FASTRTPS_DEFAULT_PROFILES_FILE': None, 'FASTDDS_DEFAULT_PROFILES_FILE': None,
+           **extra}
+    emulator = NodeProcess('gyro_emulator', None, domain, logs, env=env)
     try:
-        for line in emulator.stdout:  # the first waiting line: the participant exists
-            if 'waiting for a subscriber' in line:
-                break
+        emulator.wait_for_output('waiting for a subscriber')  # the participant exists
         task = Path(f'/proc/{emulator.pid}/task')
         threads = {(t / 'comm').read_text().strip() for t in task.iterdir()}
         inodes = {os.readlink(f'/proc/{emulator.pid}/fd/{fd}')[len('socket:['):-1]
@@ -87,36 +84,36 @@ def _emulator_transports(scope: str, **extra: str) -> Tuple[set, set]:
                 addresses.add('.'.join(str(b) for b in ip))
         return threads, addresses
     finally:
-        emulator.send_signal(signal.SIGINT)
-        emulator.communicate(timeout=30)
+        emulator.stop(signal.SIGINT, timeout=30)
 
 
 @pytest.mark.parametrize('scope', ['OFF', 'LOCALHOST', 'SUBNET'])
-def test_the_nodes_talk_udp_only_unless_the_user_chose_transports(scope):
+def test_the_nodes_talk_udp_only_unless_the_user_chose_transports(scope, domain, tmp_path):
     """
     No shared-memory transport in our nodes: its port health check can sleep 333 ms.
 
     At LOCALHOST rmw_fastrtps adds shared memory whatever the transports say, so the node
     takes config/fastdds_localhost.xml instead: UDP bound to 127.0.0.1 only.
     """
-    ours, addresses = _emulator_transports(scope)
+    ours, addresses = _emulator_transports(domain, tmp_path, scope)
     assert any(name.startswith('dds.udp') for name in ours), ours
     assert not any(name.startswith('dds.shm') for name in ours), ours
     if scope == 'LOCALHOST':
         assert addresses == {'127.0.0.1'}, addresses
-    theirs, _ = _emulator_transports(scope, FASTDDS_BUILTIN_TRANSPORTS='DEFAULT')
+    theirs, _ = _emulator_transports(domain, tmp_path, scope,
+                                     FASTDDS_BUILTIN_TRANSPORTS='DEFAULT')
     assert any(name.startswith('dds.shm') for name in theirs), theirs
 
 
-def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
+def test_composed_consumers_record_what_arrived_before_sigint(tmp_path, domain):
     """Polled every 30 s: only the drain at close can have taken the 40 tacts."""
-    domain, bag = new_domain(), tmp_path / 'bag'
+    bag = tmp_path / 'bag'
     params = tmp_path / 'consumers.yaml'
     params.write_text(yaml.safe_dump({
         'drift_evaluator': {'ros__parameters': {'bag': str(bag), 'poll_period': 30.0}},
         'attitude_integrator': {'ros__parameters': {'poll_period': 30.0}}}))
     consumers = NodeProcess('consumers', {}, domain, tmp_path,
-                            extra_args=['--params-file', str(params)])
+                            ros_args=['--params-file', str(params)])
     emulator = NodeProcess('gyro_emulator', {
         'clock': 'fast', 'dt': 0.01, 'duration': 0.4, 'start_on': 'min_subscribers',
         'min_subscribers': sensor_readers(composed=True)}, domain, tmp_path)
@@ -134,10 +131,11 @@ def test_composed_consumers_record_what_arrived_before_sigint(tmp_path):
     assert 'attitude_integrator: 40 updates' in consumers.output()
 
 
-def test_recorder_idle_starts_a_node_and_all_its_threads_at_sched_idle(tmp_path, monkeypatch):
+def test_recorder_idle_starts_a_node_and_all_its_threads_at_sched_idle(
+        tmp_path, monkeypatch, domain):
     from qref_ros.runs.processes import start_node
 
-    for name, value in node_env(new_domain()).items():
+    for name, value in node_env(domain).items():
         monkeypatch.setenv(name, value)
     procs = {idle: start_node('gyro_emulator', {'start_on': 'subscriber'},
                               tmp_path / f'{idle}.log', idle=idle) for idle in (False, True)}

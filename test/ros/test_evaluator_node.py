@@ -1,13 +1,12 @@
 """
 drift_evaluator over DDS: every estimate type, the model from emulator/description, refusals.
 
-One rclpy context per test; the evaluator and a test node share an executor; discovery is
-waited for before anything is published.
+One rclpy context per test (a support.probe.Probe); the evaluator and the test's node share
+its executor; discovery is waited for before anything is published.
 """
 from __future__ import annotations
 
-import time
-from typing import Any, Callable, List
+from typing import Any, List
 
 from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped, QuaternionStamped,
                                Vector3Stamped)
@@ -20,13 +19,11 @@ from qref_ros.core.description import RunDescription
 from qref_ros.core.models import make_model
 from qref_ros.ros.nodes.common import LATCHED
 from qref_ros.ros.nodes.drift_evaluator import DriftEvaluator
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
@@ -50,72 +47,59 @@ CLASSES = {'Imu': Imu, 'QuaternionStamped': QuaternionStamped, 'PoseStamped': Po
            'PoseWithCovarianceStamped': PoseWithCovarianceStamped, 'Odometry': Odometry}
 
 
-def _spin_until(executor: SingleThreadedExecutor, done: Callable[[], bool],
-                timeout: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not done():
-        assert time.monotonic() < deadline, 'timed out'
-        executor.spin_once(timeout_sec=0.02)
-
-
 @pytest.fixture
-def context():
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
+def probe():
+    """Give the test a node of its own ('stack') in a context of its own."""
+    with Probe(name='stack', watch=False) as p:
+        yield p
+
+
+def _spin_until(probe: Probe, done, what: str) -> None:
+    probe.wait_for(done, timeout=20.0, what=what, period=0.02)
 
 
 @pytest.mark.parametrize('type_name', sorted(CLASSES))
-def test_every_estimate_type_is_judged_at_its_own_stamp(context, type_name):
+def test_every_estimate_type_is_judged_at_its_own_stamp(probe, type_name):
     """Off-grid stamps (a 7 ms offset): the truth comes from the described model."""
-    evaluator = DriftEvaluator(context=context, parameter_overrides=[
+    evaluator = probe.add(DriftEvaluator(context=probe.context, parameter_overrides=[
         Parameter('estimate_topic', value='stack/estimate'),
-        Parameter('estimate_type', value=type_name)])
-    test = rclpy.create_node('stack', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    for node in (evaluator, test):
-        executor.add_node(node)
-    try:
-        description = test.create_publisher(String, 'emulator/description', LATCHED)
-        estimates = test.create_publisher(CLASSES[type_name], 'stack/estimate',
-                                          QoSProfile(depth=1000))
-        errors: List[Vector3Stamped] = []
-        test.create_subscription(Vector3Stamped, 'drift/error', errors.append,
-                                 QoSProfile(depth=1000))
-        _spin_until(executor, lambda: estimates.get_subscription_count() >= 1
-                    and description.get_subscription_count() >= 1
-                    and test.count_publishers('drift/error') >= 1)
-        description.publish(String(data=DESCRIPTION.to_json()))
-        _spin_until(executor, lambda: evaluator.core.model is not None)
-        stamps = START_NS + 7_000_000 + np.arange(N) * 20_000_000
-        truth = make_model('precession', **FIG3).quaternion((stamps - START_NS) * 1e-9)
-        rng = np.random.default_rng(len(type_name))
-        phi = rng.normal(size=(N, 3)) * 1e-3
-        q = quat.multiply(quat.from_rotation_vector(phi), truth)
-        for stamp, (w, x, y, z) in zip(stamps.tolist(), q):
-            msg = CLASSES[type_name]()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
-            o = _orientation(msg, type_name)
-            o.w, o.x, o.y, o.z = float(w), float(x), float(y), float(z)
-            estimates.publish(msg)
-        _spin_until(executor, lambda: len(errors) == N)
-        got = np.array([[e.vector.x, e.vector.y, e.vector.z] for e in errors])
-        got_stamps = [e.header.stamp.sec * 10 ** 9 + e.header.stamp.nanosec for e in errors]
-        assert got_stamps == stamps.tolist()
-        np.testing.assert_allclose(got, phi, rtol=0, atol=1e-14)
-        status = evaluator.status()
-        assert status.matched == status.estimates == N and status.pending_estimate == 0
-    finally:
-        executor.shutdown()
-        evaluator.destroy_node()
-        test.destroy_node()
+        Parameter('estimate_type', value=type_name)]))
+    test = probe.node
+    description = test.create_publisher(String, 'emulator/description', LATCHED)
+    estimates = test.create_publisher(CLASSES[type_name], 'stack/estimate',
+                                      QoSProfile(depth=1000))
+    errors: List[Vector3Stamped] = []
+    test.create_subscription(Vector3Stamped, 'drift/error', errors.append,
+                             QoSProfile(depth=1000))
+    _spin_until(probe, lambda: estimates.get_subscription_count() >= 1
+                and description.get_subscription_count() >= 1
+                and test.count_publishers('drift/error') >= 1, 'discovery')
+    description.publish(String(data=DESCRIPTION.to_json()))
+    _spin_until(probe, lambda: evaluator.core.model is not None, 'the model')
+    stamps = START_NS + 7_000_000 + np.arange(N) * 20_000_000
+    truth = make_model('precession', **FIG3).quaternion((stamps - START_NS) * 1e-9)
+    rng = np.random.default_rng(len(type_name))
+    phi = rng.normal(size=(N, 3)) * 1e-3
+    q = quat.multiply(quat.from_rotation_vector(phi), truth)
+    for stamp, (w, x, y, z) in zip(stamps.tolist(), q):
+        msg = CLASSES[type_name]()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10 ** 9)
+        o = _orientation(msg, type_name)
+        o.w, o.x, o.y, o.z = float(w), float(x), float(y), float(z)
+        estimates.publish(msg)
+    _spin_until(probe, lambda: len(errors) == N, 'the errors')
+    got = np.array([[e.vector.x, e.vector.y, e.vector.z] for e in errors])
+    got_stamps = [e.header.stamp.sec * 10 ** 9 + e.header.stamp.nanosec for e in errors]
+    assert got_stamps == stamps.tolist()
+    np.testing.assert_allclose(got, phi, rtol=0, atol=1e-14)
+    status = evaluator.status()
+    assert status.matched == status.estimates == N and status.pending_estimate == 0
 
 
 @pytest.mark.parametrize('topic', ['truth/orientation', 'imu/data_raw', 'imu/delta_angle'])
-def test_the_truth_or_the_sensor_is_refused_as_an_estimate(context, topic):
+def test_the_truth_or_the_sensor_is_refused_as_an_estimate(probe, topic):
     with pytest.raises(Refusal,
                        match=f"^estimate_topic = '{topic}' is not allowed: it is the truth or "
                        'the sensor'):
-        DriftEvaluator(context=context, parameter_overrides=[
+        DriftEvaluator(context=probe.context, parameter_overrides=[
             Parameter('estimate_topic', value=topic)])

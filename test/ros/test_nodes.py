@@ -2,9 +2,10 @@
 The three nodes in one process over real DDS: their messages equal the core's numbers.
 
 Each test has its own rclpy Context (no signal handlers) and one SingleThreadedExecutor with
-the nodes and a collector node. Discovery is waited for (matched publisher and subscription
-counts) before the emulator joins the executor, so nothing is published into an unmatched
-graph; then the executor spins until the emulator is done and everything has arrived.
+the nodes and a collector node (a support.probe.Probe). Discovery is waited for (matched
+publisher and subscription counts) before the emulator joins the executor, so nothing is
+published into an unmatched graph; then the executor spins until the emulator is done and
+everything has arrived.
 """
 from __future__ import annotations
 
@@ -24,13 +25,11 @@ from qref_ros.ros.nodes import attitude_integrator, drift_evaluator, gyro_emulat
 from qref_ros.ros.nodes.attitude_integrator import AttitudeIntegrator
 from qref_ros.ros.nodes.drift_evaluator import DriftEvaluator
 from qref_ros.ros.nodes.gyro_emulator import GyroEmulator
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
@@ -69,43 +68,28 @@ def _quat(q: Any) -> List[float]:
     return [q.w, q.x, q.y, q.z]
 
 
-class Graph:
-    """One context and executor; a collector node records every pipeline topic."""
+class Graph(Probe):
+    """The probe as a collector of every pipeline topic, the nodes under test in its context."""
 
-    def __init__(self, context: rclpy.context.Context) -> None:
-        self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
-        self.collector = rclpy.create_node('collector', context=context)
-        self.executor.add_node(self.collector)
-        self.nodes: List[Any] = []
+    def __init__(self) -> None:
+        super().__init__(name='collector', watch=False)
         self.got: Dict[str, List[Any]] = {topic: [] for topic in TOPICS}
         self.subscriptions = {
-            topic: self.collector.create_subscription(kind, topic, self.got[topic].append,
-                                                      RELIABLE)
+            topic: self.node.create_subscription(kind, topic, self.got[topic].append, RELIABLE)
             for topic, kind in TOPICS.items()}
 
     def make(self, factory: Callable[..., Any], values: Dict[str, Any]) -> Any:
         """Create a node in this context; it joins the executor with ``start``."""
-        node = factory(context=self.context, parameter_overrides=_overrides(values))
-        self.nodes.append(node)
-        return node
-
-    def start(self, node: Any) -> None:
-        """Let ``node``'s timers and callbacks run."""
-        self.executor.add_node(node)
+        return self.add(factory(context=self.context, parameter_overrides=_overrides(values)),
+                        spin=False)
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> None:
         """Spin until ``done()`` or fail at the deadline."""
-        deadline = time.monotonic() + timeout_s
-        while not done():
-            assert time.monotonic() < deadline, 'timed out'
-            self.executor.spin_once(timeout_sec=0.01)
+        self.wait_for(done, timeout=timeout_s, what='the messages', period=0.01)
 
-    def spin_for(self, seconds: float) -> None:
+    def spin_for(self, seconds: float, period: float = 0.01) -> None:
         """Spin for ``seconds`` whatever happens."""
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
+        super().spin_for(seconds, period)
 
     def discovered(self, publishers: List[Any], subscriptions: List[Any]) -> None:
         """
@@ -122,24 +106,12 @@ class Graph:
             assert time.monotonic() < deadline, 'discovery timed out'
             time.sleep(0.01)
 
-    def close(self) -> None:
-        """Stop the executor and destroy every node."""
-        self.executor.shutdown()
-        for node in self.nodes:
-            node.destroy_node()
-        self.collector.destroy_node()
-
 
 @pytest.fixture
 def graph():
-    context = rclpy.context.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    g = Graph(context)
-    try:
+    """Give the test a Graph on this process's domain, closed at the end."""
+    with Graph() as g:
         yield g
-    finally:
-        g.close()
-        rclpy.try_shutdown(context=context)
 
 
 def _emulator_values(model: Dict[str, Any], dt: float, duration: float,

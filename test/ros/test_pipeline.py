@@ -12,21 +12,18 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import tempfile
-import time
-from typing import Callable, List
+from typing import Dict, List
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import numpy as np
 import pytest
 from qref_ros.core import quaternion as quat
 from qref_ros.ros import conversions
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
+from support.nodes import NodeProcess
+from support.probe import Probe
 import yaml
 
 pytestmark = pytest.mark.ros
@@ -37,62 +34,24 @@ EXIT_TIMEOUT_S = 15.0
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _start(name: str, *params: str) -> subprocess.Popen:
-    """Start a node; its stderr goes to a file (a pipe could fill and block it)."""
-    args = [sys.executable, '-m', f'qref_ros.ros.nodes.{name}', '--ros-args']
-    for param in params:
-        args += ['-p', param]
-    log = tempfile.TemporaryFile(mode='w+')
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=log, text=True,
-                            env=dict(os.environ))
-    proc.log = log
-    return proc
+def _start(name: str, params: Dict[str, str], logs: Path) -> NodeProcess:
+    """Start a node on this process's domain; only its stderr goes to its log."""
+    return NodeProcess(name, params, None, logs, stdout=False)
 
 
-def _stderr(proc: subprocess.Popen) -> str:
-    proc.log.seek(0)
-    return proc.log.read()
-
-
-def _end(proc: subprocess.Popen, signum: int = signal.SIGINT) -> int:
-    proc.send_signal(signum)
-    try:
-        return proc.wait(timeout=EXIT_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        raise
-
-
-class Probe:
-    """The test's own node and executor."""
-
-    def __init__(self) -> None:
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('pipeline_probe', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, done: Callable[[], bool], procs: List[subprocess.Popen]) -> None:
-        deadline = time.monotonic() + TIMEOUT_S
-        while not done():
-            assert time.monotonic() < deadline, 'timed out'
-            for proc in procs:
-                assert proc.poll() is None, f'node exited early: {_stderr(proc)}'
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+def _end(node: NodeProcess, signum: int = signal.SIGINT) -> int:
+    return node.end(signum, timeout=EXIT_TIMEOUT_S)
 
 
 @pytest.fixture
 def probe():
-    p = Probe()
-    yield p
-    p.close()
+    """Give the test a node of its own (no status subscriptions) on this process's domain."""
+    with Probe(name='pipeline_probe', watch=False) as p:
+        yield p
+
+
+def _spin_until(probe: Probe, done, nodes: List[NodeProcess]) -> None:
+    probe.wait_for(done, timeout=TIMEOUT_S, what='the nodes', nodes=nodes, period=0.02)
 
 
 @pytest.mark.parametrize('name, param, reason', [
@@ -100,42 +59,42 @@ def probe():
     ('attitude_integrator', 'input:=twice', "input = 'twice' is not allowed: must be one of"),
     ('drift_evaluator', 'flush_period:=0.0', 'flush_period = 0.0 is not allowed: must be a'),
 ])
-def test_bad_parameter_exits_2_with_one_line(name, param, reason):
-    proc = _start(name, param)
-    proc.wait(timeout=TIMEOUT_S)
-    err = _stderr(proc)
-    assert proc.returncode == 2, err
+def test_bad_parameter_exits_2_with_one_line(name, param, reason, tmp_path):
+    node = _start(name, dict([param.split(':=')]), tmp_path)
+    code = node.wait(timeout=TIMEOUT_S)
+    err = node.output()
+    assert code == 2, err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith(f'{name}: error: {reason}'), err
 
 
-def test_emulator_ends_on_sigint(probe):
+def test_emulator_ends_on_sigint(probe, tmp_path):
     got: List[QuaternionStamped] = []
     sub = probe.node.create_subscription(QuaternionStamped, 'truth/orientation', got.append,
                                          RELIABLE)
-    proc = _start('gyro_emulator', 'clock:=realtime', 'dt:=0.01', 'duration:=0.0',
-                  'start_time:=1700000000.5', 'start_on:=min_subscribers',
-                  'min_subscribers:=[0,0,1]')
+    proc = _start('gyro_emulator', {'clock': 'realtime', 'dt': '0.01', 'duration': '0.0',
+                                    'start_time': '1700000000.5', 'start_on': 'min_subscribers',
+                                    'min_subscribers': '[0,0,1]'}, tmp_path)
     try:
-        probe.spin_until(lambda: sub.get_publisher_count() >= 1, [proc])
-        probe.spin_until(lambda: len(got) >= 10, [proc])
+        _spin_until(probe, lambda: sub.get_publisher_count() >= 1, [proc])
+        _spin_until(probe, lambda: len(got) >= 10, [proc])
     finally:
         code = _end(proc)
-    assert code == 0, _stderr(proc)
+    assert code == 0, proc.output()
     stamps = np.array([conversions.ns_from_time(m.header.stamp) for m in got])
     # Late joiners miss the first tacts; what arrives is on the grid start + n·dt.
     assert np.all((stamps - 1_700_000_000_500_000_000) % 10_000_000 == 0)
     assert np.all(np.diff(stamps) == 10_000_000)
 
 
-def test_integrator_ends_on_sigint(probe):
-    proc = _start('attitude_integrator', 'algorithm:=rotation_vector')
+def test_integrator_ends_on_sigint(probe, tmp_path):
+    proc = _start('attitude_integrator', {'algorithm': 'rotation_vector'}, tmp_path)
     try:
-        probe.spin_until(lambda: probe.node.count_publishers('/attitude/orientation') >= 1
-                         and probe.node.count_subscribers('/imu/delta_angle') >= 1, [proc])
+        _spin_until(probe, lambda: probe.node.count_publishers('/attitude/orientation') >= 1
+                    and probe.node.count_subscribers('/imu/delta_angle') >= 1, [proc])
     finally:
         code = _end(proc)
-    assert code == 0, _stderr(proc)
+    assert code == 0, proc.output()
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
@@ -149,11 +108,11 @@ def test_evaluator_bag_is_complete_after_signal(probe, tmp_path: Path, signum):
     truth_pub = probe.node.create_publisher(QuaternionStamped, 'truth/orientation', RELIABLE)
     estimate_pub = probe.node.create_publisher(QuaternionStamped, 'attitude/orientation',
                                                RELIABLE)
-    proc = _start('drift_evaluator', f'bag:={bag}', 'flush_period:=0.05')
+    proc = _start('drift_evaluator', {'bag': str(bag), 'flush_period': '0.05'}, tmp_path)
     try:
-        probe.spin_until(lambda: truth_pub.get_subscription_count() >= 1
-                         and estimate_pub.get_subscription_count() >= 1
-                         and error_sub.get_publisher_count() >= 1, [proc])
+        _spin_until(probe, lambda: truth_pub.get_subscription_count() >= 1
+                    and estimate_pub.get_subscription_count() >= 1
+                    and error_sub.get_publisher_count() >= 1, [proc])
         t = np.arange(n + 1) * dt_ns * 1e-9
         q_ref = quat.from_rotation_vector(np.outer(t, [0.3, -0.2, 0.1]))
         phi = np.array([1e-3, 2e-3, -3e-3])
@@ -163,10 +122,10 @@ def test_evaluator_bag_is_complete_after_signal(probe, tmp_path: Path, signum):
             truth_pub.publish(conversions.quaternion_stamped(stamp, 'odom', q_ref[k]))
             if k:
                 estimate_pub.publish(conversions.quaternion_stamped(stamp, 'odom', q_est[k]))
-        probe.spin_until(lambda: len(errors) == n, [proc])
+        _spin_until(probe, lambda: len(errors) == n, [proc])
     finally:
         code = _end(proc, signum)
-    assert code == 0, _stderr(proc)
+    assert code == 0, proc.output()
     got = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in errors])
     # δΛ = Λ_est ∘ Λ̃_ref of unit quaternions: ~4 roundings of O(1) terms per component, and
     # φ ≈ 2·vec δΛ, so 8ε absolute.

@@ -2,15 +2,15 @@
 REP-145 on ``imu/data_raw`` as streamed over DDS, and an accelerometer-aided filter keeps tilt.
 
 The emulator runs in-process (fast clock) with a collector; the checks are against formulas
-written out here, not the core's: the rotation matrix of a Hamilton quaternion, the midpoint
-rule for the mean rate, and what robot_localization documents for a pitched IMU. Then the
-stream is fed to ``ahrs.filters.Madgwick`` (gyro + accelerometer, no magnetometer) started
-from the true attitude; its gravity direction in body axes must stay with the truth's.
+written out in the tests, not the core's: the rotation matrix of a Hamilton quaternion
+(support.rotations), the midpoint rule for the mean rate, and what robot_localization
+documents for a pitched IMU. Then the stream is fed to ``ahrs.filters.Madgwick`` (gyro +
+accelerometer, no magnetometer) started from the true attitude; its gravity direction in body
+axes must stay with the truth's.
 """
 from __future__ import annotations
 
 import math
-import time
 from typing import Any, Dict, List, Tuple
 
 from ahrs.filters import Madgwick
@@ -18,12 +18,11 @@ from geometry_msgs.msg import QuaternionStamped
 import numpy as np
 import pytest
 from qref_ros.ros.nodes.gyro_emulator import GyroEmulator
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
+from support.probe import Probe
+from support.rotations import rotation_matrix
 
 pytestmark = pytest.mark.ros
 
@@ -36,33 +35,22 @@ MADGWICK_GAIN = 0.1
 
 def _stream(values: Dict[str, Any]) -> Tuple[List[Imu], List[QuaternionStamped]]:
     """Run the emulator in fast mode to its end; return imu/data_raw and truth/orientation."""
-    context = rclpy.context.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    executor = SingleThreadedExecutor(context=context)
-    collector = rclpy.create_node('rep145_collector', context=context)
     qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
     imu: List[Imu] = []
     truth: List[QuaternionStamped] = []
-    collector.create_subscription(Imu, 'imu/data_raw', imu.append, qos)
-    collector.create_subscription(QuaternionStamped, 'truth/orientation', truth.append, qos)
-    executor.add_node(collector)
     overrides = {'clock': 'fast', 'start_time': 1_700_000_000.0, 'batch': 100,
                  'start_on': 'min_subscribers', 'min_subscribers': [1, 0, 1],
                  **values}
-    emulator = GyroEmulator(context=context, parameter_overrides=[
-        Parameter(k, value=v) for k, v in overrides.items()])
-    try:
-        executor.add_node(emulator)
+    with Probe(name='rep145_collector', watch=False) as collector:
+        collector.node.create_subscription(Imu, 'imu/data_raw', imu.append, qos)
+        collector.node.create_subscription(QuaternionStamped, 'truth/orientation', truth.append,
+                                           qos)
+        emulator = collector.add(GyroEmulator(context=collector.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in overrides.items()]))
         steps = emulator.core.steps
-        deadline = time.monotonic() + TIMEOUT_S
-        while not (emulator.finished and len(imu) == steps and len(truth) == steps + 1):
-            assert time.monotonic() < deadline, 'timed out'
-            executor.spin_once(timeout_sec=0.01)
-    finally:
-        executor.shutdown()
-        emulator.destroy_node()
-        collector.destroy_node()
-        rclpy.try_shutdown(context=context)
+        collector.wait_for(lambda: emulator.finished and len(imu) == steps
+                           and len(truth) == steps + 1, timeout=TIMEOUT_S, what='the stream',
+                           period=0.01)
     return imu, truth
 
 
@@ -79,19 +67,9 @@ def _ns(msg: Any) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-def _matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of unit Hamilton quaternions [w, x, y, z], body → ref."""
-    w, x, y, z = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
 def _up_in_body(q: np.ndarray) -> np.ndarray:
     """R(q)ᵀ ẑ: the reference-frame up direction in body axes, i.e. what tilt is."""
-    return _matrix(q)[..., 2, :]
+    return rotation_matrix(q)[..., 2, :]
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -143,7 +121,7 @@ def test_specific_force_is_gravity_up_rotated_into_the_body(coning):
     imu, truth = coning
     q = np.array([_q(m.quaternion) for m in truth[1:]])
     force = np.array([_v(m.linear_acceleration) for m in imu])
-    expected = np.einsum('nji,j->ni', _matrix(q), [0.0, 0.0, G])  # R(Λ)ᵀ (0, 0, g)
+    expected = np.einsum('nji,j->ni', rotation_matrix(q), [0.0, 0.0, G])  # R(Λ)ᵀ (0, 0, g)
     # A few roundings of g-sized products (the truth is unit to rounding as well).
     assert np.all(np.abs(force - expected) <= 16 * EPS * G)
     assert np.allclose(np.linalg.norm(force, axis=1), G, rtol=8 * EPS, atol=0)
@@ -206,7 +184,7 @@ def test_madgwick_tilt_check_fails_for_a_wrong_specific_force(coning, wrong):
     if wrong == 'gravity down':
         force = -force
     elif wrong == 'R instead of Rᵀ':
-        force = np.einsum('nij,j->ni', _matrix(q_true), [0.0, 0.0, G])
+        force = np.einsum('nij,j->ni', rotation_matrix(q_true), [0.0, 0.0, G])
     else:
         force = np.tile([0.0, 0.0, G], (len(imu), 1))
     error = _angle(_up_in_body(_madgwick(imu, truth, force=force)), _up_in_body(q_true))

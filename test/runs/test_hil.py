@@ -2,9 +2,10 @@
 Outside stacks judged as a real sensor serves them: a standalone emulator, qref hil, testing.
 
 The stack under test is the ``ahrs`` package's Madgwick filter in a small rclpy node
-(test/support/madgwick_node.py), a separate process on the test's ROS domain. Its tilt error is
-recomputed here from the recorded estimates and truths with rotation matrices (not with the
-quaternion formulas the evaluator uses) and must equal what qref hil reports.
+(test/support/madgwick_node.py, the ``stack`` fixture), a process on the test's ROS domain.
+Its tilt error is recomputed here from the recorded estimates and truths with rotation
+matrices (not with the quaternion formulas the evaluator uses) and must equal what qref hil
+reports.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pathlib import Path
 import signal
 import subprocess
 import time
-from typing import Dict, Iterator, List
+from typing import Dict, List
 
 import numpy as np
 import pytest
@@ -22,59 +23,20 @@ from qref_ros.core.models import make_model
 from qref_ros.core.tacts import GyroStream
 from qref_ros.stream import cdr
 from qref_ros.testing import hil_session
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
-from support.nodes import new_domain, node_env, PYTHON, ROOT
+from support import PYTHON, ROOT
+from support.nodes import NodeProcess
+from support.probe import Probe
+from support.rotations import rotation_matrix
 
 pytestmark = pytest.mark.ros
 
-MADGWICK = ROOT / 'test' / 'support' / 'madgwick_node.py'
 FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 
 
-@pytest.fixture
-def domain(monkeypatch) -> int:
-    """Give the test a ROS domain of its own, in this process and its children."""
-    number = new_domain()
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(number))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return number
-
-
-@pytest.fixture
-def madgwick(domain: int, tmp_path: Path) -> Iterator[List[str]]:
-    """Start the Madgwick node(s) under test; ``start(*flags)`` returns after spawning."""
-    procs: List[subprocess.Popen] = []
-
-    def start(*flags: str) -> subprocess.Popen:
-        log = (tmp_path / f'madgwick{len(procs)}.log').open('w')
-        proc = subprocess.Popen([PYTHON, str(MADGWICK), *flags], env=node_env(domain),
-                                stdout=log, stderr=subprocess.STDOUT)
-        procs.append(proc)
-        return proc
-
-    yield start
-    for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-
-
 def _matrix(q: np.ndarray) -> np.ndarray:
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z),
-                               2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z),
-                               2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x),
-                               1 - 2 * (x * x + y * y)], -1)], -2)
+    return rotation_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def _recorded(bag: Path, topic: str, type_name: str) -> Dict[int, np.ndarray]:
@@ -108,8 +70,8 @@ def _hil(tmp_path: Path, name: str, *extra: str) -> subprocess.CompletedProcess:
         env=dict(os.environ), capture_output=True, text=True, timeout=120)
 
 
-def test_qref_hil_passes_madgwick_and_its_tilt_is_the_recorded_one(madgwick, tmp_path):
-    madgwick()
+def test_qref_hil_passes_madgwick_and_its_tilt_is_the_recorded_one(stack, tmp_path):
+    stack()
     good = _hil(tmp_path, 'good', '--max-tilt-deg', '0.5')
     assert good.returncode == 0, good.stdout + good.stderr
     assert 'qref hil: PASS' in good.stdout
@@ -139,10 +101,10 @@ def test_qref_hil_without_a_stack_says_so(domain, tmp_path):
     assert not report['passed'] and report['tacts'] == 0
 
 
-def test_the_testing_helper_judges_an_estimator_stamped_by_its_own_clock(madgwick, tmp_path):
+def test_the_testing_helper_judges_an_estimator_stamped_by_its_own_clock(stack, tmp_path):
     """Estimates stamped with the filter's clock: judged at their own stamps by the model."""
     with hil_session(tmp_path / 'own', duration=4.0, thresholds={'max_tilt_deg': 0.5}) as run:
-        madgwick('--own-clock')
+        stack('--own-clock')
         report = run.run()
     assert report.passed, report.failures
     assert report.estimates == report.estimates_judged == 400
@@ -153,32 +115,22 @@ def test_the_testing_helper_judges_an_estimator_stamped_by_its_own_clock(madgwic
     assert 0 < report.latency_ms_p50 < 50
 
 
-def test_a_standalone_realtime_emulator_serves_a_late_subscriber_fresh_exact_data(domain):
+def test_a_standalone_realtime_emulator_serves_a_late_subscriber_fresh_exact_data(
+        domain, tmp_path):
     """Defaults, 1 kHz, subscriber 3 s late: every tact, exact, stamped when published."""
-    emulator = subprocess.Popen([PYTHON, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args',
-                                 '-p', 'dt:=0.001'], env=node_env(domain),
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    emulator = NodeProcess('gyro_emulator', {'dt': 0.001}, domain, tmp_path)
     try:
-        time.sleep(3.0)  # the emulator waits, logging what for; nothing is stamped yet
-        context = rclpy.context.Context()
-        rclpy.init(context=context, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node('late_stack', context=context)
+        time.sleep(3.0)  # the subscriber comes 3 s late: the emulator waits, stamping nothing
         got: List[tuple] = []
-        node.create_subscription(Imu, 'imu/data_raw',
-                                 lambda msg, info: got.append((msg, info['received_timestamp'])),
-                                 QoSProfile(depth=5000))
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        deadline = time.monotonic() + 30.0
-        while len(got) < 3000 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        with Probe(domain, 'late_stack', watch=False) as probe:
+            probe.node.create_subscription(
+                Imu, 'imu/data_raw',
+                lambda msg, info: got.append((msg, info['received_timestamp'])),
+                QoSProfile(depth=5000))
+            probe.wait_for(lambda: len(got) >= 3000, what='3000 Imu', nodes=[emulator],
+                           period=0.01)
     finally:
-        emulator.send_signal(signal.SIGINT)
-        assert emulator.wait(timeout=15) == 0
+        assert emulator.end(signal.SIGINT, timeout=15) == 0, emulator.output()
     assert len(got) >= 3000
     stamps = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m, _ in got])
     assert np.all(np.diff(stamps) == 1_000_000), 'a tact is missing or out of order'

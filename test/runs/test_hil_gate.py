@@ -2,7 +2,8 @@
 ``qref hil`` as a CI gate: a verdict a broken stack cannot pass, refusals before the run.
 
 The stacks under test are test/support/madgwick_node.py (the ahrs Madgwick filter as a
-node) run whole, answering 2 of every 3 samples, or stamping an hour late.
+node, the ``stack`` fixture) run whole, answering 2 of every 3 samples, or stamping an hour
+late.
 """
 from __future__ import annotations
 
@@ -12,47 +13,13 @@ from pathlib import Path
 import signal
 import subprocess
 import time
-from typing import Iterator, List
 
 import pytest
 from qref_ros.checks import Refusal
 from qref_ros.testing import hil_session
-from support.nodes import new_domain, node_env, PYTHON, ROOT
+from support import PYTHON
 
 pytestmark = pytest.mark.ros
-
-MADGWICK = ROOT / 'test' / 'support' / 'madgwick_node.py'
-
-
-@pytest.fixture
-def domain(monkeypatch) -> int:
-    """Give the test a ROS domain of its own, in this process and its children."""
-    number = new_domain()
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(number))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return number
-
-
-@pytest.fixture
-def stack(domain: int, tmp_path: Path) -> Iterator:
-    """Start test/support/madgwick_node.py with flags; stopped at the end."""
-    procs: List[subprocess.Popen] = []
-
-    def start(*flags: str) -> subprocess.Popen:
-        log = (tmp_path / f'stack{len(procs)}.log').open('w')
-        proc = subprocess.Popen([PYTHON, str(MADGWICK), *flags], env=node_env(domain),
-                                stdout=log, stderr=subprocess.STDOUT)
-        procs.append(proc)
-        return proc
-
-    yield start
-    for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
 
 
 def _hil(tmp_path: Path, name: str, *extra: str, **popen) -> subprocess.CompletedProcess:
@@ -68,8 +35,7 @@ def test_a_stack_answering_two_of_three_samples_fails_and_one_answering_all_pass
         stack, tmp_path, clock):
     broken = stack('--answer', '2/3')
     run = _hil(tmp_path, 'broken', '--clock', clock)
-    broken.send_signal(signal.SIGINT)
-    broken.wait(timeout=10)
+    broken.end(signal.SIGINT, timeout=10)
     assert run.returncode == 1, run.stdout + run.stderr
     report = json.loads((tmp_path / 'broken.json').read_text())
     assert report['tacts'] == 600 and not report['passed']

@@ -1,4 +1,4 @@
-"""Helpers of the bag damage tests: a bag's chunk layout (by mcap's reader), hashes, runs."""
+"""Bags read back and damaged: chunk layout (by the mcap library), hashes, counts, stamps."""
 
 from __future__ import annotations
 
@@ -137,3 +137,20 @@ def assert_one_line(err: str, code: int) -> str:
         return ''
     assert err.count('\n') == 1 and err.endswith('\n'), err
     return err.strip()
+
+
+def bag_counts(bag: Path) -> Dict[str, int]:
+    """Messages per topic actually in the bag's MCAP (read back, not from metadata)."""
+    from qref_ros.bag import iter_messages
+
+    counts: Dict[str, int] = {}
+    for topic, _, _, _ in iter_messages(bag):
+        counts[topic] = counts.get(topic, 0) + 1
+    return counts
+
+
+def bag_stamps(bag: Path, topic: str) -> List[int]:
+    """Log times (header stamps) of ``topic`` in the bag, in file order."""
+    from qref_ros.bag import iter_messages
+
+    return [t for _, _, t, _ in iter_messages(bag, [topic])]

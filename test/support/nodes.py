@@ -1,50 +1,32 @@
 """
-Helpers of the fault, real-time and bad-input tests (no tests here).
+The tests' processes: nodes and ``python -m qref_ros`` commands.
 
-Nodes run as real processes (``python -m qref_ros.ros.nodes.<name> --ros-args ...``), each test
-on a ROS domain of its own; an in-process probe node on the same domain watches the status
-topics and the truth stream, so tests wait for conditions instead of sleeping.
+A node is ``python -m qref_ros.ros.nodes.<name> --ros-args ...``, or a node script of the
+tests (support/madgwick_node.py).
+
+Every node's output goes to a log file (a pipe could fill and block it), read back when a
+test asks; its environment is host-only, on the ROS domain the test gives.
 """
 from __future__ import annotations
 
 import itertools
-import os
 from pathlib import Path
 import re
-import signal
+from signal import SIGINT, SIGKILL
 import subprocess
-import sys
 import time
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Mapping, Optional, Sequence, Tuple
 
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
+from support import PYTHON
+from support.domains import node_env
 
-ROOT = Path(__file__).resolve().parents[2]
-PYTHON = sys.executable
-FIG3 = {'model': 'precession', 'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
-_DOMAINS = itertools.count()
-
-
-def new_domain() -> int:
-    """Return a ROS domain for one test: distinct within this run, spread across runs."""
-    return 1 + (os.getpid() * 7 + next(_DOMAINS) * 37) % 99
-
-
-def node_env(domain: int, **extra: str) -> Dict[str, str]:
-    """Return the environment of a node process on ``domain``, isolated to this host."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    env.update(extra)
-    return env
+MADGWICK = Path(__file__).resolve().parent / 'madgwick_node.py'
+"""An outside attitude stack for the HIL tests (a node script: ``script=MADGWICK``)."""
+_LOGS = itertools.count()
 
 
 def ros_value(value: Any) -> str:
-    """Return ``value`` as a ``-p name:=value`` text."""
+    """Return ``value`` as the text of ``-p name:=value`` (a str is taken as typed)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
@@ -55,22 +37,47 @@ def ros_value(value: Any) -> str:
 
 
 class NodeProcess:
-    """One node process; its stdout and stderr go to one log file."""
+    """
+    One node process; its stdout and stderr go to one log file (only stderr: ``stdout=False``).
 
-    def __init__(self, name: str, params: Dict[str, Any], domain: int, log_dir: Path,
-                 extra_args: Optional[List[str]] = None, **popen: Any) -> None:
+    ``params`` become ``-p name:=value`` arguments, ``ros_args`` follow them verbatim after
+    ``--ros-args``; ``args`` come before it (a script's own flags). ``script``: a node file
+    to run instead of the qref_ros node ``name``. ``domain`` None: this process's ROS domain.
+    ``env`` overrides the environment (a None value removes a variable). The working
+    directory is ``cwd``, else the log folder.
+    """
+
+    def __init__(self, name: str, params: Optional[Mapping[str, Any]], domain: Optional[int],
+                 log_dir: Path, *,
+                 ros_args: Sequence[str] = (), args: Sequence[str] = (),
+                 script: Optional[Path] = None, env: Optional[Mapping[str, Optional[str]]] = None,
+                 cwd: Optional[Path] = None, stdout: bool = True, **popen: Any) -> None:
         self.name = name
-        self.log = log_dir / f'{name}-{next(_DOMAINS)}.log'
-        args = [PYTHON, '-m', f'qref_ros.ros.nodes.{name}', '--ros-args']
-        for key, value in params.items():
-            args += ['-p', f'{key}:={ros_value(value)}']
-        args += extra_args or []
-        self.proc = subprocess.Popen(args, stdout=self.log.open('w'), stderr=subprocess.STDOUT,
-                                     env=node_env(domain), cwd=str(log_dir), **popen)
+        self.log = log_dir / f'{name}-{next(_LOGS)}.log'
+        command = [PYTHON, str(script)] if script else [PYTHON, '-m', f'qref_ros.ros.nodes.{name}']
+        command += list(args)
+        ros = [arg for key, value in (params or {}).items()
+               for arg in ('-p', f'{key}:={ros_value(value)}')] + list(ros_args)
+        if ros:
+            command += ['--ros-args', *ros]
+        self.argv = command
+        with self.log.open('w') as log:
+            self.proc = subprocess.Popen(
+                command, stdout=log if stdout else subprocess.DEVNULL, stderr=log,
+                env=node_env(domain, **(env or {})), cwd=str(cwd or log_dir), **popen)
+
+    @property
+    def pid(self) -> int:
+        """Return the process id."""
+        return self.proc.pid
 
     def signal(self, signum: int) -> None:
         """Send ``signum`` to the node."""
         self.proc.send_signal(signum)
+
+    def poll(self) -> Optional[int]:
+        """Return the exit code, None while the node runs."""
+        return self.proc.poll()
 
     def wait(self, timeout: float = 20.0) -> int:
         """Wait for the exit code (kill at the timeout and fail)."""
@@ -80,98 +87,40 @@ class NodeProcess:
             self.proc.kill()
             self.proc.wait()
             raise AssertionError(f'{self.name} did not exit within {timeout} s:\n'
-                                 + self.output())
+                                 + self.output()) from None
+
+    def end(self, signum: int = SIGINT, timeout: float = 20.0) -> int:
+        """Send ``signum`` and wait for the exit code."""
+        self.signal(signum)
+        return self.wait(timeout)
 
     def output(self) -> str:
         """Return what the node printed so far."""
-        return self.log.read_text()
+        return self.log.read_text(errors='replace')
+
+    def wait_for_output(self, text: str, timeout: float = 30.0) -> None:
+        """Wait until the node has printed ``text``; fail if it exits or at the deadline."""
+        deadline = time.monotonic() + timeout
+        while text not in self.output():
+            assert self.alive(), f'{self.name} exited before printing {text!r}:\n' \
+                + self.output()
+            assert time.monotonic() < deadline, f'{self.name} did not print {text!r}:\n' \
+                + self.output()
+            time.sleep(0.02)
 
     def alive(self) -> bool:
         """Tell whether the process still runs."""
         return self.proc.poll() is None
 
-    def stop(self) -> None:
-        """Kill the node if it still runs (test clean-up)."""
+    def stop(self, signum: int = SIGKILL, timeout: float = 10.0) -> None:
+        """End the node if it still runs (test clean-up): ``signum``, SIGKILL at the timeout."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGKILL)
-            self.proc.wait()
-
-
-class Probe:
-    """An rclpy node on the test's domain: last status values per node, truth stamps seen."""
-
-    def __init__(self, domain: int) -> None:
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('fault_probe', context=self.context)
-        self.status: Dict[str, Dict[str, str]] = {}
-        self.truth_stamps: List[int] = []
-        for topic in ('drift/status', 'attitude/status', 'emulator/status'):
-            self.node.create_subscription(DiagnosticArray, topic, self._on_status, 50)
-        self.node.create_subscription(QuaternionStamped, 'truth/orientation', self._on_truth,
-                                      QoSProfile(depth=10000))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def _on_status(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            self.status[status.name] = {kv.key: kv.value for kv in status.values}
-
-    def _on_truth(self, msg: QuaternionStamped) -> None:
-        self.truth_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-
-    def number(self, node: str, key: str) -> float:
-        """Return a numeric status value of ``node`` (-1 when not reported yet)."""
-        try:
-            return float(self.status[node][key])
-        except (KeyError, ValueError):
-            return -1.0
-
-    def spin_for(self, seconds: float) -> None:
-        """Process callbacks for ``seconds``."""
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def wait_for(self, condition: Callable[[], bool], timeout: float = 30.0,
-                 what: str = 'condition', nodes: List[NodeProcess] = ()) -> None:
-        """Spin until ``condition()``; fail at the deadline or when a node died."""
-        deadline = time.monotonic() + timeout
-        while not condition():
-            dead = [n for n in nodes if not n.alive()]
-            assert not dead, f'{dead[0].name} exited while waiting for {what}:\n' \
-                + dead[0].output()
-            assert time.monotonic() < deadline, f'timed out waiting for {what}: {self.status}'
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        """Destroy the probe node and its context."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def recorded(probe: Probe, topic: str) -> float:
-    """Messages the evaluator says it recorded on ``topic`` (absolute name)."""
-    return probe.number('drift_evaluator', f'recorded {topic}')
-
-
-def bag_counts(bag: Path) -> Dict[str, int]:
-    """Messages per topic actually in the bag's MCAP (read back, not from metadata)."""
-    from qref_ros.bag import iter_messages
-
-    counts: Dict[str, int] = {}
-    for topic, _, _, _ in iter_messages(bag):
-        counts[topic] = counts.get(topic, 0) + 1
-    return counts
-
-
-def bag_stamps(bag: Path, topic: str) -> List[int]:
-    """Log times (header stamps) of ``topic`` in the bag, in file order."""
-    from qref_ros.bag import iter_messages
-
-    return [t for _, _, t, _ in iter_messages(bag, [topic])]
+            self.proc.send_signal(signum)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
 
 def published(output: str) -> Optional[Tuple[int, int]]:
@@ -180,8 +129,15 @@ def published(output: str) -> Optional[Tuple[int, int]]:
     return (int(found[-1][0]), int(found[-1][1])) if found else None
 
 
-def run_qref(args: List[str], domain: int, timeout: float = 120.0,
+def run_qref(args: Sequence[str], domain: Optional[int] = None, timeout: float = 120.0,
              **popen: Any) -> subprocess.CompletedProcess:
     """Run ``python -m qref_ros ARGS`` on ``domain``; capture its output."""
     return subprocess.run([PYTHON, '-m', 'qref_ros', *args], env=node_env(domain),
                           capture_output=True, text=True, timeout=timeout, **popen)
+
+
+def qref_process(args: Sequence[str], domain: Optional[int] = None,
+                 **popen: Any) -> subprocess.Popen:
+    """Start ``python -m qref_ros ARGS`` on ``domain``, its stdout and stderr piped."""
+    options = {'stdout': subprocess.PIPE, 'stderr': subprocess.PIPE, 'text': True, **popen}
+    return subprocess.Popen([PYTHON, '-m', 'qref_ros', *args], env=node_env(domain), **options)

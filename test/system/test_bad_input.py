@@ -18,7 +18,9 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
-from support.nodes import FIG3, new_domain, NodeProcess, Probe, PYTHON
+from support import FIG3, PYTHON
+from support.nodes import NodeProcess
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
@@ -143,9 +145,8 @@ NODE_CASES = [
 ]
 
 
-def test_nodes_refuse_bad_parameters_at_start(files, tmp_path):
+def test_nodes_refuse_bad_parameters_at_start(files, tmp_path, domain):
     """Every case as its own node process, all at once; each exits 2 with one line."""
-    domain = new_domain()
     procs = []
     for node, params, words in NODE_CASES:
         if isinstance(params, str):
@@ -156,7 +157,7 @@ def test_nodes_refuse_bad_parameters_at_start(files, tmp_path):
                       for k, v in params.items()}
         if node == 'gyro_emulator':
             params = {**EMULATOR_REALTIME, **params}
-        procs.append((NodeProcess(node, params, domain, tmp_path, extra_args=extra), words))
+        procs.append((NodeProcess(node, params, domain, tmp_path, ros_args=extra), words))
     failures = []
     for proc, words in procs:
         code = proc.wait(timeout=120)
@@ -223,8 +224,7 @@ RUNTIME_CASES = [
 ]
 
 
-def test_running_nodes_refuse_bad_sets_and_stay_up(tmp_path):
-    domain = new_domain()
+def test_running_nodes_refuse_bad_sets_and_stay_up(tmp_path, domain):
     probe = Probe(domain)
     nodes = {}
     try:

@@ -39,7 +39,9 @@ from qref_ros.bag import BagWriter, read_bag_info
 from qref_ros.cli import main as cli
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu
+from support import domains
 from support.bags import damaged_copy, Layout, layout, rosbags_messages
+from support.nodes import NodeProcess
 
 CASE_LIMIT_S = 5.0
 NOBODY = 65534
@@ -606,14 +608,13 @@ class NodeCase:
             r'\s+', ' ', self.params_file.decode('utf-8', 'replace'))[-40:]
         return f'{self.node} {args}{extra} {" ".join(self.raw)}'.strip()[:110]
 
-    def argv(self) -> List[str]:
-        """Return the node's command line."""
-        args = [PYTHON, '-m', f'qref_ros.ros.nodes.{self.node}', '--ros-args']
-        for key, value in self.params.items():
-            args += ['-p', f'{key}:={value}']
-        if self.params_file is not None:
-            args += ['--params-file', 'p.yaml']
-        return args + list(self.raw)
+    def start(self, box: Path, logs: Path, domain: int) -> NodeProcess:
+        """Start the node in ``box`` on ``domain``; its stderr goes to a log in ``logs``."""
+        params_file = [] if self.params_file is None else ['--params-file', 'p.yaml']
+        return NodeProcess(self.node, self.params, domain, logs,
+                           ros_args=[*params_file, *self.raw], cwd=box, stdout=False,
+                           env={'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_LOG_DIR': str(logs),
+                                **self.env})
 
 
 def n(node: str, words: Sequence[str], **params: str) -> NodeCase:
@@ -706,44 +707,38 @@ class NodeRun:
     touched: List[str]
 
 
-def _start_node(case: NodeCase, box: Path, logs: Path, domain: int) -> subprocess.Popen:
-    env = {**os.environ, 'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE':
-           'LOCALHOST', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_LOG_DIR': str(logs),
-           'PYTHONUNBUFFERED': '1', **case.env}
-    return subprocess.Popen(case.argv(), cwd=box, env=env, stdout=subprocess.DEVNULL,
-                            stderr=(logs / f'{box.name}.err').open('w'))
-
-
 @pytest.fixture(scope='module')
 def node_runs(tmp_path_factory) -> Dict[str, NodeRun]:
     """Run every node case, NODES_AT_ONCE at a time; their results by case id."""
     logs = tmp_path_factory.mktemp('ros_logs')
     results: Dict[str, NodeRun] = {}
     assert len({case.label for case in NODE_CASES}) == len(NODE_CASES)
-    pending = list(enumerate(NODE_CASES))
-    running: List[Tuple[NodeCase, Path, subprocess.Popen, float, Dict]] = []
+    pending = list(NODE_CASES)
+    running: List[Tuple[NodeCase, Path, NodeProcess, float, Dict, int]] = []
     while pending or running:
         while pending and len(running) < NODES_AT_ONCE:
-            index, case = pending.pop(0)
+            case = pending.pop(0)
             box = Path(tempfile.mkdtemp(prefix='qref-node-'))
             _fill(box)
             if case.params_file is not None:
                 (box / 'p.yaml').write_bytes(case.params_file)
             _lock(box)
             before = snapshot(box)
-            proc = _start_node(case, box, logs, 1 + (os.getpid() + index) % 99)
-            running.append((case, box, proc, time.monotonic(), before))
+            domain = domains.claim()
+            proc = case.start(box, logs, domain)
+            running.append((case, box, proc, time.monotonic(), before, domain))
         for entry in list(running):
-            case, box, proc, begin, before = entry
+            case, box, proc, begin, before, domain = entry
             code = proc.poll()
             if code is None and time.monotonic() - begin < 4 * CASE_LIMIT_S:
                 continue
             if code is None:
-                proc.kill()
-                code = proc.wait()
+                proc.stop()
+                code = proc.poll()
             seconds = time.monotonic() - begin
-            err = (logs / f'{box.name}.err').read_text(errors='replace')
-            results[case.label] = NodeRun(code, err, seconds, touched(before, snapshot(box), ()))
+            domains.release(domain)
+            results[case.label] = NodeRun(code, proc.output(), seconds,
+                                          touched(before, snapshot(box), ()))
             _unlock(box)
             shutil.rmtree(box, ignore_errors=True)
             running.remove(entry)

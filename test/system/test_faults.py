@@ -8,15 +8,15 @@ a guessed time. Disk-full and stale shared memory are in test_faults_system.py.
 from __future__ import annotations
 
 import signal
-import subprocess
 
 import numpy as np
 import pytest
 from qref_ros.bag import iter_messages, read_bag_info
 from qref_ros.stream.cdr import decode_trailing
 from rosbags.rosbag2 import Reader
-from support.nodes import (bag_counts, bag_stamps, FIG3, node_env, published, PYTHON,
-                           recorded, run_qref)
+from support import FIG3
+from support.bags import bag_counts, bag_stamps
+from support.nodes import published, qref_process, run_qref
 
 pytestmark = pytest.mark.ros
 
@@ -56,7 +56,7 @@ def test_sigkill_of_the_recorder_costs_at_most_the_flush_period(graph, tmp_path,
     bag = tmp_path / 'bag'
     ev, it = _start_consumers(probe, start, bag, flush_period=flush_period)
     emu = start('gyro_emulator', _emulator())
-    probe.wait_for(lambda: recorded(probe, '/truth/orientation') >= 3.0 / DT, timeout=60,
+    probe.wait_for(lambda: probe.recorded('/truth/orientation') >= 3.0 / DT, timeout=60,
                    what='3 s recorded', nodes=[ev, it, emu])
     ev.signal(signal.SIGKILL)
     assert ev.wait() == -signal.SIGKILL
@@ -99,7 +99,7 @@ def test_sigint_and_sigterm_to_each_node_give_exit_0_and_a_complete_bag(graph, t
     bag = tmp_path / 'bag'
     ev, it = _start_consumers(probe, start, bag)
     emu = start('gyro_emulator', _emulator())
-    probe.wait_for(lambda: recorded(probe, '/drift/error') >= 200, timeout=60,
+    probe.wait_for(lambda: probe.recorded('/drift/error') >= 200, timeout=60,
                    what='200 tacts recorded', nodes=[ev, it, emu])
     emu.signal(to_emulator)
     assert emu.wait() == 0
@@ -107,7 +107,7 @@ def test_sigint_and_sigterm_to_each_node_give_exit_0_and_a_complete_bag(graph, t
     assert counts is not None and counts[0] >= 200, emu.output()
     expected = _expected(*counts)
     # "Published counts": the emulator's own tally; the recorder is stopped once it has them.
-    probe.wait_for(lambda: all(recorded(probe, t) >= n for t, n in expected.items()),
+    probe.wait_for(lambda: all(probe.recorded(t) >= n for t, n in expected.items()),
                    timeout=30, what=f'{expected} recorded', nodes=[ev, it])
     it.signal(to_integrator)
     assert it.wait() == 0
@@ -126,12 +126,10 @@ def test_qref_run_interrupted_exits_128_plus_signal_with_every_published_message
         graph, tmp_path, signum):
     domain, probe, _ = graph
     bag = tmp_path / 'run'
-    proc = subprocess.Popen([PYTHON, '-m', 'qref_ros', 'run', '--dt', repr(DT), '--duration',
-                             '120', '--clock', 'realtime', '--bag', str(bag), '--quiet'],
-                            env=node_env(domain), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = qref_process(['run', '--dt', repr(DT), '--duration', '120', '--clock', 'realtime',
+                         '--bag', str(bag), '--quiet'], domain)
     try:
-        probe.wait_for(lambda: recorded(probe, '/drift/error') >= 100, timeout=60,
+        probe.wait_for(lambda: probe.recorded('/drift/error') >= 100, timeout=60,
                        what='qref run recording')
         proc.send_signal(signum)
         out, err = proc.communicate(timeout=60)
@@ -170,7 +168,7 @@ def test_a_restarted_emulator_is_detected_reported_and_realigned(graph, tmp_path
         emu = start('gyro_emulator', run)
         assert emu.wait(timeout=60) == 0, emu.output()
     tacts = 1500
-    probe.wait_for(lambda: recorded(probe, '/drift/error') >= 2 * tacts
+    probe.wait_for(lambda: probe.recorded('/drift/error') >= 2 * tacts
                    and probe.number('attitude_integrator', 'updates') >= 2 * tacts,
                    timeout=30, what='both runs through', nodes=[ev, it])
     probe.spin_for(1.2)  # one more status of each after the last update

@@ -19,8 +19,9 @@ from qref_ros.bag.series import bag_error_series
 from qref_ros.core.models import make_model
 from qref_ros.core.tacts import GyroStream
 from qref_ros.stream.cdr import decode_trailing
-from support.nodes import (bag_counts, bag_stamps, FIG3, node_env, published, PYTHON,
-                           recorded, run_qref)
+from support import FIG3
+from support.bags import bag_counts, bag_stamps
+from support.nodes import published, qref_process, run_qref
 
 pytestmark = pytest.mark.ros
 
@@ -115,11 +116,6 @@ def test_stale_fast_dds_shared_memory_does_not_stop_the_next_run(graph, tmp_path
     assert bag_counts(bag)['/drift/error'] == 200
 
 
-def _qref_process(args, domain: int) -> subprocess.Popen:
-    return subprocess.Popen([PYTHON, '-m', 'qref_ros', *args], env=node_env(domain),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
 def _error_lines(stderr: str) -> list:
     return [line for line in stderr.replace('\r', '\n').splitlines() if 'error:' in line]
 
@@ -133,8 +129,8 @@ def test_a_pipeline_node_joining_the_domain_stops_the_run_in_one_line(graph, tmp
     """
     domain, probe, start = graph
     bag = tmp_path / 'first'
-    run = _qref_process(['run', '--dt', '0.01', '--duration', '60', '--clock', 'realtime',
-                         '--bag', str(bag), '--quiet'], domain)
+    run = qref_process(['run', '--dt', '0.01', '--duration', '60', '--clock', 'realtime',
+                        '--bag', str(bag), '--quiet'], domain)
     try:
         probe.wait_for(lambda: len(probe.truth_stamps) >= 10 or run.poll() is not None,
                        timeout=60, what='tact 0 of qref run')
@@ -238,7 +234,7 @@ def test_best_effort_losses_are_reported_by_the_evaluator(graph, tmp_path):
                                   'min_subscribers': [1, 2, 2], **qos})
     assert emu.wait(timeout=60) == 0
     increments, truths = published(emu.output())
-    probe.wait_for(lambda: recorded(probe, '/truth/orientation') > 0, what='status')
+    probe.wait_for(lambda: probe.recorded('/truth/orientation') > 0, what='status')
     probe.spin_for(2.5)  # the evaluator has taken what reached it; two more statuses
     status = probe.status['drift_evaluator']
     for node in (it, ev):

@@ -9,16 +9,15 @@ the tight figures come from the benchmarks.
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 from qref_ros.stream.lateness import LatenessStats
-from support.nodes import new_domain
+from support import ROOT
 
 pytestmark = pytest.mark.ros
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / 'benchmarks'
+BENCHMARKS = ROOT / 'benchmarks'
 
 
 def _benchmark(name: str):
@@ -49,12 +48,12 @@ def test_lateness_statistics_in_constant_memory_match_numpy(tmp_path):
     assert stats.bins.nbytes < 400_000  # a day at 1 kHz costs no more than a second
 
 
-def test_1khz_realtime_exact_stamps_counts_and_no_cumulative_lag(tmp_path, monkeypatch):
+def test_1khz_realtime_exact_stamps_counts_and_no_cumulative_lag(tmp_path, monkeypatch, domain):
     bench = _benchmark('realtime_accuracy')
     monkeypatch.setenv('ROS_DOMAIN_ID', '0')  # restored after the test; run_rate sets its own
     seconds = 4.0
     r = bench.run_rate(1000.0, seconds, tmp_path, priority=20, spin_before=bench.SPIN_BEFORE_S,
-                       domain=new_domain())
+                       domain=domain)
     bench.print_result(r)
     steps = 4000
     assert r['exit_code'] == 0, r['output']
@@ -78,9 +77,9 @@ def test_1khz_realtime_exact_stamps_counts_and_no_cumulative_lag(tmp_path, monke
     assert r['outside']['count'] > steps // 2 and 0.0 < r['outside']['p50'] < 1000.0
 
 
-def test_short_soak_loses_nothing(tmp_path, monkeypatch):
+def test_short_soak_loses_nothing(tmp_path, monkeypatch, domain):
     soak = _benchmark('soak')
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(new_domain()))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
     r = soak.soak(0.1, 0.001, tmp_path / 'soak', warmup_s=1.0, quiet=True)
     soak.print_report(r, 0.1, 0.001)
     assert r['exit_code'] == 0
