@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from qref_ros.bag import BagWriter, iter_messages, QosProfile, read_bag_info
 from qref_ros.bag.msgdef import message_definition, type_hash
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from rosgraph_msgs.msg import Clock
@@ -74,15 +74,22 @@ def make_messages(n: int = N_IMU):
 
 @pytest.fixture(scope='module', params=['none', 'zstd', 'lz4'])
 def bag(request, tmp_path_factory):
+    """
+    Write the bag; give its path, the messages, the compression, the writer and the bytes.
+
+    The bytes are each message as it was serialised, once, and written: Fast CDR leaves the
+    alignment padding uninitialised, so another serialisation may differ in those bytes.
+    """
     path = tmp_path_factory.mktemp(request.param) / 'run'
     msgs = make_messages()
+    written = [serialize_message(msg) for _, _, msg in msgs]
     with BagWriter(path, compression=request.param, chunk_size=16 * 1024) as writer:
         ids = {topic: writer.add_topic(topic, msgtype, qos)
                for topic, (msgtype, qos) in TOPICS.items()}
-        for k, (topic, t, msg) in enumerate(msgs):
+        for k, ((topic, t, _), data) in enumerate(zip(msgs, written)):
             key = topic if k % 2 else ids[topic]
-            writer.write(key, t, serialize_message(msg), publish_time_ns=t + 7)
-    return path, msgs, request.param, writer
+            writer.write(key, t, data, publish_time_ns=t + 7)
+    return path, msgs, request.param, writer, written
 
 
 def expected_counts(msgs) -> dict[str, int]:
@@ -93,13 +100,13 @@ def expected_counts(msgs) -> dict[str, int]:
 
 
 def test_layout_and_counts(bag):
-    path, msgs, _, writer = bag
+    path, msgs, _, writer, _ = bag
     assert sorted(p.name for p in path.iterdir()) == ['metadata.yaml', 'run_0.mcap']
     assert writer.counts == expected_counts(msgs)
 
 
 def test_metadata_yaml(bag):
-    path, msgs, _, _ = bag
+    path, msgs, _, _, _ = bag
     info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9
     assert info['storage_identifier'] == 'mcap'
@@ -154,7 +161,7 @@ def _compare(topic, ours, theirs) -> None:
 
 
 def test_rosbags_reads_everything(bag):
-    path, msgs, _, _ = bag
+    path, msgs, _, _, _ = bag
     store = get_typestore(Stores.ROS2_JAZZY)
     counts = expected_counts(msgs)
     with Reader(path) as reader:
@@ -178,7 +185,7 @@ def test_rosbags_reads_everything(bag):
 
 
 def test_mcap_ros2_decodes_everything(bag):
-    path, msgs, compression, _ = bag
+    path, msgs, compression, _, _ = bag
     with open(path / 'run_0.mcap', 'rb') as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         header = reader.get_header()
@@ -222,14 +229,18 @@ def test_chunks_flushed_by_stamp_period(tmp_path: Path):
 
 
 def test_our_reader(bag):
-    path, msgs, _, _ = bag
+    path, msgs, _, _, written = bag
     info = read_bag_info(path)
     assert info.complete and info.message_count == len(msgs)
     assert info.start_ns == msgs[0][1] and info.end_ns == msgs[-1][1]
     assert {n: t.message_count for n, t in info.topics.items()} == expected_counts(msgs)
     got = list(iter_messages(path, topics=['imu/data_raw']))
-    want = [(topic, t, serialize_message(m)) for topic, t, m in msgs if topic == 'imu/data_raw']
+    # Byte for byte what was written; and rclpy reads in those bytes the message written.
+    want = [(topic, t, data) for (topic, t, _), data in zip(msgs, written)
+            if topic == 'imu/data_raw']
     assert [(g[0], g[2], g[3]) for g in got] == want
+    imus = [m for topic, _, m in msgs if topic == 'imu/data_raw']
+    assert [deserialize_message(g[3], Imu) for g in got] == imus
     assert {g[1] for g in got} == {'sensor_msgs/msg/Imu'}
 
 
