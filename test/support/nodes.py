@@ -15,7 +15,7 @@ import re
 from signal import SIGINT, SIGKILL
 import subprocess
 import time
-from typing import Any, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 from support import PYTHON
 from support.domains import node_env
@@ -121,6 +121,34 @@ class NodeProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+
+
+def short_lease(folder: Path, seconds: int = 2) -> Dict[str, str]:
+    """
+    Return the environment overrides of a node a test kills: a DDS lease of ``seconds``.
+
+    A participant killed without leaving stays in the others' graph until its lease ends,
+    20 s by default: their writers wait for its acknowledgements when they close (a few
+    seconds a publisher), and a pipeline started in its domain waits for it to leave. With a
+    short lease the others drop it within seconds. The profile written to ``folder`` is the
+    package's (config/fastdds.xml) with that lease added; for an evaluator or an integrator,
+    which take that profile anyway, nothing else changes.
+    """
+    from qref_ros.config import find_config
+
+    participant = (
+        '  <participant profile_name="qref_ros_test_short_lease" is_default_profile="true">\n'
+        '    <rtps><builtin><discovery_config>\n'
+        f'      <leaseDuration><sec>{seconds}</sec></leaseDuration>\n'
+        '      <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>\n'
+        '    </discovery_config></builtin></rtps>\n'
+        '  </participant>\n')
+    text = find_config('fastdds.xml').read_text().replace('</profiles>',
+                                                          participant + '</profiles>')
+    profile = folder / f'short_lease_{seconds}s.xml'
+    profile.write_text(text)
+    return {'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile),
+            'FASTDDS_DEFAULT_PROFILES_FILE': str(profile)}
 
 
 def published(output: str) -> Optional[Tuple[int, int]]:

@@ -16,7 +16,7 @@ from qref_ros.stream.cdr import decode_trailing
 from rosbags.rosbag2 import Reader
 from support import FIG3
 from support.bags import bag_counts, bag_stamps
-from support.nodes import published, qref_process, run_qref
+from support.nodes import published, qref_process, run_qref, short_lease
 
 pytestmark = pytest.mark.ros
 
@@ -36,8 +36,8 @@ def _expected(increments: int, truths: int):
     return {t: (truths if t == '/truth/orientation' else increments) for t in TOPICS}
 
 
-def _start_consumers(probe, start, bag, **evaluator):
-    ev = start('drift_evaluator', {'bag': str(bag), **evaluator})
+def _start_consumers(probe, start, bag, env=None, **evaluator):
+    ev = start('drift_evaluator', {'bag': str(bag), **evaluator}, env=env)
     it = start('attitude_integrator', {})
     probe.wait_for(lambda: probe.number('drift_evaluator', 'publishers attitude/orientation')
                    >= 1 and probe.number('drift_evaluator', 'publishers imu/data') >= 1,
@@ -54,7 +54,9 @@ def _no_traceback(*nodes):
 def test_sigkill_of_the_recorder_costs_at_most_the_flush_period(graph, tmp_path, flush_period):
     domain, probe, start = graph
     bag = tmp_path / 'bag'
-    ev, it = _start_consumers(probe, start, bag, flush_period=flush_period)
+    # Killed, it leaves the others' graph when its (short) DDS lease ends, not 20 s later.
+    ev, it = _start_consumers(probe, start, bag, env=short_lease(tmp_path),
+                              flush_period=flush_period)
     emu = start('gyro_emulator', _emulator())
     probe.wait_for(lambda: probe.recorded('/truth/orientation') >= 3.0 / DT, timeout=60,
                    what='3 s recorded', nodes=[ev, it, emu])
