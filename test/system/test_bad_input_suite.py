@@ -96,12 +96,28 @@ def _unlock(box: Path) -> None:
             path.chmod(path.stat().st_mode | 0o200)
 
 
-@pytest.fixture
-def sandbox(monkeypatch) -> Iterator[Path]:
-    """Give a fresh working directory everyone may enter (so ``nobody`` can too)."""
-    box = Path(tempfile.mkdtemp(prefix='qref-suite-'))
-    box.chmod(0o755)
+@pytest.fixture(scope='module')
+def filled(tmp_path_factory) -> Path:
+    """Make what a sandbox holds once (``_fill``); every case works in a copy of it."""
+    box = tmp_path_factory.mktemp('filled')
     _fill(box)
+    return box
+
+
+def _copy(filled: Path, prefix: str) -> Path:
+    """Return a new directory holding a copy of ``filled`` (links as links, modes, times)."""
+    box = Path(tempfile.mkdtemp(prefix=prefix))
+    mode = stat.S_IMODE(box.stat().st_mode)
+    shutil.copytree(filled, box, symlinks=True, dirs_exist_ok=True)
+    box.chmod(mode)
+    return box
+
+
+@pytest.fixture
+def sandbox(monkeypatch, filled) -> Iterator[Path]:
+    """Give a fresh working directory everyone may enter (so ``nobody`` can too)."""
+    box = _copy(filled, 'qref-suite-')
+    box.chmod(0o755)
     _lock(box)
     monkeypatch.chdir(box)
     yield box
@@ -708,7 +724,7 @@ class NodeRun:
 
 
 @pytest.fixture(scope='module')
-def node_runs(tmp_path_factory) -> Dict[str, NodeRun]:
+def node_runs(tmp_path_factory, filled) -> Dict[str, NodeRun]:
     """Run every node case, NODES_AT_ONCE at a time; their results by case id."""
     logs = tmp_path_factory.mktemp('ros_logs')
     results: Dict[str, NodeRun] = {}
@@ -718,8 +734,7 @@ def node_runs(tmp_path_factory) -> Dict[str, NodeRun]:
     while pending or running:
         while pending and len(running) < NODES_AT_ONCE:
             case = pending.pop(0)
-            box = Path(tempfile.mkdtemp(prefix='qref-node-'))
-            _fill(box)
+            box = _copy(filled, 'qref-node-')
             if case.params_file is not None:
                 (box / 'p.yaml').write_bytes(case.params_file)
             _lock(box)
