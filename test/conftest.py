@@ -19,7 +19,7 @@ test that starts nodes takes a fresh one (the ``domain`` and ``graph`` fixtures)
 import os
 
 import pytest
-from support import domains
+from support import domains, parallel
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(domains.claim())
@@ -32,6 +32,7 @@ def pytest_configure(config) -> None:
     """Register the markers used in this test suite."""
     for marker in markers:
         config.addinivalue_line('markers', marker)
+    parallel.register(config)
 
 
 @pytest.fixture
