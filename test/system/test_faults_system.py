@@ -124,8 +124,8 @@ def test_a_pipeline_node_joining_the_domain_stops_the_run_in_one_line(graph, tmp
     """
     Two pipelines in one domain subscribe to each other's topics: the running one stops.
 
-    Before, the first reported success on a bag holding both integrators' estimates (drift
-    5 deg/h instead of 1e-9).
+    Left running, it would report success on a bag holding both integrators' estimates (a
+    drift of about 5 deg/h instead of 1e-9).
     """
     domain, probe, start = graph
     bag = tmp_path / 'first'
