@@ -138,6 +138,18 @@ def test_series_validation() -> None:
         DriftAccumulator().fit()
 
 
+def test_accumulator_at_one_time_has_no_line() -> None:
+    """Samples all stamped at one time (duplicates) give no slope, never a 0/0 NaN."""
+    acc = DriftAccumulator(t_center=0.0)
+    acc.add(np.full(4, 2.5), np.ones((4, 3)))
+    assert acc.count == 4 and not acc.can_fit()
+    with pytest.raises(ValueError, match=r'^4 samples are not allowed: .* two different times'):
+        acc.fit()
+    acc.add([3.5], np.full((1, 3), 2.0))
+    slope, _ = acc.fit()
+    np.testing.assert_allclose(slope, np.ones(3), rtol=1e-12)  # (0.8 / 0.8): S_te / S_tt
+
+
 @pytest.mark.parametrize('shapes', [((5, 3), (5, 3)), ((7, 3), (3,)), ((3,), (2, 4, 3))])
 def test_cross_is_numpys_bit_for_bit(shapes) -> None:
     """quat.cross writes numpy's arithmetic out: the same bits, broadcast alike."""

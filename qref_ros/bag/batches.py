@@ -21,7 +21,7 @@ import zlib
 import lz4.frame
 from mcap.opcode import Opcode
 from qref_ros.bag.mcap_format import HEAD_BYTES, MAGIC, MESSAGE_FIXED_BYTES
-from qref_ros.bag.reader import bag_files, BagInfo, iter_messages, read_bag_info
+from qref_ros.bag.reader import bag_files, BagInfo, file_messages, read_bag_info
 import zstandard
 
 Batch = Tuple[str, List[int], List[bytes]]
@@ -50,9 +50,10 @@ def topic_batches(path: str | os.PathLike[str], topics: Iterable[str],
     """
     wanted = set(topics)
     info = info if info is not None else read_bag_info(path)
-    for file in bag_files(path).files:
+    found = bag_files(path)
+    for file in found.files:
         if info.lost_ranges.get(file.name):
-            yield from _scanned(file, wanted, {})
+            yield from _scanned(file, found.metadata, wanted, {})
             continue
         done: Dict[str, int] = {}
         try:
@@ -60,15 +61,15 @@ def topic_batches(path: str | os.PathLike[str], topics: Iterable[str],
                 done[batch[0]] = done.get(batch[0], 0) + len(batch[2])
                 yield batch
         except _Unexpected:
-            yield from _scanned(file, wanted, done)
+            yield from _scanned(file, found.metadata, wanted, done)
 
 
-def _scanned(path: str | os.PathLike[str], wanted: set,
+def _scanned(file: Path, metadata: Optional[dict], wanted: set,
              skip: Dict[str, int]) -> Iterator[Batch]:
     """Read by the scanner: readable messages in batches per topic, the first ``skip`` left out."""
     pending: Dict[str, Tuple[List[int], List[bytes]]] = {}
     left = dict(skip)
-    for topic, _, log_ns, data in iter_messages(path, wanted):
+    for topic, _, log_ns, data in file_messages(file, metadata, wanted):
         if left.get(topic, 0) > 0:
             left[topic] -= 1
             continue

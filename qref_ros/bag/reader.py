@@ -146,10 +146,16 @@ def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = N
     wanted = None if topics is None else set(topics)
     found = bag_files(path)
     for file in found.files:
-        scan = FileScan(file, meta.known_topics(found.metadata))
-        for channel, message in scan.messages():
-            if wanted is None or channel.topic in wanted:
-                yield channel.topic, _msgtype(scan, channel), message.log_time, message.data
+        yield from file_messages(file, found.metadata, wanted)
+
+
+def file_messages(file: Path, metadata: Optional[dict[str, Any]], wanted: Optional[set]
+                  ) -> Iterator[tuple[str, str, int, bytes]]:
+    """iter_messages of one file of a bag whose metadata.yaml (or None) is ``metadata``."""
+    scan = FileScan(file, meta.known_topics(metadata))
+    for channel, message in scan.messages():
+        if wanted is None or channel.topic in wanted:
+            yield channel.topic, _msgtype(scan, channel), message.log_time, message.data
 
 
 @dataclass

@@ -90,7 +90,7 @@ def bag_drift(path: str | Path, info: Optional[BagInfo] = None) -> Optional[BagD
         kept_e.append(errors[keep])
         seen += len(t)
         frame, last_t, last_e = frame or frame_id, float(t[-1]), errors[-1]
-    if accumulator.count < 2:
+    if not accumulator.can_fit():
         return None
     peak = 0.0
     for stamps, errors, _ in _errors(path, info):

@@ -201,11 +201,17 @@ class DriftAccumulator:
             self.sums[9] = max(self.sums[9], float(np.max(np.einsum('ij,ij->i', e, e))))
         self.final = e[-1].copy()
 
+    def can_fit(self) -> bool:
+        """Tell whether the samples span two times at least, as the LS line needs."""
+        n, st, stt = self.sums[0], self.sums[1], self.sums[2]
+        return bool(n >= 2 and stt - st * st / n > 0.0)
+
     def fit(self) -> Tuple[FloatArray, FloatArray]:
         """Per-axis LS line φ ≈ offset + slope·τ: (slope (3), offset (3))."""
         n, st, stt = self.sums[0], self.sums[1], self.sums[2]
-        if n < 2:
-            raise ValueError(f'{int(n)} samples are not allowed: the LS fit needs at least 2')
+        if not self.can_fit():
+            raise ValueError(f'{int(n)} samples are not allowed: the LS fit needs samples at '
+                             'two different times at least')
         mean_tau = st / n
         mean_phi = self.sums[3:6] / n
         slope = (self.sums[6:9] - st * mean_phi) / (stt - st * mean_tau)

@@ -252,7 +252,7 @@ class EvaluatorCore:
             duplicate_estimates=self.estimate_tracker.counts[DUPLICATE],
             outside_span_offset_s=self.last_outside_ns * 1e-9,
             recorded=dict(recorded or {}), publishers=dict(publishers or {}))
-        if self.accumulator.count >= 2:
+        if self.accumulator.can_fit():
             slope, _ = self.accumulator.fit()
             values = [*(float(s) for s in slope), float(np.linalg.norm(slope)) * RAD_S_TO_DEG_H,
                       float(np.sqrt(self.accumulator.sums[9]))]
