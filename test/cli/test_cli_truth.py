@@ -30,8 +30,8 @@ from qref_ros.studies.figures import worst_lines
 from qref_ros.studies.sweep import CaseResult
 from qref_ros.studies.worst import DEFAULT_BOUNDS
 from qref_ros.studies.worst_report import exclusion_text, find_worst, WorstSettings
+from support import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 SHORT_WORST = ['worst', '--dt', '1', '--duration', '200', '--max-evaluations', '103',
                '--max-rate', '0.04', '--workers', '1', '--quiet']
 """The default box, the paper's rate bound: figure 5's case (peak 0.095 rad/s) breaks it."""
