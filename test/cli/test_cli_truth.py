@@ -10,7 +10,6 @@ import argparse
 import io
 import json
 import os
-from pathlib import Path
 import pty
 import re
 import resource
