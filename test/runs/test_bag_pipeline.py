@@ -236,3 +236,14 @@ def test_bag_numbers_equal_the_core(reader, rosbags_read, mcap_read, core):
     assert last['unmatched_truth'] == last['unmatched_estimate'] == '0'
     assert float(last['max_error_rad']) == pytest.approx(
         np.linalg.norm(error, axis=1).max(), rel=4 * EPS)
+
+
+def test_bag_info_names_what_ran_and_how_it_ended(run):
+    """bag-info of a qref run bag: the estimates' algorithm, the planned and written span."""
+    proc = subprocess.run([sys.executable, '-m', 'qref_ros', 'bag-info', str(run['bag']),
+                           '--no-drift', '--json'], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info['description']['algorithm'] == 'third_order'
+    assert info['description']['duration'] == DURATION and info['description']['dt'] == DT
+    assert info['outcome'] == {'ended': 'completed', 'tacts': STEPS}
