@@ -90,6 +90,13 @@ def _lock(box: Path) -> None:
         path.chmod(path.stat().st_mode & ~0o222)
 
 
+def _users_folder(path: Path) -> None:
+    """Make ``path``, a folder of the user a locked case runs as (``nobody`` under root)."""
+    path.mkdir()
+    if os.geteuid() == 0:
+        os.chown(path, NOBODY, NOBODY)
+
+
 def _unlock(box: Path) -> None:
     for path in [box / 'ro', *(box / 'ro').rglob('*')]:
         if not path.is_symlink():
@@ -364,7 +371,28 @@ PATH_CASES = [
     c('run', '--bag', 'b', setup=lambda box: (box / 'b_drift.png').mkdir(),
       words=("--bag = 'b'", 'drift plot goes to b_drift.png', 'not a file')),
     c('run', '--bag', 'empty/../a_file/b', words=('a_file is not a directory',)),
+    c('run', '--bag', '', words=("--bag = '' is not allowed", 'must name a path')),
+    c('run', '--bag', '/proc/x', words=("--bag = '/proc/x'", '/proc is not writable')),
+    c('record', '--bag', '', words=("--bag = '' is not allowed", 'must name a path')),
+    # hil: its report, bag, topics and thresholds, all before a node starts
+    c('hil', '--report', 'missing/r.json', words=("--report = 'missing/r.json'",
+                                                  'missing does not exist')),
+    c('hil', '--report', 'empty', words=("--report = 'empty'", 'not a regular file')),
+    c('hil', '--report', 'ro/r.json', '--bag', 'open/bag', locked=True,
+      setup=lambda box: _users_folder(box / 'open'),
+      words=("--report = 'ro/r.json'", 'not writable')),
+    c('hil', '--bag', '', words=("--bag = '' is not allowed", 'must name a path')),
+    c('hil', '--bag', 'bag', words=("--bag = 'bag'", 'exists')),
+    c('hil', '--estimate-topic', 'my attitude', words=("--estimate-topic = 'my attitude'",
+                                                       'not a valid ROS topic name')),
+    c('hil', '--estimate-topic', 'imu/data_raw', words=("--estimate-topic = 'imu/data_raw'",
+                                                        'the truth or the sensor')),
+    c('hil', '--max-missing-percent', '101', words=('--max-missing-percent = 101.0',
+                                                    '0 to 100')),
+    c('hil', '--max-tilt-deg=-1', words=('--max-tilt-deg = -1.0', '>= 0')),
+    c('hil', '--max-latency-ms', 'nan', words=('--max-latency-ms = nan', 'finite')),
     # figures --out
+    c('figures', '--out', '', words=("--out = '' is not allowed", 'must name a path')),
     c('figures', '--out', 'a_file', words=("--out = 'a_file'", 'not a directory')),
     c('figures', '--out', 'a_file/figs', words=("--out = 'a_file/figs'", 'a_file is not a '
                                                 'directory')),
@@ -524,6 +552,7 @@ WORK_ENTRY_POINTS = (
     ('qref_ros.studies.figures', 'write_figures'),
     ('qref_ros.runs.record', 'Recorder'),  # record: the bag writer
     ('qref_ros.runs.pipeline', 'start_node'),  # run: a node process
+    ('qref_ros.runs.hil', 'start_node'),  # hil: the evaluator and the emulator
     ('qref_ros.studies.engine', 'open_engine'),  # sweeps
 )
 
@@ -572,8 +601,10 @@ def loaded():
     import qref_ros.ros.nodes.attitude_integrator  # noqa: F401
     import qref_ros.ros.nodes.drift_evaluator  # noqa: F401
     import qref_ros.ros.nodes.gyro_emulator  # noqa: F401
+    import qref_ros.runs.hil  # noqa: F401
     import qref_ros.runs.pipeline  # noqa: F401
     import qref_ros.runs.record  # noqa: F401
+    import qref_ros.studies.engine  # noqa: F401
     import qref_ros.studies.figures  # noqa: F401
 
 
