@@ -1,11 +1,29 @@
-"""Test-wide settings: DDS isolated to this host, one ROS domain per test process."""
+"""
+The test suite's layout and the settings every test shares.
+
+The folders mirror the package: test/core, imu, stream, bag, studies, ros, runs and cli test
+qref_ros/<the same name>; test/system holds the whole-pipeline tests that cross the layers
+(faults, real time, bad input everywhere) and test/package the checks of the package as a
+whole (flake8, pep257, the layers, colcon, the dependencies, a pip install). test/support is
+the one package of helpers (no tests): node processes, the probe node, ROS domains, bags.
+
+Each test folder is a package (an ``__init__.py``), so test modules are imported by their
+folder (``core.test_models``) and two of one name in different folders cannot clash. test/
+itself is not a package: pytest puts it first on sys.path, which makes ``support``
+importable from every test.
+
+DDS stays on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST). Every test process holds a
+ROS domain of its own (support.domains), which tests without a ``domain`` fixture share; a
+test that starts nodes takes a fresh one (the ``domain`` and ``graph`` fixtures).
+"""
 import os
 
 import pytest
+from support import domains, parallel
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-# A domain of its own per test run, so parallel runs on one machine do not see each other.
-os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+os.environ['ROS_DOMAIN_ID'] = str(domains.claim())
+"""This process's domain, held until it exits: for the tests that take no domain fixture."""
 
 markers = ('flake8', 'linter', 'pep257', 'ros')
 
@@ -14,19 +32,27 @@ def pytest_configure(config) -> None:
     """Register the markers used in this test suite."""
     for marker in markers:
         config.addinivalue_line('markers', marker)
+    parallel.register(config)
 
 
 @pytest.fixture
-def graph(tmp_path):
-    """Domain, probe and node processes that are killed at the end whatever happened."""
-    from test_faults_support import new_domain, NodeProcess, Probe
+def domain():
+    """Give the test a ROS domain no other running test has (support.domains)."""
+    with domains.claimed() as number:
+        yield number
 
-    domain = new_domain()
+
+@pytest.fixture
+def graph(domain, tmp_path):
+    """Domain, probe and node processes that are killed at the end whatever happened."""
+    from support.nodes import NodeProcess
+    from support.probe import Probe
+
     probe = Probe(domain)
     nodes = []
 
-    def start(name, params, **popen):
-        node = NodeProcess(name, params, domain, tmp_path, **popen)
+    def start(name, params, **options):
+        node = NodeProcess(name, params, domain, tmp_path, **options)
         nodes.append(node)
         return node
 

@@ -143,7 +143,16 @@ def iter_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = N
     Damaged chunks are skipped and reading goes on after them; a cut file ends early.
     ``read_bag_info`` says what was skipped. Raises BagError when the path is not an MCAP bag.
     """
-    for topic, msgtype, log_ns, _, data in iter_records(path, topics):
+    wanted = None if topics is None else set(topics)
+    found = bag_files(path)
+    for file in found.files:
+        yield from file_messages(file, found.metadata, wanted)
+
+
+def file_messages(file: Path, metadata: Optional[dict[str, Any]], wanted: Optional[set]
+                  ) -> Iterator[tuple[str, str, int, bytes]]:
+    """iter_messages of one file of a bag whose metadata.yaml (or None) is ``metadata``."""
+    for topic, msgtype, log_ns, _, data in file_records(file, metadata, wanted):
         yield topic, msgtype, log_ns, data
 
 
@@ -153,11 +162,17 @@ def iter_records(path: str | os.PathLike[str], topics: Iterable[str] | None = No
     wanted = None if topics is None else set(topics)
     found = bag_files(path)
     for file in found.files:
-        scan = FileScan(file, meta.known_topics(found.metadata))
-        for channel, message in scan.messages():
-            if wanted is None or channel.topic in wanted:
-                yield (channel.topic, _msgtype(scan, channel), message.log_time,
-                       message.publish_time, message.data)
+        yield from file_records(file, found.metadata, wanted)
+
+
+def file_records(file: Path, metadata: Optional[dict[str, Any]], wanted: Optional[set]
+                 ) -> Iterator[tuple[str, str, int, int, bytes]]:
+    """``file_messages`` with each message's publish time after its log time."""
+    scan = FileScan(file, meta.known_topics(metadata))
+    for channel, message in scan.messages():
+        if wanted is None or channel.topic in wanted:
+            yield (channel.topic, _msgtype(scan, channel), message.log_time,
+                   message.publish_time, message.data)
 
 
 @dataclass
