@@ -8,13 +8,13 @@ nodes run as processes. Nothing is created where the run would have written.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 import subprocess
-import sys
 from typing import List
 
 import pytest
 from qref_ros.cli import main as cli
+from support import PYTHON, ROOT
+from support.domains import node_env
 
 WORK = (('qref_ros.runs.record', 'Recorder'), ('qref_ros.runs.hil', 'start_node'),
         ('qref_ros.runs.hil', 'StatusProbe'), ('qref_ros.runs.pipeline', 'start_node'),
@@ -95,15 +95,14 @@ NODE_CASES = [
 ]
 
 
-def test_bad_node_parameters_are_one_line_and_exit_2(tmp_path):
+def test_bad_node_parameters_are_one_line_and_exit_2(domain, tmp_path):
     (tmp_path / 'notes').mkdir()
     # run from another folder: the checkout's package, not an installed one
-    root = str(Path(__file__).resolve().parents[2])
-    env = dict(os.environ, ROS_DOMAIN_ID='231', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get('PYTHONPATH')])))
+    env = node_env(domain, PYTHONPATH=os.pathsep.join(filter(None, [
+        str(ROOT), os.environ.get('PYTHONPATH')])))
     procs: List[subprocess.Popen] = []
     for node, params, _ in NODE_CASES:
-        args = [sys.executable, '-m', f'qref_ros.ros.nodes.{node}', '--ros-args']
+        args = [PYTHON, '-m', f'qref_ros.ros.nodes.{node}', '--ros-args']
         for param in params:
             args += ['-p', param]
         procs.append(subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE,

@@ -14,14 +14,8 @@ of 0.44 %, the 1–3 % band 2.3 of them.
 from __future__ import annotations
 
 from fractions import Fraction
-import itertools
 import json
-import os
 from pathlib import Path
-import signal
-import subprocess
-import sys
-import time
 from typing import Dict, List, Tuple
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
@@ -29,76 +23,54 @@ import numpy as np
 import pytest
 from qref_ros.core.models import make_model
 from qref_ros.core.tacts import GyroStream
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, TimeReference
 from std_msgs.msg import String
+from support.nodes import NodeProcess
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
 FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 DT_NS = 1_000_000
-_DOMAINS = itertools.count()
-
-
-def _domain() -> int:
-    return 150 + (os.getpid() * 13 + next(_DOMAINS) * 7) % 80
 
 
 def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def _listen(params: Dict[str, object], tmp_path: Path, timeout_s: float = 40.0
+def _listen(params: Dict[str, object], domain: int, tmp_path: Path, timeout_s: float = 40.0
             ) -> Tuple[Dict[str, List[tuple]], dict, dict]:
     """
     Start the emulator, subscribe before tact 0, take everything it sends.
 
     Return what came, the run description and the emulator's closing report.
     """
-    domain = _domain()
     report = tmp_path / 'emulator.json'
-    args = [sys.executable, '-m', 'qref_ros.ros.nodes.gyro_emulator', '--ros-args',
-            '-p', 'dt:=0.001', '-p', f'report_file:={report}']
-    for key, value in params.items():
-        args += ['-p', f'{key}:={value}']
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('outside_stack', context=context)
     got: Dict[str, List[tuple]] = {'imu': [], 'delta': [], 'reference': [], 'truth': [],
                                    'description': []}
-    qos = QoSProfile(depth=20000)
-    for key, kind, topic in (('imu', Imu, 'imu/data_raw'),
-                             ('delta', Vector3Stamped, 'imu/delta_angle'),
-                             ('reference', TimeReference, 'imu/time_reference'),
-                             ('truth', QuaternionStamped, 'truth/orientation')):
-        node.create_subscription(kind, topic, lambda m, i, k=key: got[k].append(
-            (m, i['received_timestamp'])), qos)
-    node.create_subscription(String, 'emulator/description',
-                             lambda m: got['description'].append(m.data),
-                             QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    emulator = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + timeout_s
-        while emulator.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-        assert emulator.poll() == 0, 'the emulator did not finish cleanly'
-        sent = json.loads(report.read_text())['timing']['samples_sent']
-        while len(got['delta']) < sent and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-    finally:
-        if emulator.poll() is None:
-            emulator.send_signal(signal.SIGINT)
-            emulator.wait(timeout=10)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with Probe(domain, name='outside_stack', watch=False) as probe:
+        qos = QoSProfile(depth=20000)
+        for key, kind, topic in (('imu', Imu, 'imu/data_raw'),
+                                 ('delta', Vector3Stamped, 'imu/delta_angle'),
+                                 ('reference', TimeReference, 'imu/time_reference'),
+                                 ('truth', QuaternionStamped, 'truth/orientation')):
+            probe.node.create_subscription(kind, topic, lambda m, i, k=key: got[k].append(
+                (m, i['received_timestamp'])), qos)
+        probe.node.create_subscription(
+            String, 'emulator/description', lambda m: got['description'].append(m.data),
+            QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        emulator = NodeProcess('gyro_emulator', {'dt': 0.001, 'report_file': str(report),
+                                                 **params}, domain, tmp_path)
+        try:
+            probe.wait_for(lambda: emulator.poll() is not None, timeout_s,
+                           'the emulator to finish')
+            assert emulator.poll() == 0, 'the emulator did not finish cleanly:\n' \
+                + emulator.output()
+            sent = json.loads(report.read_text())['timing']['samples_sent']
+            probe.wait_for(lambda: len(got['delta']) >= sent, 10.0, f'{sent} samples')
+        finally:
+            emulator.stop()
     return got, json.loads(got['description'][-1]), json.loads(report.read_text())
 
 
@@ -121,9 +93,10 @@ def _exact_tacts(got: Dict[str, List[tuple]], start_ns: int, steps: int) -> np.n
     return np.array(tacts)
 
 
-def test_stamp_jitter_and_drops_seen_by_an_outside_subscriber(tmp_path):
+def test_stamp_jitter_and_drops_seen_by_an_outside_subscriber(domain, tmp_path):
     got, description, report = _listen({'duration': 5.0, 'timing.stamp_jitter': 2e-4,
-                                        'timing.drop_probability': 0.01, 'seed': 5}, tmp_path)
+                                        'timing.drop_probability': 0.01, 'seed': 5}, domain,
+                                       tmp_path)
     start = description['start_ns']
     assert description['timing']['seed'] == 5 and description['imu_errors'] is None
     tacts = _exact_tacts(got, start, 5000)
@@ -141,13 +114,13 @@ def test_stamp_jitter_and_drops_seen_by_an_outside_subscriber(tmp_path):
           f'µs, {late} stamped before an earlier sample')
 
 
-def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(tmp_path):
+def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(domain, tmp_path):
     offset_s, drift_ppm, jump_at_s, jump_s, delay_s = 2.5, 150.0, 0.5, -0.2, 0.03
     got, description, report = _listen({
         'duration': 1.0, 'seed': 8, 'timing.burst_size': 4, 'timing.duplicate_probability': 0.02,
         'timing.delay': delay_s, 'timing.clock_offset': offset_s,
         'timing.clock_drift': drift_ppm, 'timing.clock_jump_at': jump_at_s,
-        'timing.clock_jump': jump_s}, tmp_path)
+        'timing.clock_jump': jump_s}, domain, tmp_path)
     start = description['start_ns']
     tacts = _exact_tacts(got, start, 1000)
     assert np.all(np.diff(tacts) >= 0) and set(tacts.tolist()) == set(range(1, 1001))

@@ -1,23 +1,21 @@
 """
 Outside stacks judged under timing faults, and on a recorded bag played back to them.
 
-The stack under test is the ``ahrs`` Madgwick filter of test/madgwick_node.py. Its tilt error
-is recomputed here from the bag with an independent reader (rosbags) and rotation matrices:
-each estimate's sensor stamp is mapped to the true instant its /imu/time_reference pairs with
-it, and compared with the recorded truth of that instant. The fault counts of the report are
+The stack under test is the ``ahrs`` Madgwick filter of test/support/madgwick_node.py (the
+``stack`` fixture). Its tilt error is recomputed here from the bag with an independent reader
+(rosbags) and rotation matrices (support.rotations): each estimate's sensor stamp is mapped
+to the true instant its /imu/time_reference pairs with it, and compared with the recorded
+truth of that instant. The fault counts of the report are
 recounted from the recorded sensor stream in the order it arrived (the MCAP file's order,
 read with the ``mcap`` library; rosbags hands messages over in log-time order).
 """
 from __future__ import annotations
 
-import itertools
 import json
 import os
 from pathlib import Path
-import signal
 import subprocess
-import sys
-from typing import Dict, Iterator, List, Tuple
+from typing import Dict, List, Tuple
 
 import numpy as np
 import pytest
@@ -26,39 +24,15 @@ from qref_ros.checks import Refusal
 from qref_ros.testing import hil_session
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
+from support import PYTHON
+from support.rotations import rotation_matrix
 
 pytestmark = pytest.mark.ros
 
-ROOT = Path(__file__).resolve().parents[2]
-MADGWICK = ROOT / 'test' / 'madgwick_node.py'
 TYPES = get_typestore(Stores.ROS2_JAZZY)
 FAULTS = {'stamp_jitter': 1e-3, 'drop_probability': 0.03, 'duplicate_probability': 0.03,
           'delay': 0.005, 'clock_offset': 3.0, 'clock_drift': 100.0, 'clock_jump_at': 1.5,
           'clock_jump': -0.05}
-_DOMAINS = itertools.count()
-
-
-@pytest.fixture
-def domain(monkeypatch) -> int:
-    """Give the test a ROS domain of its own, in this process and its children."""
-    number = 150 + (os.getpid() * 17 + next(_DOMAINS) * 11) % 80
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(number))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return number
-
-
-@pytest.fixture
-def madgwick(domain: int, tmp_path: Path) -> Iterator[None]:
-    """Run the Madgwick node under test on the test's domain."""
-    log = (tmp_path / 'madgwick.log').open('w')
-    proc = subprocess.Popen([sys.executable, str(MADGWICK)], env=dict(os.environ),
-                            stdout=log, stderr=subprocess.STDOUT)
-    yield
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
 
 
 def _stamp(time) -> int:
@@ -82,14 +56,7 @@ def _arrival_order(bag: Path, topic: str) -> List[bytes]:
 
 
 def _matrix(q: np.ndarray) -> np.ndarray:
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z),
-                               2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z),
-                               2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x),
-                               1 - 2 * (x * x + y * y)], -1)], -2)
+    return rotation_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def _independent_tilt_deg(bag: Path) -> Tuple[float, int]:
@@ -109,12 +76,13 @@ def _independent_tilt_deg(bag: Path) -> Tuple[float, int]:
 
 
 def test_qref_hil_with_timing_faults_judges_madgwick_exactly_and_counts_the_faults(
-        madgwick, tmp_path):
+        stack, tmp_path):
+    stack()
     faults = tmp_path / 'faults.yaml'
     faults.write_text('seed: 7\ntiming:\n' + ''.join(f'  {k}: {v!r}\n' for k, v in
                                                      FAULTS.items()))
     run = subprocess.run(
-        [sys.executable, '-m', 'qref_ros', 'hil', '--config', 'paper_fig3', '--dt', '0.01',
+        [PYTHON, '-m', 'qref_ros', 'hil', '--config', 'paper_fig3', '--dt', '0.01',
          '--duration', '3', '--timing', str(faults), '--max-tilt-deg', '0.5', '--bag',
          str(tmp_path / 'hil'), '--report', str(tmp_path / 'hil.json'), '--quiet'],
         env=dict(os.environ), capture_output=True, text=True, timeout=120)
@@ -138,13 +106,14 @@ def test_qref_hil_with_timing_faults_judges_madgwick_exactly_and_counts_the_faul
     assert 'timing faults: ' in run.stdout and 'qref hil: PASS' in run.stdout
 
 
-def test_a_recorded_bag_with_faults_played_to_madgwick_is_judged_exactly(madgwick, tmp_path):
+def test_a_recorded_bag_with_faults_played_to_madgwick_is_judged_exactly(stack, tmp_path):
     """Record the dataset with faults (qref record --timing), judge Madgwick on it played."""
+    stack()
     faults = tmp_path / 'faults.yaml'
     faults.write_text('seed: 3\ntiming:\n  stamp_jitter: 0.0005\n  drop_probability: 0.02\n'
                       '  burst_size: 2\n  clock_offset: -1.5\n')
     record = subprocess.run(
-        [sys.executable, '-m', 'qref_ros', 'record', '--config', 'paper_fig3', '--dt', '0.01',
+        [PYTHON, '-m', 'qref_ros', 'record', '--config', 'paper_fig3', '--dt', '0.01',
          '--duration', '2', '--timing', str(faults), '--bag', str(tmp_path / 'dataset'),
          '--quiet'], capture_output=True, text=True, timeout=60)
     assert record.returncode == 0, record.stderr
@@ -160,8 +129,9 @@ def test_a_recorded_bag_with_faults_played_to_madgwick_is_judged_exactly(madgwic
 
 
 def test_hil_session_with_timing_faults_judges_the_stack_and_counts_what_it_saw(
-        madgwick, tmp_path):
+        stack, tmp_path):
     """The Python entry point takes the faults as a mapping, seeded by ``seed``."""
+    stack()
     faults = {'stamp_jitter': 5e-4, 'drop_probability': 0.05, 'duplicate_probability': 0.05}
     with hil_session(tmp_path / 'hil', config='paper_fig3', duration=1.0, timing=faults,
                      seed=4, thresholds={'max_tilt_deg': 0.5}) as session:

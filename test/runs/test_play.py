@@ -8,39 +8,30 @@ and says what is not; SIGINT stops a playback with the line of what was played.
 """
 from __future__ import annotations
 
-import itertools
 import json
-import os
 from pathlib import Path
 import shutil
 import signal
 import subprocess
-import sys
-import time
 from typing import Dict, List, Tuple
 
 from geometry_msgs.msg import Vector3Stamped
 from mcap.reader import make_reader
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
+from support import PYTHON
+from support.domains import node_env
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
 TOPICS = {'/imu/data_raw': Imu, '/imu/delta_angle': Vector3Stamped}
-_DOMAINS = itertools.count()
-
-
-def _domain() -> int:
-    return 150 + (os.getpid() * 19 + next(_DOMAINS) * 23) % 80
 
 
 def _record(path: Path, duration: float) -> None:
-    run = subprocess.run([sys.executable, '-m', 'qref_ros', 'record', '--dt', '0.001',
+    run = subprocess.run([PYTHON, '-m', 'qref_ros', 'record', '--dt', '0.001',
                           '--duration', str(duration), '--bag', str(path), '--quiet'],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
@@ -58,42 +49,42 @@ def _stamp(data: bytes) -> int:
         data[8:12], 'little')
 
 
+def _subscribed(probe: Probe) -> Dict[str, List[Tuple[bytes, int]]]:
+    """Subscribe the probe to TOPICS (raw CDR); return the lists of (bytes, arrival ns)."""
+    got: Dict[str, List[Tuple[bytes, int]]] = {topic: [] for topic in TOPICS}
+    for topic, kind in TOPICS.items():
+        probe.node.create_subscription(kind, topic, lambda m, i, t=topic: got[t].append(
+            (bytes(m), i['received_timestamp'])), QoSProfile(depth=30000), raw=True)
+    return got
+
+
+def _qref_play(args: List[str], domain: int) -> subprocess.Popen:
+    return subprocess.Popen([PYTHON, '-m', 'qref_ros', 'play', *args], env=node_env(domain),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 def _play(args: List[str], domain: int, expected: int, timeout_s: float
           ) -> Tuple[subprocess.CompletedProcess, Dict[str, List[Tuple[bytes, int]]]]:
     """Subscribe (raw CDR) to TOPICS, then run ``qref play``; take everything it sends."""
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('outside_player_subscriber', context=context)
-    got: Dict[str, List[Tuple[bytes, int]]] = {topic: [] for topic in TOPICS}
-    for topic, kind in TOPICS.items():
-        node.create_subscription(kind, topic, lambda m, i, t=topic: got[t].append(
-            (bytes(m), i['received_timestamp'])), QoSProfile(depth=30000), raw=True)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    play = subprocess.Popen([sys.executable, '-m', 'qref_ros', 'play', *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + timeout_s
-    try:
-        while play.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-        while min(map(len, got.values())) < expected and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.01)
-    finally:
-        if play.poll() is None:
-            play.kill()
-        out, err = play.communicate()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with Probe(domain, name='outside_player_subscriber', watch=False) as probe:
+        got = _subscribed(probe)
+        play = _qref_play(args, domain)
+        try:
+            probe.wait_for(lambda: play.poll() is not None, timeout_s, 'qref play to end')
+            probe.wait_for(lambda: min(map(len, got.values())) >= expected, 5.0,
+                           f'{expected} messages on each topic')
+        finally:
+            if play.poll() is None:
+                play.kill()
+            out, err = play.communicate()
     return subprocess.CompletedProcess(play.args, play.returncode, out, err), got
 
 
-def test_a_20_s_record_bag_reaches_an_outside_subscriber_whole_in_order_and_fresh(tmp_path):
+def test_a_20_s_record_bag_reaches_an_outside_subscriber_whole_in_order_and_fresh(
+        domain, tmp_path):
     bag = tmp_path / 'dataset'
     _record(bag, 20.0)
-    run, got = _play([str(bag), '--report', str(tmp_path / 'play.json')], _domain(), 20000,
-                     60.0)
+    run, got = _play([str(bag), '--report', str(tmp_path / 'play.json')], domain, 20000, 60.0)
     assert run.returncode == 0, run.stdout + run.stderr
     offsets = []
     for topic in TOPICS:
@@ -122,7 +113,7 @@ def test_a_20_s_record_bag_reaches_an_outside_subscriber_whole_in_order_and_fres
     print(lines[0])
 
 
-def test_a_cut_bag_plays_what_is_readable_and_says_what_is_skipped(tmp_path):
+def test_a_cut_bag_plays_what_is_readable_and_says_what_is_skipped(domain, tmp_path):
     bag = tmp_path / 'cut'
     _record(bag, 3.0)
     (file,) = bag.glob('*.mcap')
@@ -131,7 +122,7 @@ def test_a_cut_bag_plays_what_is_readable_and_says_what_is_skipped(tmp_path):
     readable = len(_bag_messages_scanned(bag, '/imu/delta_angle'))
     assert 0 < readable < 3000
     run, got = _play([str(bag), '--restamp', 'keep', '--start-on', 'now', '--report',
-                      str(tmp_path / 'cut.json')], _domain(), 0, 30.0)
+                      str(tmp_path / 'cut.json')], domain, 0, 30.0)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'damaged bag, skipped:' in run.stderr and 'is cut' in run.stderr, run.stderr
     report = json.loads((tmp_path / 'cut.json').read_text())
@@ -145,18 +136,23 @@ def _bag_messages_scanned(bag: Path, topic: str) -> List[bytes]:
     return [data for _, _, _, data in iter_messages(bag, [topic])]
 
 
-def test_sigint_stops_a_playback_and_says_what_was_played(tmp_path):
+def test_sigint_stops_a_playback_and_says_what_was_played(domain, tmp_path):
     bag = tmp_path / 'long'
     _record(bag, 10.0)
     copy = tmp_path / 'copy'
     shutil.copytree(bag, copy)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(_domain()))
-    play = subprocess.Popen([sys.executable, '-m', 'qref_ros', 'play', str(bag), '--start-on',
-                             'now', '--topics', 'imu/delta_angle'], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)  # started, playing (the bag lasts 10 s)
-    play.send_signal(signal.SIGINT)
-    out, err = play.communicate(timeout=20)
+    with Probe(domain, name='outside_player_subscriber', watch=False) as probe:
+        got = _subscribed(probe)
+        play = _qref_play([str(bag), '--topics', 'imu/delta_angle'], domain)
+        try:  # SIGINT once a second of the 10 s bag has arrived: mid-playback
+            probe.wait_for(lambda: len(got['/imu/delta_angle']) >= 1000, 30.0,
+                           'a second of playback', nodes=[play])
+            play.send_signal(signal.SIGINT)
+            out, err = play.communicate(timeout=20)
+        finally:
+            if play.poll() is None:
+                play.kill()
+                play.communicate()
     assert play.returncode == 130, out + err
     assert err.strip().splitlines()[-1].startswith(
         'qref play: interrupted by SIGINT; played '), err
