@@ -5,7 +5,7 @@ Private to qref_ros.imu.sensor_errors, which builds the coefficients; the formul
 docs/imu-errors.md. The compiled loop draws its normals from the same numpy Generators, in
 the same order, as the twin's bulk ``standard_normal`` calls (numba's Generator support
 ports numpy's ziggurat), and does the same floating-point operations in the same order, so
-the two agree bit for bit (test/test_sensor_errors.py holds them equal). Compiled for speed
+the two agree bit for bit (test/imu/test_sensor_errors.py holds them equal). Compiled for speed
 only: a draw inside the compiled loop is cheaper than numpy's bulk normals, and a tact with
 every gyro term on needs 15 of them; handing a Generator to numba has a fixed cost, so small
 batches (the live path) draw with numpy instead: the same numbers either way
