@@ -1,7 +1,7 @@
 """
 The latency figure ``qref hil`` gates on, over many runs of the same stack.
 
-Each run starts the test stack (test/madgwick_node.py: the ahrs Madgwick filter as an rclpy
+Each run starts the test stack (test/support/madgwick_node.py: the ahrs Madgwick filter as an rclpy
 node, stamping its estimates with the input's stamps) and ``qref hil --clock realtime`` for
 ``--seconds`` of model time at ``--rate``; the report's latency p50/p99/max (arrival of the
 estimate at the evaluator − its stamp, over the judged estimates) is collected. Prints one
@@ -25,7 +25,7 @@ import tempfile
 from typing import Dict, List, Optional
 
 ROOT = Path(__file__).resolve().parents[1]
-STACK = ROOT / 'test' / 'madgwick_node.py'
+STACK = ROOT / 'test' / 'support' / 'madgwick_node.py'
 
 
 def run_once(seconds: float, rate_hz: float, root: Path, index: int) -> Dict[str, float]:
