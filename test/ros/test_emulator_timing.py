@@ -138,13 +138,18 @@ def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(dom
         assert stamp == start + clock, n
     assert len(set(stamps.tolist())) == 250, 'a burst of 4 not stamped alike'
     # The delay against the same run's baseline: the truth, on time, crosses the same path.
+    # Alike is compared with alike: a burst's first sample (its other messages queue behind
+    # it; their spread is checked below) with the truths that go out alone, those of the tacts
+    # n ≢ 2 (mod 4) (at n ≡ 2 a burst read at n − 30 goes out with the truth).
     arrivals = np.array([a for _, a in got['delta']])
     after_read_ms = (arrivals - (start + read * DT_NS)) * 1e-6
-    truth_ms = np.array([a - _ns(m.header.stamp) for m, a in got['truth']]) * 1e-6
+    truth_ms = np.array([a - _ns(m.header.stamp) for m, a in got['truth']
+                         if (_ns(m.header.stamp) - start) // DT_NS % 4 != 2]) * 1e-6
     assert after_read_ms.min() >= delay_s * 1e3, 'a sample went out before its delay'
-    delay_ms = np.median(after_read_ms) - np.median(truth_ms)
+    bursts = [after_read_ms[read == r] for r in range(4, 1001, 4)]
+    delay_ms = np.median([burst.min() for burst in bursts]) - np.median(truth_ms)
     assert delay_s * 1e3 - 1.0 < delay_ms < delay_s * 1e3 + 1.0, delay_ms
-    spread_ms = [np.ptp(after_read_ms[read == r]) for r in range(4, 1001, 4)]
+    spread_ms = [np.ptp(burst) for burst in bursts]
     assert np.median(spread_ms) < 1.0, 'a burst is not released together (bursts are 4 ms apart)'
     pairs = {(_ns(m.header.stamp), _ns(m.time_ref)) for m, _ in got['reference']}
     assert pairs == set(zip(stamps.tolist(), (start + read * DT_NS).tolist()))
