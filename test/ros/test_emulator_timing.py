@@ -137,24 +137,24 @@ def test_bursts_duplicates_delay_and_the_clock_seen_by_an_outside_subscriber(dom
                  + (round(Fraction(jump_s) * 10 ** 9) if elapsed >= jump_at_s * 1e9 else 0))
         assert stamp == start + clock, n
     assert len(set(stamps.tolist())) == 250, 'a burst of 4 not stamped alike'
-    # The delay against the same run's baseline: the truth, on time, crosses the same path.
-    # Alike is compared with alike: a burst's first sample (its other messages queue behind
-    # it; their spread is checked below) with the truths that go out alone, those of the tacts
-    # n ≢ 2 (mod 4) (at n ≡ 2 a burst read at n − 30 goes out with the truth).
+    # The delay, against what goes out at the same instant: a burst read at tact r is due
+    # with the truth of tact r + 30 (t_r + 30 ms, the truth on time), published right after
+    # the burst in the same event, so the truth arrives just after the burst's last sample
+    # whatever the load, which delays both alike; a delay 1 ms off puts a tact between them.
     arrivals = np.array([a for _, a in got['delta']])
     after_read_ms = (arrivals - (start + read * DT_NS)) * 1e-6
-    truth_ms = np.array([a - _ns(m.header.stamp) for m, a in got['truth']
-                         if (_ns(m.header.stamp) - start) // DT_NS % 4 != 2]) * 1e-6
     assert after_read_ms.min() >= delay_s * 1e3, 'a sample went out before its delay'
+    steps = round(delay_s * 1e3)
+    truth_arrival = {(_ns(m.header.stamp) - start) // DT_NS: a for m, a in got['truth']}
     bursts = [after_read_ms[read == r] for r in range(4, 1001, 4)]
-    delay_ms = np.median([burst.min() for burst in bursts]) - np.median(truth_ms)
-    assert delay_s * 1e3 - 1.0 < delay_ms < delay_s * 1e3 + 1.0, delay_ms
+    beside_ms = [(truth_arrival[r + steps] - arrivals[read == r].max()) * 1e-6
+                 for r in range(4, 1001 - steps, 4)]
+    assert abs(np.median(beside_ms)) < 0.5, np.median(beside_ms)
     spread_ms = [np.ptp(burst) for burst in bursts]
     assert np.median(spread_ms) < 1.0, 'a burst is not released together (bursts are 4 ms apart)'
     pairs = {(_ns(m.header.stamp), _ns(m.time_ref)) for m, _ in got['reference']}
     assert pairs == set(zip(stamps.tolist(), (start + read * DT_NS).tolist()))
     late = int(np.count_nonzero(stamps[1:] < np.maximum.accumulate(stamps)[:-1]))
     assert late == report['timing']['late_samples'] and late >= 190
-    print(f"{len(twice)} duplicates, delay {delay_ms:.3f} ms beyond the truth's age "
-          f'(p50 {np.median(truth_ms):.3f} ms), burst spread p50 {np.median(spread_ms):.3f} ms, '
-          f'{late} late')
+    print(f'{len(twice)} duplicates, the truth due with a burst arrives {np.median(beside_ms):.3f}'
+          f' ms (p50) after it, burst spread p50 {np.median(spread_ms):.3f} ms, {late} late')
