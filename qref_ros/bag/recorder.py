@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 import os
-from typing import Any, Callable, Dict, Iterator, Optional, Sequence, TYPE_CHECKING
+from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, TYPE_CHECKING
 
 from qref_ros.bag.errors import BagError
 from qref_ros.bag.qos import QosProfile
@@ -37,6 +37,7 @@ class Recorder:
         self.dropped = 0
         self._custom: Dict[str, str] = dict(custom_data or {})
         self._counts: Dict[str, int] = dict(self.writer.counts)
+        self.writer.on_failure = self._failure_outcome
 
     @classmethod
     def create(cls, path: str | os.PathLike[str], topics: Dict[str, str], qos: QosProfile,
@@ -119,6 +120,16 @@ class Recorder:
         from qref_ros.core.description import OUTCOME_KEY
 
         self._store(OUTCOME_KEY, outcome.to_json())
+
+    def _failure_outcome(self, stored: List[int], full: bool) -> Dict[str, str]:
+        """Return a described bag's outcome when a write fails: the increments stored."""
+        from qref_ros.core.description import INCREMENT_TOPIC, KEY, OUTCOME_KEY, RunOutcome
+
+        channel = self.channels.get(INCREMENT_TOPIC.lstrip('/'))
+        if KEY not in self._custom or channel is None:
+            return {}
+        ended = 'disk full' if full else 'write failed'
+        return {OUTCOME_KEY: RunOutcome(ended, stored[channel]).to_json()}
 
     def _store(self, key: str, text: str) -> None:
         if self.writer is None:

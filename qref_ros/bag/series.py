@@ -19,12 +19,12 @@ from numpy.typing import NDArray
 from qref_ros.bag.batches import topic_batches
 from qref_ros.bag.description import bag_description
 from qref_ros.bag.reader import BagInfo, read_bag_info
+from qref_ros.core.description import INCREMENT_TOPIC
 from qref_ros.core.drift import DriftAccumulator, DriftSummary
 from qref_ros.stream import cdr
 
 ERROR_TOPIC = '/drift/error'
 TRUTH_TOPIC = '/truth/orientation'
-INCREMENT_TOPIC = '/imu/delta_angle'
 SERIES_POINTS = 4000
 """About this many samples of the series are kept for the plot (every k-th, and the last)."""
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import re
 import time
 from types import TracebackType
-from typing import Any, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 from mcap.opcode import Opcode
 from mcap.records import Header
@@ -298,6 +298,10 @@ class BagWriter:
         self._durable: tuple[list[int], int, int] = ([0], 2**64, -1)
         self._closed = False
         self._good_offset = 0
+        self.on_failure: Optional[Callable[[list[int], bool], dict[str, str]]] = None
+        """Called when a write fails, with the messages stored per channel id (index 0
+        unused) and whether the disk (quota, file size limit) is full: custom_data to add to
+        the metadata.yaml written then."""
         self._guard(lambda: self._mcap.start('ros2', LIBRARY))
         self._good_offset = self._sink.offset
         self._write_metadata(final=False)
@@ -451,16 +455,20 @@ class BagWriter:
         self._closed = True
         self._ids = {}
         stored = sum(self._durable[0])
+        reason = FULL_ERRNOS.get(err.errno or 0, f'writing failed ({err.strerror})')
         try:
             self._sink.truncate(self._good_offset)
             self._sink.close(fsync=True)
         except OSError:
             pass
+        if self.on_failure is not None:
+            self._custom_data = {**(self._custom_data or {}),
+                                 **self.on_failure(list(self._durable[0]),
+                                                   err.errno in FULL_ERRNOS)}
         try:
             meta.write_metadata(self.path, self._metadata(final=False), fsync=True)
         except OSError:
             pass
-        reason = FULL_ERRNOS.get(err.errno or 0, f'writing failed ({err.strerror})')
         raise BagWriteFailed(
             f'{reason} while writing {self.mcap_path}: {stored} of {self.message_count} '
             f'messages are stored in complete chunks, the rest is lost; the bag is closed '

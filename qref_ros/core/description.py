@@ -19,9 +19,12 @@ KEY = 'qref_ros'
 """The custom_data / MCAP metadata key under which a bag stores its description (JSON)."""
 OUTCOME_KEY = 'qref_ros_outcome'
 """The key of the bag's outcome (RunOutcome, JSON): what was written and why it ended."""
-ENDINGS = ('completed', 'interrupted', 'stopped', 'disk full', 'cut, repaired')
+INCREMENT_TOPIC = '/imu/delta_angle'
+"""The topic whose messages are the tacts a bag holds (RunOutcome.tacts)."""
+ENDINGS = ('completed', 'interrupted', 'stopped', 'disk full', 'write failed', 'cut, repaired')
 """Why a recording ended: its planned span written; stopped early by a signal; an unbounded
-run stopped; the disk (or quota) full; cut (the writer killed) and rebuilt by bag-repair."""
+run stopped; the disk (quota, file size limit) full; another write error; cut (the writer
+killed) and rebuilt by bag-repair."""
 
 
 @dataclass(frozen=True)

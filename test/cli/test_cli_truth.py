@@ -20,9 +20,11 @@ import sys
 import numpy as np
 import pytest
 from qref_ros.bag import read_bag_info
+from qref_ros.bag.description import bag_outcome
 from qref_ros.cli import main as cli
 from qref_ros.cli.main import build_parser
 from qref_ros.cli.ui import is_terminal, Progress
+from qref_ros.core.description import RunOutcome
 from qref_ros.runs.pipeline import MatchedLines
 from qref_ros.signals import Interrupted
 from qref_ros.studies.figures import worst_lines
@@ -255,7 +257,23 @@ def test_disk_full_under_qref_record_is_exit_1_one_line_bag_readable(tiny_dir):
     assert done.returncode == 1, done.stderr
     line = _one_error_line(done.stderr, 'record')
     assert 'the disk is full' in line and 'bag-repair' in line and done.stdout == ''
-    read_bag_info(bag)  # closed with what is complete: readable
+    increments = read_bag_info(bag).topics.get('/imu/delta_angle')  # readable
+    held = increments.message_count if increments else 0
+    assert bag_outcome(bag) == RunOutcome('disk full', held)
+
+
+def test_a_bag_cut_by_a_full_disk_says_so_after_its_repair(tmp_path, capsys):
+    bag = tmp_path / 'bag'
+    done = _qref(['record', '--bag', bag, '--dt', '0.001', '--duration', '20', '--quiet'],
+                 limit=3_000_000)
+    assert done.returncode == 1, done.stderr
+    held = read_bag_info(bag).topics['/imu/delta_angle'].message_count
+    assert 0 < held < 20_000 and bag_outcome(bag) == RunOutcome('disk full', held)
+    code, _, err = run(capsys, 'bag-repair', bag)  # completes the index; loses nothing
+    assert code == 0, err
+    assert bag_outcome(bag) == RunOutcome('disk full', held)
+    code, out, _ = run(capsys, 'bag-info', bag, '--no-drift')
+    assert code == 0 and f'({held} tacts): disk full' in out
 
 
 def test_file_size_limit_under_qref_record_is_exit_1(tmp_path):

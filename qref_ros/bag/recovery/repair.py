@@ -36,11 +36,10 @@ from qref_ros.bag.reader import (assess_loss, bag_files, BagInfo, damage_problem
                                  loss_sentence, read_bag_info)
 from qref_ros.bag.recovery.scan import FileScan
 from qref_ros.bag.writer import BagWriter
-from qref_ros.core.description import KEY, OUTCOME_KEY, RunOutcome
+from qref_ros.core.description import INCREMENT_TOPIC, KEY, OUTCOME_KEY, RunOutcome
 import yaml
 
 HOUR_S = 3600.0
-INCREMENT_TOPIC = '/imu/delta_angle'
 """The topic whose messages count the tacts a qref_ros bag holds."""
 DAMAGED_SUFFIX = '.damaged'
 """The original of a repaired file is kept as ``<file>.damaged`` in the bag directory."""
