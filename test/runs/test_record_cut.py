@@ -46,7 +46,7 @@ def _cut_record(bag: Path, signum: int) -> str:
         time.sleep(0.05)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=WAIT_S)
-    assert proc.returncode == 128 + signum, err
+    assert proc.returncode == (-signum if signum == signal.SIGKILL else 128 + signum), err
     return err
 
 
@@ -70,3 +70,17 @@ def test_a_cut_record_says_so_and_reproduces_as_itself(tmp_path, capsys):
     increments = [m for m in original if m[0] == '/imu/delta_angle']
     assert len(increments) == outcome['tacts']
     assert reproduced == original
+
+
+def test_a_killed_record_repaired_says_cut_and_reproduces_its_increments(tmp_path, capsys):
+    bag, again = tmp_path / 'killed', tmp_path / 'again'
+    _cut_record(bag, signal.SIGKILL)
+    code, _, err = run_cli(capsys, ['bag-repair', bag])
+    assert code in (0, 1), err  # 1 when the kill cut a chunk: its messages are lost
+    code, out, _ = run_cli(capsys, ['bag-info', bag, '--no-drift', '--json'])
+    outcome = json.loads(out)['outcome']
+    increments = [m for m in _messages(bag) if m[0] == '/imu/delta_angle']
+    assert outcome == {'ended': 'cut, repaired', 'tacts': len(increments)}
+    code, _, err = run_cli(capsys, ['record', '--bag', again, '--reproduce', bag, '--quiet'])
+    assert code == 0, err
+    assert [m for m in _messages(again) if m[0] == '/imu/delta_angle'] == increments
