@@ -5,6 +5,7 @@ The record plans 600 s at 1 kHz and is stopped once its file has grown past a th
 bag's outcome (bag-info --json) must say interrupted, with the tacts written; the planned
 span stays in the description. ``qref record --reproduce`` of it must write the same
 messages, byte for byte and in the same order, as read by the ``mcap`` package's own reader.
+A record killed (SIGKILL) and repaired says ``cut, repaired`` and reproduces its increments.
 """
 from __future__ import annotations
 
