@@ -7,10 +7,12 @@ subscribes; benchmarks/realtime_floor.py's), waits until it is up, then runs
 subscriber received: the count against the tacts published, the largest gap between two
 consecutive arrivals less Δt (a stall: nothing arrived for that long), and the delivery
 jitter, p99 − p50 of the age (arrival − header stamp). The run's discovery range is
-``--range`` (LOCALHOST, SUBNET, …) for every process. Prints one line per run and the spread.
+``--range`` (LOCALHOST, SUBNET, …) for every process. Baseline, in the same run: the bare
+rclpy publisher of realtime_floor.py past the same subscriber, ``--baseline-runs`` times
+spread among the runs. Prints one line per run and the spread.
 
     .venv/bin/python benchmarks/delivery_stalls.py [--runs 20] [--seconds 20] [--rate 1000]
-        [--range LOCALHOST] [--limit-ms 20]
+        [--range LOCALHOST] [--limit-ms 20] [--baseline-runs 3]
 """
 from __future__ import annotations
 
@@ -29,9 +31,11 @@ import numpy as np
 from qref_ros.bag import iter_messages
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from realtime_floor import OUTSIDE_SUBSCRIBER  # noqa: E402
+from realtime_floor import OUTSIDE_SUBSCRIBER, run_floor  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+PRIORITY = 20
+"""The baseline publisher's SCHED_FIFO priority: qref run's realtime_priority."""
 SUBSCRIBER_UP_S = 3.0
 """Time the subscriber gets to start and be discovered before the run starts."""
 
@@ -52,17 +56,29 @@ def run_once(rate_hz: float, seconds: float, root: Path, index: int) -> Dict[str
     if run.returncode != 0:
         raise RuntimeError(f'qref run failed: {run.stderr.strip()[-500:]}')
     data = np.load(received) if received.exists() else np.zeros((0, 2), dtype=np.int64)
-    dt_ns = round(1e9 / rate_hz)
     sent = np.array([t for _, _, t, _ in iter_messages(root / f'bag_{index}', ['/imu/data_raw'])])
     first = int(np.searchsorted(np.sort(sent), data[:, 0].min())) if len(data) else -1
-    arrivals = np.sort(data[:, 1])
+    return {**received_figures(data, rate_hz), 'tacts': round(seconds * rate_hz),
+            'first': first}
+
+
+def received_figures(data: np.ndarray, rate_hz: float) -> Dict[str, float]:
+    """Count, largest arrival gap less Δt, jitter and median age of (stamp, arrival) rows."""
+    if len(data) < 2:
+        return {'count': float(len(data)), 'stall_ms': float('nan'),
+                'jitter_ms': float('nan'), 'age_p50_ms': float('nan')}
     age_ms = (data[:, 1] - data[:, 0]) * 1e-6
-    return {'count': float(len(data)), 'tacts': round(seconds * rate_hz), 'first': first,
-            'stall_ms': float((np.diff(arrivals).max() - dt_ns) * 1e-6) if len(data) > 1
-            else float('nan'),
-            'jitter_ms': float(np.percentile(age_ms, 99) - np.median(age_ms)) if len(data)
-            else float('nan'),
-            'age_p50_ms': float(np.median(age_ms)) if len(data) else float('nan')}
+    return {'count': float(len(data)),
+            'stall_ms': float((np.diff(np.sort(data[:, 1])).max() - 1e9 / rate_hz) * 1e-6),
+            'jitter_ms': float(np.percentile(age_ms, 99) - np.median(age_ms)),
+            'age_p50_ms': float(np.median(age_ms))}
+
+
+def floor_once(rate_hz: float, seconds: float, root: Path) -> Dict[str, float]:
+    """Run the baseline: a bare rclpy publisher (realtime_floor.py) past the subscriber."""
+    run_floor(rate_hz, seconds, PRIORITY, root)
+    data = np.load(root / f'floor_{rate_hz:g}hz_outside.npy')
+    return received_figures(data, rate_hz)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -74,11 +90,20 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--range', default='LOCALHOST', help='ROS_AUTOMATIC_DISCOVERY_RANGE')
     parser.add_argument('--limit-ms', type=float, default=20.0,
                         help='a stall above this is counted')
+    parser.add_argument('--baseline-runs', type=int, default=3,
+                        help='runs of the bare publisher, spread among the pipeline runs')
     args = parser.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = args.range
-    results = []
+    results, floors = [], []
+    spread = {round(k * (args.runs - 1) / max(args.baseline_runs - 1, 1))
+              for k in range(args.baseline_runs)}
     with tempfile.TemporaryDirectory(prefix='qref_stalls_') as root:
         for index in range(args.runs):
+            if index in spread:
+                floors.append(floor_once(args.rate, args.seconds, Path(root)))
+                print(f'baseline: {floors[-1]["count"]:.0f} received, stall '
+                      f'{floors[-1]["stall_ms"]:.2f} ms, jitter p99 - p50 '
+                      f'{floors[-1]["jitter_ms"]:.2f} ms', flush=True)
             r = run_once(args.rate, args.seconds, Path(root), index)
             results.append(r)
             print(f'run {index + 1:2d}: {r["count"]:.0f} of {r["tacts"]} received (from tact '
@@ -92,6 +117,11 @@ def main(argv: Optional[List[str]] = None) -> int:
           f'{over} runs above {args.limit_ms:g} ms; jitter median '
           f'{statistics.median(r["jitter_ms"] for r in results):.2f} ms; load '
           f'{os.getloadavg()[0]:.2f}')
+    if floors:
+        print(f'baseline, {len(floors)} runs of the bare publisher: stall median '
+              f'{statistics.median(f["stall_ms"] for f in floors):.2f} ms, max '
+              f'{max(f["stall_ms"] for f in floors):.2f} ms; jitter median '
+              f'{statistics.median(f["jitter_ms"] for f in floors):.2f} ms')
     return 0
 
 
