@@ -25,12 +25,13 @@ from __future__ import annotations
 import argparse
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator, Mapping, Optional, Union
+from typing import Iterator, Mapping, Optional, Sequence, Union
 
 from qref_ros.checks import named_path, Refusal
-from qref_ros.cli.settings import option, resolve_imu, resolve_run
+from qref_ros.cli.settings import option, resolve_imu, resolve_lever_arm, resolve_run
 from qref_ros.core.algorithms import DEFAULT_ALGORITHM
 from qref_ros.core.codes import FRAMES
+from qref_ros.core.kinematics import check_lever_arm
 from qref_ros.core.models import PARAMETERS
 from qref_ros.imu.files import parameters_from_config
 from qref_ros.imu.sensor_errors import ImuErrorConfig
@@ -50,6 +51,7 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
                 params: Optional[Mapping[str, float]] = None, dt: Optional[float] = None,
                 duration: Optional[float] = None, frame: Optional[str] = None,
                 imu: Union[None, str, ImuErrorConfig] = None, seed: Optional[int] = None,
+                lever_arm: Optional[Sequence[float]] = None,
                 thresholds: Optional[Mapping[str, float]] = None,
                 report: Optional[PathLike] = None, overwrite: bool = False,
                 recorder_idle: bool = False) -> Iterator[HilSession]:
@@ -59,11 +61,13 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
     ``bag`` None: a fresh bag under out/ (as ``qref hil``). ``config``: a ROS 2 parameter file
     (a paper case: ``'paper_fig3'``); ``model``, ``params`` (k1 …), ``dt``, ``duration`` and
     ``frame`` override it; defaults as ``qref hil`` (Δt 0.01 s here, 10 s of model time).
-    ``imu``: an error file, a preset name or an ImuErrorConfig; ``seed`` replaces its seed.
+    ``imu``: an error file, a preset name or an ImuErrorConfig; ``seed`` replaces its seed;
+    ``lever_arm`` (x, y, z, m, body axes) places the IMU off the rotation centre.
     ``thresholds`` add to (or replace) the default ones (DEFAULT_THRESHOLDS).
     """
     settings = _run_settings(config, model, params, dt, duration, frame)
     errors = _imu_errors(imu, seed, config)
+    mounting = _lever_arm(lever_arm, imu, config)
     names = {name: f'thresholds[{name!r}]' for name in (thresholds or {})}
     try:
         options = HilOptions(
@@ -72,7 +76,8 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
             bag=None if bag is None else named_path('bag', str(bag)), overwrite=overwrite,
             thresholds={**DEFAULT_THRESHOLDS, **(thresholds or {})},
             report=None if report is None else named_path('report', str(report)),
-            emulator_extra={} if errors is None else parameters_from_config(errors),
+            emulator_extra={**({} if errors is None else parameters_from_config(errors)),
+                            **mounting},
             recorder_idle=recorder_idle)
     except Refusal as refused:
         raise refused.named({**names, 'wait_s': 'wait'}) from None
@@ -101,6 +106,18 @@ def _run_settings(config: Optional[PathLike], model: Optional[str],
         spelled = {option(name): f'params[{name!r}]' for name in PARAMETERS}
         spelled.update({option(name): name for name in ('model', 'dt', 'duration', 'frame')})
         raise refused.named(spelled) from None
+
+
+def _lever_arm(lever_arm: Optional[Sequence[float]], imu: Union[None, str, ImuErrorConfig],
+               config: Optional[PathLike]) -> Mapping[str, object]:
+    """Return the emulator's ``lever_arm``: the one given, else the error file's (none: {})."""
+    if lever_arm is not None:
+        found = check_lever_arm(list(lever_arm), 'lever_arm')
+    else:
+        found = resolve_lever_arm(argparse.Namespace(
+            lever_arm=None, imu=imu if isinstance(imu, str) else None,
+            config=None if config is None else str(config)))
+    return {'lever_arm': list(found)} if any(found) else {}
 
 
 def _imu_errors(imu: Union[None, str, ImuErrorConfig], seed: Optional[int],

@@ -39,15 +39,19 @@ SHARE = Path(sys.prefix) / 'share'
 TYPES = {
     '/imu/data_raw': 'sensor_msgs/msg/Imu',
     '/imu/delta_angle': 'geometry_msgs/msg/Vector3Stamped',
+    '/imu/delta_velocity': 'geometry_msgs/msg/Vector3Stamped',
     '/truth/orientation': 'geometry_msgs/msg/QuaternionStamped',
     '/attitude/orientation': 'geometry_msgs/msg/QuaternionStamped',
     '/imu/data': 'sensor_msgs/msg/Imu',
     '/drift/error': 'geometry_msgs/msg/Vector3Stamped',
     '/drift/status': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
-COUNTS = {'/imu/data_raw': STEPS, '/imu/delta_angle': STEPS, '/truth/orientation': STEPS + 1,
-          '/attitude/orientation': STEPS, '/imu/data': STEPS, '/drift/error': STEPS}
-"""What the emulator and the nodes after it published; drift/status is once a second."""
+COUNTS = {'/imu/data_raw': STEPS, '/imu/delta_angle': STEPS, '/imu/delta_velocity': STEPS,
+          '/truth/orientation': STEPS + 1, '/attitude/orientation': STEPS, '/imu/data': STEPS,
+          '/drift/error': STEPS}
+"""What the emulator and the nodes after it published; drift/status and /diagnostics are
+once a second."""
 
 
 def _installed_hash(type_name: str) -> str:
@@ -230,9 +234,41 @@ def test_bag_numbers_equal_the_core(reader, rosbags_read, mcap_read, core):
     scratch = error_vector(core['attitude'], core['truth'][1:])
     assert np.all(np.abs(error - scratch) <= 2 * bound + 4 * EPS * np.abs(scratch))
 
+    velocity = np.array([_v(m.vector) for _, m in messages['/imu/delta_velocity']])
+    assert [m.header.frame_id for _, m in messages['/imu/delta_velocity']] == ['imu_link'] * STEPS
+    # linear_acceleration is the tact mean Δv/Δt of the same message stream.
+    assert np.array_equal([_v(m.linear_acceleration) for m in raw], velocity / DT)
+
     status = [m for _, m in messages['/drift/status']]
     last = {kv.key: kv.value for kv in status[-1].status[0].values}
     assert last['matched'] == str(STEPS)
     assert last['unmatched_truth'] == last['unmatched_estimate'] == '0'
     assert float(last['max_error_rad']) == pytest.approx(
         np.linalg.norm(error, axis=1).max(), rel=4 * EPS)
+
+
+@pytest.mark.parametrize('reader', ['rosbags', 'mcap_ros2'])
+def test_diagnostics_in_the_bag_name_each_node_as_diagnostic_updater_does(
+        reader, rosbags_read, mcap_read):
+    messages = (rosbags_read if reader == 'rosbags' else mcap_read)['messages']
+    statuses: Dict[str, list] = {}
+    for _, array in messages['/diagnostics']:
+        for status in array.status:
+            statuses.setdefault(status.name, []).append(status)
+    assert set(statuses) == {'gyro_emulator: imu stream', 'attitude_integrator: attitude',
+                             'drift_evaluator: drift'}
+    emulator = statuses['gyro_emulator: imu stream']
+    assert {s.hardware_id for s in emulator} == {'qref_ros/precession'}
+    values = [{kv.key: kv.value for kv in s.values} for s in emulator]
+    # Fast mode: a rate achieved, no rate to keep (expected 0), nothing late.
+    assert all(float(v['rate_hz']) > 0 for v in values[1:])
+    assert {v['expected_rate_hz'] for v in values} == {'0.0'} and {v['clock'] for v in values} \
+        == {'fast'}
+    levels = {int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) else int(s.level)
+              for group in statuses.values() for s in group}
+    assert levels == {0}
+    evaluator = {kv.key for kv in statuses['drift_evaluator: drift'][-1].values}
+    drift = {kv.key for kv in messages['/drift/status'][-1][1].status[0].values}
+    assert evaluator == drift
+    assert {s.hardware_id for s in statuses['attitude_integrator: attitude']} \
+        == {'qref_ros/third_order'}

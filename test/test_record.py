@@ -114,8 +114,8 @@ def test_rosbags_reads_record(recorded):
     bag, stream, batch, q0, estimate = recorded
     store = get_typestore(Stores.ROS2_JAZZY)
     expected = {'/truth/orientation': 3001, '/attitude/orientation': 3000,
-                '/imu/data_raw': 3000, '/imu/delta_angle': 3000, '/imu/data': 3000,
-                '/drift/error': 3000, '/drift/status': 30}
+                '/imu/data_raw': 3000, '/imu/delta_angle': 3000, '/imu/delta_velocity': 3000,
+                '/imu/data': 3000, '/drift/error': 3000, '/drift/status': 30}
     with Reader(bag) as reader:
         conns = {c.topic: c for c in reader.connections}
         assert {t: c.msgcount for t, c in conns.items()} == expected
@@ -191,7 +191,7 @@ def test_bag_info_drift_equals_core(recorded, capsys):
     bag, stream, batch, q0, estimate = recorded
     assert cli.main(['bag-info', str(bag), '--json']) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info['message_count'] == 3001 + 5 * 3000 + 30 and info['complete']
+    assert info['message_count'] == 3001 + 6 * 3000 + 30 and info['complete']
     assert info['topics']['/imu/data']['type'] == 'sensor_msgs/msg/Imu'
     assert info['duration_ns'] == 30 * 10 ** 9
     ref = summarize(np.arange(1, 3001) * 0.01, error_vector(estimate, batch.truth))
@@ -214,7 +214,7 @@ def test_window_algorithm_and_compression(tmp_path, capsys):
     assert got['counts']['/imu/delta_angle'] == 20
     assert got['counts']['/drift/status'] == 10
     with Reader(tmp_path / 'two') as reader:
-        assert reader.message_count == got['messages'] == 21 + 20 + 20 + 10 * 3 + 10
+        assert reader.message_count == got['messages'] == 21 + 20 + 20 + 20 + 10 * 3 + 10
         stamps = [log for conn, log, _ in reader.messages()
                   if conn.topic == '/attitude/orientation']
     assert stamps == [START_NS + k * 10 ** 9 for k in range(1, 11)]

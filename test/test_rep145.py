@@ -3,7 +3,8 @@ REP-145 on ``imu/data_raw`` as streamed over DDS, and an accelerometer-aided fil
 
 The emulator runs in-process (fast clock) with a collector; the checks are against formulas
 written out here, not the core's: the rotation matrix of a Hamilton quaternion, the midpoint
-rule for the mean rate, and what robot_localization documents for a pitched IMU. Then the
+rule for the mean rate, the tact mean of coning's specific force, and what
+robot_localization documents for a pitched IMU. Then the
 stream is fed to ``ahrs.filters.Madgwick`` (gyro + accelerometer, no magnetometer) started
 from the true attitude; its gravity direction in body axes must stay with the truth's.
 """
@@ -139,14 +140,30 @@ def test_angular_velocity_is_the_mean_rate_over_the_interval_ending_at_the_stamp
     assert np.all(np.abs(rate - omega_mid) <= bound)
 
 
-def test_specific_force_is_gravity_up_rotated_into_the_body(coning):
+def test_specific_force_is_the_tact_mean_of_gravity_up_rotated_into_the_body(coning):
     imu, truth = coning
-    q = np.array([_q(m.quaternion) for m in truth[1:]])
+    dt, big_omega, alpha = CONING['dt'], CONING['coning_rate'], CONING['half_angle']
+    t_end = (np.array([_ns(m) for m in imu]) - _ns(truth[0])) * 1e-9
+    t_mid = t_end - 0.5 * dt
     force = np.array([_v(m.linear_acceleration) for m in imu])
-    expected = np.einsum('nji,j->ni', _matrix(q), [0.0, 0.0, G])  # R(Λ)ᵀ (0, 0, g)
-    # A few roundings of g-sized products (the truth is unit to rounding as well).
-    assert np.all(np.abs(force - expected) <= 16 * EPS * G)
-    assert np.allclose(np.linalg.norm(force, axis=1), G, rtol=8 * EPS, atol=0)
+    # Coning Λ = [cos(α/2), 0, s·cos Ωt, s·sin Ωt], s = sin(α/2): the third row of R(Λ) is
+    # (−sin α cos Ωt, s² sin 2Ωt, c² − s² cos 2Ωt). Its mean over [t_m − Δt/2, t_m + Δt/2]
+    # uses ∫cos(ωt)dt = Δt·cos(ωt_m)·sin(ωΔt/2)/(ωΔt/2), and the same for sin.
+    s2, c2 = math.sin(0.5 * alpha) ** 2, math.cos(0.5 * alpha) ** 2
+
+    def mean(fn, w):
+        return fn(w * t_mid) * math.sin(0.5 * w * dt) / (0.5 * w * dt)
+
+    expected = G * np.stack([-math.sin(alpha) * mean(np.cos, big_omega),
+                             s2 * mean(np.sin, 2 * big_omega),
+                             c2 - s2 * mean(np.cos, 2 * big_omega)], -1)
+    # A few roundings of g-sized products and of the trigonometric values.
+    assert np.all(np.abs(force - expected) <= 32 * EPS * G)
+    # The point value at the stamp, R(Λ(t_n))ᵀ (0, 0, g), is not what is published: it is
+    # off by about |ḟ|·Δt/2 (|ḟ| ≈ g·Ω·sin α here).
+    q = np.array([_q(m.quaternion) for m in truth[1:]])
+    point = np.einsum('nji,j->ni', _matrix(q), [0.0, 0.0, G])
+    assert np.max(np.abs(force - point)) > 0.1 * G * big_omega * math.sin(alpha) * dt
 
 
 @pytest.mark.parametrize('values, expected', [

@@ -15,6 +15,7 @@ import allantools
 import numpy as np
 import pytest
 from qref_ros.core import quaternion as quat
+from qref_ros.core.ideal_imu import specific_force
 from qref_ros.core.models import make_model
 from qref_ros.core.tacts import GyroStream
 from qref_ros.imu import _kernels as kernels
@@ -637,5 +638,5 @@ def test_specific_force_sign_convention_is_shared_with_the_magnetometer():
     # Both are reference vectors seen from the body: f_b = Λ̃ ∘ (0, 0, g) ∘ Λ.
     batch = stream_batch(100, FAST)
     up = body_magnetic_field(batch.truth, (0.0, 0.0, 9.80665))
-    assert np.array_equal(up, batch.specific_force)
+    assert np.array_equal(up, specific_force(batch.truth))
     assert np.allclose(quat.rotate(batch.truth, up), [0.0, 0.0, 9.80665], atol=1e-14)

@@ -18,7 +18,8 @@ from typing import Any, Dict, List, Tuple
 import numpy as np
 from numpy.typing import NDArray
 from qref_ros.checks import Refusal, refuse
-from qref_ros.cli.settings import add_imu_options, add_model_options, number, resolve_imu
+from qref_ros.cli.settings import (add_imu_options, add_model_options, number, resolve_imu,
+                                   resolve_lever_arm)
 
 SENSORS = ('gyroscope', 'accelerometer')
 TOPICS = {'delta_angle': 'imu/delta_angle', 'data_raw': 'imu/data_raw'}
@@ -116,7 +117,7 @@ def offline_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
     duration = args.duration if args.duration is not None else 2000.0
     steps = steps_for(dt, duration)
     core = EmulatorCore(make_model(name, **params), dt, duration, start_ns=0,
-                        imu_errors=config)
+                        imu_errors=config, lever_arm=resolve_lever_arm(args))
     parts: Dict[str, List[NDArray[np.float64]]] = {s: [] for s in sensors}
     for first in range(1, steps + 1, BATCH_TACTS):
         batch = core.batch(first, min(BATCH_TACTS, steps + 1 - first))
@@ -138,10 +139,10 @@ def bag_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
     from qref_ros.imu.sensor_errors import ImuErrorConfig
     from qref_ros.stream import cdr
 
-    offline = [k for k in ('imu', 'seed', 'model', 'config', 'dt', 'duration')
+    offline = [k for k in ('imu', 'seed', 'lever_arm', 'model', 'config', 'dt', 'duration')
                if getattr(args, k, None) is not None]
     if offline:
-        raise Refusal(f'--{offline[0]}',
+        raise Refusal(f'--{offline[0].replace("_", "-")}',
                       rule="a bag's run description says what produced it")
     description = bag_description(args.bag)
     if description is None:
@@ -164,7 +165,7 @@ def bag_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
         order = np.argsort(stamps, kind='stable')
         decoded[topic] = (stamps[order], rows[order])
     stream = GyroStream(description.reference_model(), description.dt, description.start_ns,
-                        gravity=description.gravity)
+                        gravity=description.gravity, lever_arm=tuple(description.lever_arm))
     errors: Errors = {}
     for sensor in sensors:
         topic = '/imu/data_raw' if sensor == 'accelerometer' else '/' + TOPICS[args.gyro_topic]

@@ -10,8 +10,8 @@ import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from qref_ros.checks import named_path, Refusal, refuse
-from qref_ros.cli.settings import (add_imu_options, add_run_options, resolve_imu, resolve_run,
-                                   run_start_ns)
+from qref_ros.cli.settings import (add_imu_options, add_run_options, resolve_imu,
+                                   resolve_lever_arm, resolve_run, run_start_ns)
 from qref_ros.cli.ui import progress, summary_lines
 from qref_ros.signals import Interrupted, keeping, noted
 
@@ -78,7 +78,8 @@ def record_command(args: argparse.Namespace) -> int:
         settings = {'model': run.model, 'algorithm': run.algorithm, 'dt': run.dt,
                     'duration': run.duration, 'frame': run.frame,
                     'start_ns': run_start_ns(run, args.start_time),
-                    'imu_errors': resolve_imu(args), 'magnetometer': args.mag}
+                    'imu_errors': resolve_imu(args), 'lever_arm': resolve_lever_arm(args),
+                    'magnetometer': args.mag}
         spelling = run.spelling
     check_bag_option(args.bag, args.overwrite)
     bar = progress(args, 'record')
@@ -132,7 +133,8 @@ def _print_record(args: argparse.Namespace, result: Any) -> None:
               'full summary')
 
 
-REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'start_time')
+REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'lever_arm',
+                   'start_time')
 """Settings that ``--reproduce`` takes from the source bag's description. The evaluation side
 (--algorithm, --normalize, --frame) may be given: it changes no sensor or truth message, and a
 live bag's description names no algorithm (the default is taken then)."""
@@ -266,6 +268,10 @@ def description_lines(description: Any, outcome: Any = None,
                  if value not in (0.0, [0.0] * 3, [0.0] * 9)]
         lines.append(f'  IMU errors        seed {errors.get("seed")}: '
                      + ('; '.join(terms) if terms else 'every term zero'))
+    lever_arm = d.get('lever_arm') or [0.0, 0.0, 0.0]
+    if any(lever_arm):
+        lines.append('  lever arm         ' + ', '.join(f'{v:g}' for v in lever_arm)
+                     + ' m (body axes)')
     if d.get('command_line'):
         lines.append(f'  command line      {d["command_line"]}')
     return lines

@@ -7,7 +7,7 @@ from typing import Any, Dict, Optional, Tuple
 from qref_ros.checks import named_path, Refusal
 from qref_ros.cli.bags import add_bag_output
 from qref_ros.cli.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
-                                   resolve_run)
+                                   resolve_lever_arm, resolve_run)
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros.topics import ESTIMATE_TYPES
 from qref_ros.runs.hil import CLOCKS, DEFAULT_THRESHOLDS, THRESHOLDS
@@ -124,7 +124,8 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
     Return the run settings and pipeline options of parsed ``qref run`` arguments.
 
     The IMU error model (--imu, --seed) reaches the emulator as its nested parameters
-    (imu.files.parameters_from_config: every key, so the node builds the same model).
+    (imu.files.parameters_from_config: every key, so the node builds the same model), and the
+    lever arm resolved here as its ``lever_arm``.
     """
     run = resolve_run(args, stamped=True)
     imu = _imu_parameters(args)
@@ -138,8 +139,14 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
 
 
 def _imu_parameters(args: argparse.Namespace) -> Dict[str, object]:
-    """Return the emulator's nested parameters of --imu/--seed (none: the ideal sensor)."""
+    """
+    Return the emulator's parameters of --imu/--seed/--lever-arm.
+
+    None for an ideal sensor at the rotation centre.
+    """
     from qref_ros.imu.files import parameters_from_config
 
     errors = resolve_imu(args)
-    return {} if errors is None else parameters_from_config(errors)
+    lever_arm = resolve_lever_arm(args)
+    return {**({} if errors is None else parameters_from_config(errors)),
+            **({'lever_arm': list(lever_arm)} if any(lever_arm) else {})}

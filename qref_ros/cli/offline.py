@@ -13,7 +13,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 from qref_ros.checks import output_directory, Refusal, refuse
 from qref_ros.cli.settings import (add_imu_options, add_run_options, number, positive, resolve_imu,
-                                   resolve_run)
+                                   resolve_lever_arm, resolve_run)
 from qref_ros.cli.ui import progress, summary_lines, warn_wrap
 from qref_ros.core.algorithms import algorithm_names, DEFAULT_ALGORITHM
 from qref_ros.core.drift import RAD_S_TO_DEG_H
@@ -69,6 +69,7 @@ def eval_command(args: argparse.Namespace) -> int:
 
     run = resolve_run(args)
     errors = resolve_imu(args)
+    lever_arm = resolve_lever_arm(args)
     try:
         check_run_length(run.algorithm, run.dt, run.duration)
     except ValueError as error:
@@ -78,7 +79,7 @@ def eval_command(args: argparse.Namespace) -> int:
     for label, config in runs + [('ideal sensor', None)]:
         bar = progress(args, 'eval' if config is None else 'eval (sensor errors)')
         try:
-            chain = GyroErrorChain(config) if config is not None else None
+            chain = GyroErrorChain(config, lever_arm) if config is not None else None
             results.append(run_experiment(run.model, run.algorithm, run.dt, run.duration,
                                           frame=run.frame, progress=bar, gyro_errors=chain))
         finally:

@@ -5,8 +5,9 @@ Precedence: the command's defaults < ``--config`` (a ROS 2 parameter file) < the
 given. The model options are generated from the model registry (core.models.MODELS), so a new
 model's parameters become options by its entry alone. Everything is checked here, before a
 command starts work: bad input is one ValueError naming the option, its value and the rule.
-The IMU error options (``add_imu_options``, ``resolve_imu``) are separate, so any command that
-drives an emulator (eval, record, run, a hardware-in-the-loop command) adds them in one call.
+The IMU error options (``add_imu_options``, ``resolve_imu``, ``resolve_lever_arm``) are
+separate, so any command that drives an emulator (eval, record, run, a hardware-in-the-loop
+command) adds them in one call.
 """
 from __future__ import annotations
 
@@ -16,11 +17,12 @@ import sys
 import time
 from typing import Any, Callable, Collection, Dict, Optional, TYPE_CHECKING
 
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.config import load_parameter_file, ros_scalar
 from qref_ros.core.algorithms import ALGORITHMS, DEFAULT_ALGORITHM, make_algorithm
 from qref_ros.core.codes import FRAMES
 from qref_ros.core.drift import check_frame
+from qref_ros.core.kinematics import check_lever_arm, LEVER_ARM_RULE, LeverArm, NO_LEVER_ARM
 from qref_ros.core.models import make_model, MODELS, PARAMETERS
 from qref_ros.core.timegrid import (check_end, check_stamps, stamp_ns_from_seconds, steps_for,
                                     tact_ns)
@@ -35,6 +37,8 @@ SEED_MAX = 2 ** 63 - 1
 """Largest seed: the emulator's ``seed`` is a ROS integer parameter (int64)."""
 IMU_SOURCE_KEY = 'imu_errors'
 """The --config key (the emulator's parameter) naming an error file or preset."""
+LEVER_ARM_KEY = 'lever_arm'
+"""The --config key (the emulator's parameter) of where the IMU sits."""
 
 
 def number(text: str) -> float:
@@ -190,8 +194,17 @@ def seed_number(text: str) -> int:
     return value
 
 
+def lever_arm_text(text: str) -> LeverArm:
+    """Parse ``X,Y,Z`` (m, body axes) as core.kinematics.check_lever_arm allows it."""
+    try:
+        return check_lever_arm([number(part) for part in text.split(',')], '--lever-arm')
+    except (argparse.ArgumentTypeError, ValueError):
+        raise argparse.ArgumentTypeError(
+            f'{text!r} is not allowed: {LEVER_ARM_RULE}, written X,Y,Z') from None
+
+
 def add_imu_options(parser: argparse.ArgumentParser) -> None:
-    """--imu FILE|PRESET and --seed N: the IMU error model of a run (default: ideal)."""
+    """--imu FILE|PRESET, --seed N, --lever-arm X,Y,Z: the IMU of a run (default: ideal)."""
     from qref_ros.imu.files import PRESETS
 
     g = parser.add_argument_group('IMU errors (docs/imu-errors.md)')
@@ -200,6 +213,10 @@ def add_imu_options(parser: argparse.ArgumentParser) -> None:
                    + ', '.join(PRESETS) + '); default: an ideal sensor')
     g.add_argument('--seed', type=seed_number, metavar='N',
                    help="seed of the error streams, an integer >= 0 (default: the file's)")
+    g.add_argument('--lever-arm', type=lever_arm_text, metavar='X,Y,Z',
+                   help='where the IMU sits from the rotation centre, body axes, m (write '
+                   "--lever-arm=-0.3,0.2,0.1 for a negative x; default: the error file's "
+                   'lever_arm, else 0,0,0)')
 
 
 def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
@@ -228,6 +245,30 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
     base = load_imu_errors(source) if source is not None else None
     errors = config_from_parameters(flat, base)
     return errors if seed is None else errors.with_seed(seed)
+
+
+def resolve_lever_arm(args: argparse.Namespace) -> LeverArm:
+    """
+    Return where the IMU sits (m, body axes), from the first of four sources that has it.
+
+    --lever-arm, else --config's ``lever_arm``, else the ``lever_arm`` of the error file
+    (--imu, or --config's ``imu_errors``), else the rotation centre.
+    """
+    from qref_ros.imu.files import load_lever_arm
+
+    given = getattr(args, 'lever_arm', None)
+    if given is not None:
+        return given
+    path = getattr(args, 'config', None)
+    config = load_parameter_file(path) if path else {}
+    if LEVER_ARM_KEY in config:
+        try:
+            return check_lever_arm(config[LEVER_ARM_KEY], LEVER_ARM_KEY)
+        except Refusal as refused:
+            raise refused.within(f'--config {path!r}') from None
+    source = getattr(args, 'imu', None) or config.get(IMU_SOURCE_KEY)
+    found = load_lever_arm(source) if isinstance(source, str) and source else None
+    return found if found is not None else NO_LEVER_ARM
 
 
 def _imu_parameters(config: Dict[str, Any]) -> Dict[str, Any]:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
 import json
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, List, Mapping, Optional
 
+from qref_ros.core.kinematics import check_lever_arm, NO_LEVER_ARM
 from qref_ros.core.models import make_model, model_entry, ReferenceModel
 from qref_ros.core.timegrid import tact_ns
 
@@ -41,6 +42,9 @@ class RunDescription:
     reference_frame: str = 'odom'
     imu_errors: Optional[Dict[str, Any]] = None
     """The IMU error model (imu.sensor_errors.ImuErrorConfig.to_mapping), None: ideal."""
+    lever_arm: List[float] = field(default_factory=lambda: list(NO_LEVER_ARM))
+    """Where the IMU sits from the rotation centre, body axes, m (a description without it:
+    at the centre)."""
     algorithm: Optional[str] = None
     normalize: bool = False
     frame: str = 'inertial'
@@ -52,6 +56,7 @@ class RunDescription:
     def __post_init__(self) -> None:
         model_entry(self.model)
         tact_ns(self.dt)
+        object.__setattr__(self, 'lever_arm', list(check_lever_arm(self.lever_arm)))
 
     def reference_model(self) -> ReferenceModel:
         """Build the model itself."""

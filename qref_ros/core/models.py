@@ -59,12 +59,12 @@ def _sin_integral(f: float, t: FloatArray) -> FloatArray:
     return t * np.sin(half) * np.sinc(half / np.pi)
 
 
-def _cos_increment(f: float, t_mid: FloatArray, h: float) -> FloatArray:
+def cos_increment(f: float, t_mid: FloatArray, h: float) -> FloatArray:
     """∫ cos(f s) ds over [t_m − h/2, t_m + h/2], as a product (no cancellation)."""
     return h * np.sinc(0.5 * f * h / np.pi) * np.cos(f * t_mid)
 
 
-def _sin_increment(f: float, t_mid: FloatArray, h: float) -> FloatArray:
+def sin_increment(f: float, t_mid: FloatArray, h: float) -> FloatArray:
     """∫ sin(f s) ds over [t_m − h/2, t_m + h/2], as a product (no cancellation)."""
     return h * np.sinc(0.5 * f * h / np.pi) * np.sin(f * t_mid)
 
@@ -176,10 +176,10 @@ class HarmonicModel(ABC):
     def interval_increments(self, t_mid: FloatArray, h: float) -> FloatArray:
         """∫ ω dt over [t_m − h/2, t_m + h/2] for every t_m, in product form, (..., 3)."""
         def cos_int(f: float, tm: FloatArray) -> FloatArray:
-            return _cos_increment(f, tm, h)
+            return cos_increment(f, tm, h)
 
         def sin_int(f: float, tm: FloatArray) -> FloatArray:
-            return _sin_increment(f, tm, h)
+            return sin_increment(f, tm, h)
 
         return self._integrate(cos_int, sin_int, t_mid, np.full_like(t_mid, h))
 

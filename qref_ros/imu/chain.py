@@ -14,9 +14,10 @@ from numpy.typing import NDArray
 from qref_ros.core import _kernels
 from qref_ros.core.algorithms import CoefficientAlgorithm
 from qref_ros.core.experiment import KernelModel
+from qref_ros.core.ideal_imu import delta_velocity, gravity_rule, GravityRule
+from qref_ros.core.kinematics import check_lever_arm, LeverArm, NO_LEVER_ARM
 from qref_ros.core.models import ReferenceModel
-from qref_ros.imu.sensor_errors import (body_magnetic_field, COMPILED_DRAW_TACTS, ImuErrorConfig,
-                                        SensorErrorModel)
+from qref_ros.imu.sensor_errors import COMPILED_DRAW_TACTS, ImuErrorConfig, SensorErrorModel
 
 FloatArray = NDArray[np.float64]
 
@@ -37,11 +38,14 @@ class GyroErrorChain:
     the one the full second pass finds, to the bit: it lies in a segment that is run again.
     """
 
-    def __init__(self, config: ImuErrorConfig) -> None:
+    def __init__(self, config: ImuErrorConfig, lever_arm: LeverArm = NO_LEVER_ARM) -> None:
         self.model = SensorErrorModel.from_config(config)
         self.needs_force = any(v != 0.0 for v in config.gyroscope.g_sensitivity)
+        self.lever_arm = check_lever_arm(lever_arm)
+        """Where the IMU sits (body axes, m): the g-sensitivity's specific force is there."""
         self.dt = 0.0
-        self.up = np.zeros(3)
+        self.gravity = 0.0
+        self.rule: Optional[GravityRule] = None
         self.state: Any = None
         self.every = 0
         self.chunk = 1
@@ -51,7 +55,8 @@ class GyroErrorChain:
     def prepare(self, dt: float, gravity: float) -> None:
         """Set the tact and gravity; load the compiled error kernels before the run is timed."""
         self.dt = dt
-        self.up = np.array([0.0, 0.0, float(gravity)])
+        self.gravity = float(gravity)
+        self.rule = None
         rows = np.zeros((COMPILED_DRAW_TACTS, 3))
         self.model.apply_gyro(self.model.start(), 1, dt, rows, rows)
 
@@ -86,9 +91,13 @@ class GyroErrorChain:
             truth[:] = model.quaternion(np.arange(start + 1, start + n + 1) * dt)
         if self._segment_start(start):
             self.restarts[-1] = (start, (*self.restarts[-1][1], self._saved()))
-        # f_b = Λ̃ ∘ (0, 0, g) ∘ Λ, the emulator's specific force (body_magnetic_field gives
-        # the same bytes as core.ideal_imu.specific_force), needed only by a g-sensitivity.
-        force = body_magnetic_field(truth, self.up) if self.needs_force else None
+        # The emulator's mean specific force Δv_n/Δt (the same computation, so the same
+        # bytes), needed only by a g-sensitivity.
+        force = None
+        if self.needs_force:
+            self.rule = self.rule or gravity_rule(model.harmonics, dt)
+            force = delta_velocity(model, start + 1, n, dt, self.gravity, self.lever_arm,
+                                   self.rule) / dt
         corrupted = self.model.apply_gyro(self.state, start + 1, dt, increments, force)
         window = alg.samples_per_update
         q_est = alg.advance(state, corrupted.increment, out=out[:n // window])

@@ -14,6 +14,7 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from qref_ros.checks import refuse
 from qref_ros.config import find_config, parse_yaml
+from qref_ros.core.kinematics import check_lever_arm, LeverArm
 from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfig,
                                         NONNEGATIVE_KEYS, sensor_keys, SENSORS, SensorTermConfig,
                                         unit_of, VECTOR_KEYS)
@@ -39,7 +40,10 @@ KALIBR_KEYS: Dict[str, Tuple[str, str]] = {
 KALIBR_OTHER_KEYS = ('rostopic', 'update_rate', 'time_offset', 'model', 'T_i_b')
 """Kalibr keys that describe the recording, not the errors: accepted, checked, not used."""
 
-ERROR_FILE_KEYS = ('seed', 'magnetic_field') + SENSORS
+LEVER_ARM_KEY = 'lever_arm'
+"""The error file's top-level key of where the IMU sits (body axes, m): not an error term, so
+it is not in the ImuErrorConfig; ``load_lever_arm`` reads it."""
+ERROR_FILE_KEYS = ('seed', 'magnetic_field', LEVER_ARM_KEY) + SENSORS
 
 
 # --- error files, Kalibr files, presets ----------------------------------------------------
@@ -53,6 +57,17 @@ def preset_path(name: str) -> Path:
     raise refuse('imu', name, f'no such file, and not a preset (one of {", ".join(PRESETS)})')
 
 
+def _source_path(source: str | Path) -> Path:
+    """Return the file of ``source``: an existing path, else the preset of that name."""
+    path = Path(source)
+    if path.exists():
+        return path
+    if isinstance(source, str) and os.sep not in source and not source.endswith('.yaml'):
+        return preset_path(source)
+    raise refuse('imu', str(source),
+                 f'no such file, and not a preset (one of {", ".join(PRESETS)})')
+
+
 def load_imu_errors(source: str | Path, seed: Optional[int] = None) -> ImuErrorConfig:
     """
     Error model of ``source``: an error file, a Kalibr imu.yaml, or a preset name.
@@ -61,40 +76,63 @@ def load_imu_errors(source: str | Path, seed: Optional[int] = None) -> ImuErrorC
     (the command line's ``--seed``) replaces the file's. Any problem is one ValueError line
     naming the file and the key.
     """
-    path = Path(source)
-    if path.exists():
-        config = load_error_file(path)
-    elif isinstance(source, str) and os.sep not in source and not source.endswith('.yaml'):
-        config = load_error_file(preset_path(source))
-    else:
-        raise refuse('imu', str(source),
-                     f'no such file, and not a preset (one of {", ".join(PRESETS)})')
+    config = load_error_file(_source_path(source))
     return config if seed is None else config.with_seed(seed)
 
 
-def load_error_file(path: str | Path) -> ImuErrorConfig:
-    """Read an error file or a Kalibr imu.yaml (told apart by their keys)."""
-    path = Path(path)
+def load_lever_arm(source: str | Path) -> Optional[LeverArm]:
+    """Return the top-level ``lever_arm`` of ``source``'s error file (m, body axes), or None."""
+    path = _source_path(source)
+    document = _document(path)
+    if not isinstance(document, Mapping) or LEVER_ARM_KEY not in document:
+        return None
+    return lever_arm_from_document(document, path)
+
+
+def lever_arm_from_document(document: Mapping[str, Any], path: Path) -> LeverArm:
+    """Check the ``lever_arm`` of a parsed error file; a refusal names the file."""
+    try:
+        return check_lever_arm(document[LEVER_ARM_KEY], LEVER_ARM_KEY)
+    except ValueError as error:
+        raise ValueError(f'imu = {str(path)!r}: {error}') from None
+
+
+def _document(path: Path) -> Any:
+    """Parse ``path`` with ROS's YAML rule; a ValueError line naming it when it cannot."""
     try:
         text = path.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as error:
         reason = getattr(error, 'strerror', None) or str(error)
         raise ValueError(f'imu = {str(path)!r} cannot be read: {reason}') from None
-    document = parse_yaml(text, f'imu = {str(path)!r}')
+    return parse_yaml(text, f'imu = {str(path)!r}')
+
+
+def load_error_file(path: str | Path) -> ImuErrorConfig:
+    """Read an error file or a Kalibr imu.yaml (told apart by their keys)."""
+    path = Path(path)
+    document = _document(path)
     try:
-        return config_from_document(document)
+        config = config_from_document(document)
     except ValueError as error:
         raise ValueError(f'imu = {str(path)!r}: {error}') from None
+    if isinstance(document, Mapping) and LEVER_ARM_KEY in document:
+        lever_arm_from_document(document, path)  # refused here too, before any work
+    return config
 
 
 def config_from_document(document: Any) -> ImuErrorConfig:
-    """Error model of a parsed file: the nested error-file form or a flat Kalibr file."""
+    """
+    Error model of a parsed file: the nested error-file form or a flat Kalibr file.
+
+    An error file's ``lever_arm`` is not part of the error model (``load_lever_arm``).
+    """
     if not isinstance(document, Mapping) or not document:
         raise ValueError('must be a mapping: an error file (' + ', '.join(ERROR_FILE_KEYS)
                          + ') or a Kalibr imu.yaml (' + ', '.join(KALIBR_KEYS) + ')')
     keys = set(document)
     if keys & set(ERROR_FILE_KEYS):
-        return ImuErrorConfig.from_mapping(document)
+        return ImuErrorConfig.from_mapping({k: v for k, v in document.items()
+                                            if k != LEVER_ARM_KEY})
     if keys & set(KALIBR_KEYS):
         return kalibr_config(document)
     unknown = sorted(str(k) for k in keys)[0]

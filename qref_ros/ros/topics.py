@@ -7,6 +7,7 @@ from qref_ros.checks import refuse
 
 IMU_RAW = 'imu/data_raw'
 DELTA_ANGLE = 'imu/delta_angle'
+DELTA_VELOCITY = 'imu/delta_velocity'
 TRUTH = 'truth/orientation'
 ATTITUDE = 'attitude/orientation'
 IMU_DATA = 'imu/data'
@@ -17,10 +18,13 @@ EMULATOR_STATUS = 'emulator/status'
 EMULATOR_DESCRIPTION = 'emulator/description'
 MAGNETIC_FIELD = 'imu/mag'
 CLOCK = '/clock'
+DIAGNOSTICS = '/diagnostics'
+"""Absolute: diagnostic_aggregator, rqt_robot_monitor and Foxglove read exactly this name."""
 
 PIPELINE_TOPICS: Dict[str, str] = {
     IMU_RAW: 'sensor_msgs/msg/Imu',
     DELTA_ANGLE: 'geometry_msgs/msg/Vector3Stamped',
+    DELTA_VELOCITY: 'geometry_msgs/msg/Vector3Stamped',
     MAGNETIC_FIELD: 'sensor_msgs/msg/MagneticField',
     TRUTH: 'geometry_msgs/msg/QuaternionStamped',
     ATTITUDE: 'geometry_msgs/msg/QuaternionStamped',
@@ -31,6 +35,7 @@ PIPELINE_TOPICS: Dict[str, str] = {
     EMULATOR_STATUS: 'diagnostic_msgs/msg/DiagnosticArray',
     EMULATOR_DESCRIPTION: 'std_msgs/msg/String',
     CLOCK: 'rosgraph_msgs/msg/Clock',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
 }
 """Relative topic name → message type."""
 
@@ -42,11 +47,14 @@ ESTIMATE_TYPES: Dict[str, str] = {name.split('/')[-1]: name for name in (
 EVALUATOR_OUTPUTS = (DRIFT_ERROR, DRIFT_STATUS)
 """Topics the drift evaluator writes to its bag itself instead of subscribing."""
 
-DEFAULT_BAG_TOPICS = (IMU_RAW, DELTA_ANGLE, TRUTH, ATTITUDE, IMU_DATA, DRIFT_ERROR,
-                      DRIFT_STATUS)
+DEFAULT_BAG_TOPICS = (IMU_RAW, DELTA_ANGLE, DELTA_VELOCITY, TRUTH, ATTITUDE, IMU_DATA,
+                      DRIFT_ERROR, DRIFT_STATUS, DIAGNOSTICS)
 """What a bag records unless told otherwise. Not ``imu/mag``: the emulator publishes it for
 9-axis consumers, and a bag holding it is one more message per tact for every run (name it in
 the evaluator's ``bag_topics`` or pass ``qref record --mag`` to record it)."""
+RECORD_TOPICS = tuple(t for t in DEFAULT_BAG_TOPICS if t != DIAGNOSTICS)
+"""What ``qref record`` writes (and ``--mag`` adds to): no node runs there, so no
+``/diagnostics``."""
 
 QOS_DEPTH = 1000
 """KEEP_LAST depth of the pipeline's publishers and subscriptions."""

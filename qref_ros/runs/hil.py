@@ -253,8 +253,9 @@ class HilSession:
                 'estimate_topic': o.estimate_topic, 'estimate_type': o.estimate_type,
                 'alignment': o.alignment, 'reference': 'auto', 'frame': run.frame,
                 'bag': str(self.paths.bag), 'overwrite': o.overwrite,
-                'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH,
-                               o.estimate_topic, topics.DRIFT_ERROR, topics.DRIFT_STATUS],
+                'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.DELTA_VELOCITY,
+                               topics.TRUTH, o.estimate_topic, topics.DRIFT_ERROR,
+                               topics.DRIFT_STATUS, topics.DIAGNOSTICS],
                 'report_file': str(self.paths.report(EVALUATOR))},
             EMULATOR: emulator_parameters(
                 run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),

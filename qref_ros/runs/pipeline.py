@@ -70,8 +70,8 @@ class PipelineOptions:
 
 def expected_records(increments: int, truths: int) -> Dict[str, int]:
     """Return the recorded counts (bag topic → messages) of a complete bag."""
-    per_tact = (topics.DELTA_ANGLE, topics.IMU_RAW, topics.ATTITUDE, topics.IMU_DATA,
-                topics.DRIFT_ERROR)
+    per_tact = (topics.DELTA_ANGLE, topics.DELTA_VELOCITY, topics.IMU_RAW, topics.ATTITUDE,
+                topics.IMU_DATA, topics.DRIFT_ERROR)
     return {**{topics.absolute(t): increments for t in per_tact},
             topics.absolute(topics.TRUTH): truths}
 

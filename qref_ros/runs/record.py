@@ -4,14 +4,16 @@
 A loop feeds the three processors of the live nodes (EmulatorCore → IntegratorCore →
 EvaluatorCore) and the evaluator's Recorder, so every number in this bag is computed where
 the live pipeline computes it. Per tact n (stamp start + n·Δt, integer ns, used as log and
-publish time) the bag gets ``/imu/data_raw``, ``/imu/delta_angle``, ``/truth/orientation``
-(also tact 0, alone) and, at each completed update, ``/attitude/orientation``, ``/imu/data``
-and ``/drift/error``; ``/drift/status`` once per second of model time (and after the last
-tact) at the latest truth stamp (and ``/imu/mag`` per tact when asked for). With an IMU error
+publish time) the bag gets ``/imu/data_raw``, ``/imu/delta_angle``,
+``/imu/delta_velocity``, ``/truth/orientation`` (also tact 0, alone) and, at each completed
+update, ``/attitude/orientation``, ``/imu/data`` and ``/drift/error``; ``/drift/status``
+once per second of model time (and after the last tact) at the latest truth stamp (and
+``/imu/mag`` per tact when asked for). With an IMU error
 model the sensor topics carry the corrupted values, which the integrator takes, and the truth
 stays exact. Differences from a live bag: the order is fixed (per tact as above, not receive
-order) and the status ticks follow model time, not the wall clock. The bag carries its run
-description (Recorder.describe), which ``reproduce_bag`` reads to write it again.
+order), the status ticks follow model time, not the wall clock, and there is no
+``/diagnostics`` (no node runs). The bag carries its run description (Recorder.describe),
+which ``reproduce_bag`` reads to write it again.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from qref_ros.bag.recorder import Recorder
 from qref_ros.checks import refuse
 from qref_ros.core.algorithms import CoefficientAlgorithm
 from qref_ros.core.description import RunOutcome
+from qref_ros.core.kinematics import LeverArm, NO_LEVER_ARM
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.timegrid import NS_PER_S
 from qref_ros.ros import topics as t
@@ -96,13 +99,14 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
                chunk_tacts: int = CHUNK_TACTS,
                progress: Optional[Progress] = None,
                imu_errors: Optional[ImuErrorConfig] = None, magnetometer: bool = False,
-               command_line: str = '',
+               lever_arm: LeverArm = NO_LEVER_ARM, command_line: str = '',
                stop: Optional[Callable[[], bool]] = None) -> RecordResult:
     """
     Write the pipeline's bag for ``model`` and ``algorithm`` over ``duration`` s at ``dt``.
 
     ``imu_errors`` corrupts the sensor topics (None: an ideal sensor); ``magnetometer`` also
-    records ``/imu/mag``; ``command_line`` goes into the run description. Raises ValueError
+    records ``/imu/mag``; ``lever_arm`` places the IMU off the rotation centre (body axes, m);
+    ``command_line`` goes into the run description. Raises ValueError
     (BagError included) naming what is wrong; an existing bag is refused unless ``overwrite``.
     ``stop`` is asked after each piece of tacts (at most ``chunk_tacts``, or one model
     second): when it returns true, the bag is finalised with the tacts written so far (each
@@ -110,15 +114,16 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
     ``stopped``). A signal handler that only notes the signal and a ``stop`` that reads the
     note end a run without cutting the bag.
     """
-    emulator = EmulatorCore(model, dt, duration, start_ns=start_ns, imu_errors=imu_errors)
+    emulator = EmulatorCore(model, dt, duration, start_ns=start_ns, imu_errors=imu_errors,
+                            lever_arm=lever_arm)
     steps = int(emulator.steps or 0)
     if steps // algorithm.samples_per_update < 1:
         raise refuse('duration', duration, f'gives no update of {algorithm.name!r} at dt = {dt!r}')
     integrator = IntegratorCore(algorithm, frame_id=REFERENCE_FRAME)
     evaluator = EvaluatorCore(frame)
     recorded = t.recorded_topics(t.TRUTH, t.ATTITUDE, t.PIPELINE_TOPICS[t.ATTITUDE],
-                                 t.DEFAULT_BAG_TOPICS + ((t.MAGNETIC_FIELD,) if magnetometer
-                                                         else ()))
+                                 t.RECORD_TOPICS + ((t.MAGNETIC_FIELD,) if magnetometer
+                                                    else ()))
     begin = time.perf_counter()
     recorder = Recorder(path, recorded, QOS, resolve=t.absolute, overwrite=overwrite,
                         compression=compression, flush_period_s=3600.0)
@@ -143,9 +148,9 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
             evaluator.add_truth(stamps, batch.tacts.truth)
             evaluator.add_estimate(out.stamps, out.quaternions)
             errors = evaluator.error_messages(evaluator.flush())
-            _write_tacts(recorder, stamps.tolist(), batch.imu, batch.delta, batch.truth,
-                         np.searchsorted(stamps, out.stamps).tolist(), out.attitude, out.imu,
-                         errors, batch.mag if magnetometer else None)
+            _write_tacts(recorder, stamps.tolist(), batch.imu, batch.delta, batch.velocity,
+                         batch.truth, np.searchsorted(stamps, out.stamps).tolist(),
+                         out.attitude, out.imu, errors, batch.mag if magnetometer else None)
             stopping = stop is not None and last < steps and stop()
             if stopping or _due(last, emulator.dt_ns, steps):
                 status = evaluator.status(recorded=recorder.counts)
@@ -172,12 +177,13 @@ def record_bag(path: str | Path, model: ReferenceModel, algorithm: CoefficientAl
 
 
 def _write_tacts(recorder: Recorder, stamps: List[int], raw: List[bytes], delta: List[bytes],
-                 truth: List[bytes], update_rows: List[int], attitude: List[bytes],
-                 imu: List[bytes], error: List[bytes],
+                 velocity: List[bytes], truth: List[bytes], update_rows: List[int],
+                 attitude: List[bytes], imu: List[bytes], error: List[bytes],
                  mag: Optional[List[bytes]] = None) -> None:
     """Write one piece in pipeline order: each tact's sensor and truth, then its update."""
     ch = recorder.channels
     c_raw, c_delta, c_truth = ch[t.IMU_RAW], ch[t.DELTA_ANGLE], ch[t.TRUTH]
+    c_velocity = ch[t.DELTA_VELOCITY]
     c_att, c_imu, c_err = ch[t.ATTITUDE], ch[t.IMU_DATA], ch[t.DRIFT_ERROR]
     c_mag = ch.get(t.MAGNETIC_FIELD, -1)
     updates = iter(zip(update_rows, attitude, imu, error))
@@ -186,6 +192,7 @@ def _write_tacts(recorder: Recorder, stamps: List[int], raw: List[bytes], delta:
         for i, s in enumerate(stamps):
             write(c_raw, s, raw[i], s)
             write(c_delta, s, delta[i], s)
+            write(c_velocity, s, velocity[i], s)
             if mag is not None:
                 write(c_mag, s, mag[i], s)
             write(c_truth, s, truth[i], s)
@@ -202,8 +209,9 @@ def reproduce_settings(source: str | Path) -> Dict[str, object]:
 
     Model and parameters, Δt, start stamp, the span the bag holds (the tacts its outcome says
     were written; without one, the /imu/delta_angle messages it holds, or the span up to its
-    last stamp), the error model with its seed, the algorithm and frame (the default
-    algorithm when the description names none), and whether ``/imu/mag`` was recorded. So a
+    last stamp), the error model with its seed, the lever arm, the algorithm and frame (the
+    default algorithm when the description names none), and whether ``/imu/mag`` was
+    recorded. So a
     bag cut short is reproduced as it is, not as it was planned. Raises a Refusal naming
     what is missing.
     """
@@ -243,4 +251,5 @@ def reproduce_settings(source: str | Path) -> Dict[str, object]:
                                     normalize=description.normalize),
         'frame': description.frame,
         'imu_errors': None if errors is None else ImuErrorConfig.from_mapping(errors),
+        'lever_arm': tuple(description.lever_arm),
         'magnetometer': t.absolute(t.MAGNETIC_FIELD) in info.topics}

@@ -1,5 +1,5 @@
 """
-EmulatorCore: a reference model sampled as a delta-angle IMU, encoded as the messages.
+EmulatorCore: a reference model sampled as a delta-angle, delta-velocity IMU, as messages.
 
 With an error model (imu.sensor_errors, docs/imu-errors.md) the sensor topics carry the
 corrupted values and the truth stays exact; without one the sensor is ideal (and
@@ -16,6 +16,7 @@ from qref_ros import __version__
 from qref_ros.checks import refuse
 from qref_ros.core.description import RunDescription
 from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD, magnetic_field, STANDARD_GRAVITY
+from qref_ros.core.kinematics import LeverArm, NO_LEVER_ARM
 from qref_ros.core.models import ReferenceModel
 from qref_ros.core.tacts import GyroStream, StreamBatch
 from qref_ros.core.timegrid import check_stamps
@@ -35,9 +36,9 @@ class EmulatorBatch:
     """
     Tacts of one batch: the exact arrays, the published values and their messages.
 
-    ``tacts`` is exact (truth, increments, force); ``increment``, ``rate``,
-    ``specific_force`` and ``magnetic_field`` are what the sensor topics carry: the exact
-    values for an ideal sensor, the corrupted ones with an error model.
+    ``tacts`` is exact (truth, increments, Δv, force); ``increment``, ``rate``,
+    ``specific_force``, ``magnetic_field`` and ``delta_velocity`` are what the sensor topics
+    carry: the exact values for an ideal sensor, the corrupted ones with an error model.
     """
 
     tacts: StreamBatch
@@ -57,27 +58,32 @@ class EmulatorBatch:
     """Published f̃_n, m/s², (k, 3)."""
     magnetic_field: NDArray[np.float64]
     """Published B̃_n, T, body axes, (k, 3)."""
+    velocity: List[bytes]
+    """imu/delta_velocity, geometry_msgs/Vector3Stamped (m/s)."""
+    delta_velocity: NDArray[np.float64]
+    """Published Δṽ_n = f̃_n·Δt, m/s, body axes, (k, 3)."""
 
-    def messages(self) -> List[Tuple[bytes, bytes, bytes, bytes]]:
-        """Per tact, in order: (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
-        return list(zip(self.imu, self.delta, self.truth, self.mag))
+    def messages(self) -> List[Tuple[bytes, bytes, bytes, bytes, bytes]]:
+        """Per tact: (imu/data_raw, delta_angle, truth/orientation, mag, delta_velocity)."""
+        return list(zip(self.imu, self.delta, self.truth, self.mag, self.velocity))
 
 
 class EmulatorCore:
     """
     The gyro emulator's numbers and messages (docs/conventions.md, time and stamps).
 
-    Tact 0 is the truth Λ(t_0) alone; tact n ≥ 1 carries θ*_n, θ*_n/Δt, the specific force and
-    Λ(t_n), stamped start + n·Δt. The start stamp may be fixed later (``start``), e.g. when
-    tact 0 is actually published in real time.
+    Tact 0 is the truth Λ(t_0) alone; tact n ≥ 1 carries θ*_n, θ*_n/Δt, Δv_n, Δv_n/Δt (the
+    mean specific force at ``lever_arm``) and Λ(t_n), stamped start + n·Δt. The start stamp
+    may be fixed later (``start``), e.g. when tact 0 is actually published in real time.
     """
 
     def __init__(self, model: ReferenceModel, dt: float, duration: float = 0.0, *,
                  start_ns: Optional[int] = None, gravity: float = STANDARD_GRAVITY,
                  sensor_frame: str = SENSOR_FRAME,
                  reference_frame: str = REFERENCE_FRAME,
-                 imu_errors: Optional[ImuErrorConfig] = None) -> None:
-        self.stream = GyroStream(model, dt, 0, duration, gravity)
+                 imu_errors: Optional[ImuErrorConfig] = None,
+                 lever_arm: LeverArm = NO_LEVER_ARM) -> None:
+        self.stream = GyroStream(model, dt, 0, duration, gravity, lever_arm)
         self.duration = float(duration)
         self.sensor_frame = sensor_frame
         self.reference_frame = reference_frame
@@ -145,12 +151,15 @@ class EmulatorCore:
 
         With an error model the batches must follow one another (first = the last batch's
         end + 1; ValueError otherwise): the error streams are drawn tact after tact, so the
-        values do not depend on how the run is cut into batches.
+        values do not depend on how the run is cut into batches. The accelerometer's errors
+        act on the mean force Δv_n/Δt (so does the gyroscope's g-sensitivity), and the
+        published Δṽ_n is the corrupted mean times Δt: Δṽ_n/Δt is the published force.
         """
         tacts = self.stream.batch(first, count)
         if self._errors is None:
             increment, rate, force = tacts.increment, tacts.rate, tacts.specific_force
             field = magnetic_field(tacts.truth, self.field)
+            velocity = tacts.delta_velocity
         else:
             if first != self._next:
                 raise refuse('first', first,
@@ -160,6 +169,7 @@ class EmulatorCore:
                                            tacts.increment, tacts.specific_force, tacts.truth)
             increment, rate = corrupted.increment, corrupted.rate
             force, field = corrupted.specific_force, corrupted.magnetic_field
+            velocity = force * self.stream.dt
         self._next = first + len(tacts.index)
         imu, delta, truth = cdr.encode_tacts(tacts.stamp_ns, rate, force, increment,
                                              tacts.truth, self.sensor_frame,
@@ -167,7 +177,9 @@ class EmulatorCore:
                                              self.force_covariance)
         mag = cdr.encode_magnetic_field(tacts.stamp_ns, self.sensor_frame, field,
                                         self.mag_covariance)
-        return EmulatorBatch(tacts, imu, delta, truth, mag, increment, rate, force, field)
+        dv = cdr.encode_vector3_stamped(tacts.stamp_ns, self.sensor_frame, velocity)
+        return EmulatorBatch(tacts, imu, delta, truth, mag, increment, rate, force, field, dv,
+                             velocity)
 
     def description(self, **extra: object) -> RunDescription:
         """Return what determines this stream (once started): model, time grid, frames, errors."""
@@ -177,6 +189,7 @@ class EmulatorCore:
                               start_ns=self.stream.start_ns, duration=self.duration,
                               gravity=self.stream.gravity, sensor_frame=self.sensor_frame,
                               reference_frame=self.reference_frame, imu_errors=errors,
+                              lever_arm=list(self.stream.lever_arm),
                               package_version=__version__, **extra)  # type: ignore[arg-type]
 
     def clock(self, stamp_ns: int) -> bytes:
