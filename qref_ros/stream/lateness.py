@@ -22,7 +22,10 @@ class LatenessStats:
     last ``WINDOW`` tacts shows cumulative lag: on an absolute schedule it does not grow.
     """
 
-    def __init__(self, path: str = '') -> None:
+    def __init__(self, path: str = '', late_limit_ns: int = 0) -> None:
+        self.late_limit_ns = late_limit_ns
+        """A tact later than this counts in ``over_limit`` (one tact period; 0: none)."""
+        self.over_limit = 0
         self.count = 0
         self.max_ns = 0
         self.total_ns = 0
@@ -48,6 +51,7 @@ class LatenessStats:
         self.count += 1
         self.total_ns += late
         self.over_1ms += late >= 1_000_000
+        self.over_limit += 0 < self.late_limit_ns < late
         self.max_ns = max(self.max_ns, late)
         if self._file is not None:
             self._raw[self._raw_used] = late

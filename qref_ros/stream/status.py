@@ -2,8 +2,10 @@
 Typed status of the three processors, and their DiagnosticArray key/value form.
 
 Every node publishes its status as diagnostic_msgs/DiagnosticArray (one DiagnosticStatus,
-values as text); ``qref run`` and the tests read them back with ``from_pairs``. The keys are
-written here only. A value is the repr of a Python int or float, so it parses exactly.
+values as text) on its own status topic, and the same status on ``/diagnostics`` named
+``<node name>: <task>`` with a hardware_id, as diagnostic_updater writes them
+(``diagnostics_cdr``); ``qref run`` and the tests read them back with ``from_pairs``. The keys
+are written here only. A value is the repr of a Python int or float, so it parses exactly.
 """
 from __future__ import annotations
 
@@ -16,8 +18,12 @@ from qref_ros.stream.cdr import encode_diagnostic_array
 LEVEL_OK = 0
 LEVEL_WARN = 1
 LEVEL_ERROR = 2
-"""diagnostic_msgs/DiagnosticStatus levels."""
+LEVEL_STALE = 3
+"""diagnostic_msgs/DiagnosticStatus levels (a byte each)."""
 HARDWARE_ID = 'qref_ros'
+TASKS = {'gyro_emulator': 'imu stream', 'attitude_integrator': 'attitude',
+         'drift_evaluator': 'drift'}
+"""The task of each node's /diagnostics status: ``<node name>: <task>``."""
 
 Pairs = List[Tuple[str, str]]
 RECORDED = 'recorded '
@@ -111,6 +117,11 @@ class EvaluatorStatus:
         """Return the DiagnosticArray CDR of this status, stamped ``stamp_ns``."""
         return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
 
+    def diagnostic(self, node_name: str) -> Diagnostic:
+        """Return this status as /diagnostics carries it (``node_name: drift``)."""
+        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
+                          f'{HARDWARE_ID}/evaluator', self.pairs())
+
     @classmethod
     def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> EvaluatorStatus:
         """Parse what ``pairs`` wrote (unknown keys are ignored)."""
@@ -154,11 +165,24 @@ class IntegratorStatus:
         values += [(f'{k}_stamps', n) for k, n in self.stamps.items()]
         return [(k, v if isinstance(v, str) else repr(v)) for k, v in values]
 
+    @property
+    def level(self) -> int:
+        """OK while every stamp was in sequence, else WARN."""
+        return LEVEL_OK if self.problems == 0 else LEVEL_WARN
+
+    @property
+    def message(self) -> str:
+        """Return 'ok' or that stamp problems were seen."""
+        return 'ok' if self.problems == 0 else 'stamp problems seen'
+
     def cdr(self, stamp_ns: int) -> bytes:
         """Return the DiagnosticArray CDR of this status."""
-        ok = self.problems == 0
-        return status_cdr(stamp_ns, self.NAME, LEVEL_OK if ok else LEVEL_WARN,
-                          'ok' if ok else 'stamp problems seen', self.pairs())
+        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
+
+    def diagnostic(self, node_name: str) -> Diagnostic:
+        """Return this status as /diagnostics carries it (``node_name: attitude``)."""
+        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
+                          f'{HARDWARE_ID}/{self.algorithm}', self.pairs())
 
     @classmethod
     def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> IntegratorStatus:
@@ -188,13 +212,35 @@ class EmulatorStatus:
     lateness: Dict[str, float] = field(default_factory=dict)
     """Realtime only: lateness figures (µs and counts), see stream.lateness."""
     scheduling: str = ''
+    rate_hz: float = 0.0
+    """Tacts per wall second over the last report window (stream.health)."""
+    expected_rate_hz: float = 0.0
+    """rate_factor/Δt in real time, 0 in fast mode."""
+    late_tacts: int = 0
+    """Real time: tacts that went out more than one tact period after their due time."""
+    level: int = LEVEL_OK
+    """The judgement of stream.health (OK, WARN, ERROR)."""
+    summary: str = ''
+    """Its message ('' before the first judgement)."""
+    model: str = ''
+    """The reference model (the hardware_id on /diagnostics)."""
 
     NAME = 'gyro_emulator'
     SCALARS = ('clock', 'published_tacts', 'truths', 'finished', 'span_s', 'waiting_for')
+    FIGURES = ('rate_hz', 'expected_rate_hz', 'late_tacts')
+
+    @property
+    def message(self) -> str:
+        """Return the judgement's message, or what the emulator does."""
+        if self.summary:
+            return self.summary
+        return ('finished' if self.finished else
+                f'waiting for {self.waiting_for}' if self.waiting_for else 'publishing')
 
     def pairs(self) -> Pairs:
         """Key/value text of emulator/status."""
-        values: List[Tuple[str, object]] = [(k, getattr(self, k)) for k in self.SCALARS]
+        values: List[Tuple[str, object]] = [(k, getattr(self, k))
+                                            for k in self.SCALARS + self.FIGURES]
         values += list(self.lateness.items())
         if self.scheduling:
             values.append(('scheduling', self.scheduling))
@@ -202,9 +248,12 @@ class EmulatorStatus:
 
     def cdr(self, stamp_ns: int) -> bytes:
         """Return the DiagnosticArray CDR of this status."""
-        message = ('finished' if self.finished else
-                   f'waiting for {self.waiting_for}' if self.waiting_for else 'publishing')
-        return status_cdr(stamp_ns, self.NAME, LEVEL_OK, message, self.pairs())
+        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
+
+    def diagnostic(self, node_name: str) -> Diagnostic:
+        """Return this status as /diagnostics carries it (``node_name: imu stream``)."""
+        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
+                          f'{HARDWARE_ID}/{self.model or "emulator"}', self.pairs())
 
     def exit_line(self) -> str:
         """Return the emulator's last line: what it published, or what it waited for."""
@@ -227,14 +276,38 @@ class EmulatorStatus:
     def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> EmulatorStatus:
         """Parse what ``pairs`` wrote."""
         values = dict(pairs)
-        scalars = set(cls.SCALARS) | {'scheduling'}
+        scalars = set(cls.SCALARS) | set(cls.FIGURES) | {'scheduling'}
         return cls(values.get('clock', ''), int(_number(values.get('published_tacts', '0'))),
                    int(_number(values.get('truths', '0'))), values.get('finished') == 'True',
                    _number(values.get('span_s', '0')), values.get('waiting_for', ''),
                    {k: _number(v) for k, v in values.items() if k not in scalars},
-                   values.get('scheduling', ''))
+                   values.get('scheduling', ''), _number(values.get('rate_hz', '0')),
+                   _number(values.get('expected_rate_hz', '0')),
+                   int(_number(values.get('late_tacts', '0'))))
 
 
 def status_cdr(stamp_ns: int, name: str, level: int, message: str, pairs: Pairs) -> bytes:
     """diagnostic_msgs/DiagnosticArray CDR with one status of ``name``."""
     return encode_diagnostic_array(stamp_ns, '', [(level, name, message, HARDWARE_ID, pairs)])
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """One diagnostic_msgs/DiagnosticStatus: level (a byte), name, message, hardware_id, values."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: Pairs
+
+
+def diagnostic_name(node_name: str, node: str) -> str:
+    """Return ``<node name>: <task>`` as diagnostic_updater names a node's task."""
+    return f'{node_name}: {TASKS[node]}'
+
+
+def diagnostics_cdr(stamp_ns: int, statuses: Sequence[Diagnostic]) -> bytes:
+    """diagnostic_msgs/DiagnosticArray CDR of ``statuses``, as /diagnostics carries it."""
+    return encode_diagnostic_array(stamp_ns, '', [
+        (d.level, d.name, d.message, d.hardware_id, d.values) for d in statuses])

@@ -5,8 +5,10 @@ Input ``delta_angle`` takes θ*_n from ``imu/delta_angle``; input ``imu`` takes
 ``imu/data_raw`` and forms θ*_n = ω_n·(stamp_n − stamp_{n−1}), as a real IMU consumer must.
 Alignment is the truth Λ(t_0) (the latest ``truth/orientation`` before the first increment) or
 a given quaternion. Publishes ``attitude/orientation`` (QuaternionStamped) and ``imu/data``
-(the input Imu with orientation filled, as imu_filter_madgwick does) at every update, and
-``attitude/status`` (DiagnosticArray: gaps, duplicates, reordering, restarts) once a second.
+(the input Imu with orientation filled, as imu_filter_madgwick does, its covariance from
+``orientation_stddev`` and the input's rate covariance) at every update, and
+``attitude/status`` and ``/diagnostics`` (DiagnosticArray: gaps, duplicates, reordering,
+restarts) once a second, stamped by the node's clock (use_sim_time honoured).
 Stamp steps are judged by Δt of ``emulator/description`` when an emulator publishes one,
 else by the smallest step seen.
 """
@@ -28,7 +30,8 @@ from qref_ros.ros.nodes.parameters import Spec
 from qref_ros.stream import cdr
 from qref_ros.stream.processors import IntegratorCore, IntegratorOutput
 from qref_ros.stream.processors.emulator import REFERENCE_FRAME
-from qref_ros.stream.processors.integrator import ALIGNMENTS, INPUTS
+from qref_ros.stream.processors.integrator import ALIGNMENTS, INPUTS, ORIENTATION_STDDEV
+from qref_ros.stream.status import diagnostics_cdr
 from rclpy.duration import Duration
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -46,6 +49,9 @@ SPECS: List[Spec] = [
          'alignment=given: initial quaternion (x, y, z, w)'),
     Spec('frame_id', REFERENCE_FRAME, 'frame of the estimated attitude'),
     Spec('publish_imu', True, 'also publish imu/data (input Imu with orientation filled)'),
+    Spec('orientation_stddev', ORIENTATION_STDDEV, "imu/data: σ of the algorithm's own "
+         'attitude error, rad (REP-145; the input rate noise adds its random walk)', low=0.0,
+         high=3.15),
     *qos_specs(),
     Spec('report_file', '', 'write the closing report (JSON: counts) here'),
 ]
@@ -65,11 +71,13 @@ class AttitudeIntegrator(Node):
         self.core = IntegratorCore(
             make_algorithm(v['algorithm'], normalize=v['normalize']), input_kind=v['input'],
             alignment=v['alignment'], given_q0=cdr.from_ros_order(given / np.linalg.norm(given)),
-            frame_id=v['frame_id'], publish_imu=v['publish_imu'])
+            frame_id=v['frame_id'], publish_imu=v['publish_imu'],
+            orientation_stddev=v['orientation_stddev'])
         qos = qos_profile(v)
         self.attitude_pub = publisher(self, topics.ATTITUDE, qos)
         self.imu_pub = publisher(self, topics.IMU_DATA, qos) if v['publish_imu'] else None
         self.status_pub = publisher(self, topics.ATTITUDE_STATUS, topics.STATUS_DEPTH)
+        self.diagnostics_pub = publisher(self, topics.DIAGNOSTICS, topics.STATUS_DEPTH)
         self._subscribe(topics.TRUTH, self._on_truth, qos)
         if v['input'] == 'delta_angle':
             self._subscribe(topics.DELTA_ANGLE, self._on_delta, qos)
@@ -112,7 +120,9 @@ class AttitudeIntegrator(Node):
                 self.imu_pub.publish(data)
 
     def _report(self) -> None:
-        self.status_pub.publish(self.core.status().cdr(self.get_clock().now().nanoseconds))
+        status, stamp = self.core.status(), self.get_clock().now().nanoseconds
+        self.status_pub.publish(status.cdr(stamp))
+        self.diagnostics_pub.publish(diagnostics_cdr(stamp, [status.diagnostic(self.get_name())]))
 
     def close(self) -> None:
         """Let reliable subscribers take the last estimates; write the report, print counts."""

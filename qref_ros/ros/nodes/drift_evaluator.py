@@ -4,10 +4,12 @@ drift_evaluator: the drift of any attitude estimate against the exact truth, rec
 Judges ``estimate_topic`` (Imu, QuaternionStamped, PoseStamped, PoseWithCovarianceStamped or
 Odometry) against ``truth/orientation`` at the same stamp, or the model of
 ``emulator/description`` at the estimate's own stamp (EvaluatorCore: ``reference``,
-``alignment``); publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status``
-(DiagnosticArray: drift, tilt, heading, latency, counts) once a second; records ``bag_topics``
-and its outputs to a rosbag2 MCAP bag (bag.Recorder) at their header stamps, received at the
-publish time. SIGINT/SIGTERM finalise the bag; a full disk: exit 1, the bag finalised.
+``alignment``); publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status`` and
+``/diagnostics`` (DiagnosticArray: drift, tilt, heading, latency, counts) once a second;
+records ``bag_topics`` and its outputs to a rosbag2 MCAP bag (bag.Recorder) at their header
+stamps, received at the publish time (``/diagnostics``, a wall-clock report, at the latest truth
+stamp, like drift/status). SIGINT/SIGTERM finalise the bag; a full disk: exit 1, the bag
+finalised.
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ from qref_ros.ros.nodes.evaluator_support import check_values, SPECS
 from qref_ros.ros.nodes.parameters import configuration_line, declare
 from qref_ros.stream import cdr
 from qref_ros.stream.processors import EvaluatorCore
-from qref_ros.stream.status import EvaluatorStatus
+from qref_ros.stream.status import diagnostics_cdr, EvaluatorStatus
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -54,6 +56,7 @@ class DriftEvaluator(Node):
         qos = qos_profile(v)
         self.error_pub = publisher(self, topics.DRIFT_ERROR, qos)
         self.status_pub = publisher(self, topics.DRIFT_STATUS, topics.STATUS_DEPTH)
+        self.diagnostics_pub = publisher(self, topics.DIAGNOSTICS, topics.STATUS_DEPTH)
         self.recorder: Optional[Recorder] = None
         if v['bag']:
             self.recorder = Recorder.create(
@@ -78,7 +81,12 @@ class DriftEvaluator(Node):
         is_estimate = topic == self.values['estimate_topic']
 
         def handle(batch: List[bytes], arrivals: List[int]) -> None:
-            if self.recorder is not None:
+            if self.recorder is not None and topic == topics.DIAGNOSTICS:
+                last_truth = self.core.last_truth_ns  # model time only, as drift/status
+                if last_truth is not None:
+                    self.recorder.write_many(topic, [last_truth] * len(batch), batch,
+                                             time.time_ns())
+            elif self.recorder is not None:
                 self.recorder.write_many(topic, [cdr.header_stamp_ns(m) for m in batch], batch,
                                          time.time_ns())
             if is_truth:
@@ -143,9 +151,10 @@ class DriftEvaluator(Node):
         if status.pending_estimate and self.core.model is None and self.core.reference != 'stamp':
             warn('model', f'{status.pending_estimate} estimates wait: no truth message of their '
                  f'stamps and no model yet (from {topics.EMULATOR_DESCRIPTION})')
-        last_truth = self.core.last_truth_ns
-        data = status.cdr(last_truth if last_truth is not None else time.time_ns())
+        last_truth, now = self.core.last_truth_ns, self.get_clock().now().nanoseconds
+        data = status.cdr(last_truth if last_truth is not None else now)
         self.status_pub.publish(data)
+        self.diagnostics_pub.publish(diagnostics_cdr(now, [status.diagnostic(self.get_name())]))
         if self.recorder is not None and last_truth is not None:
             # Recorded in model time only: a status before the first truth has no model stamp.
             self.recorder.write(topics.DRIFT_STATUS, last_truth, data, time.time_ns())

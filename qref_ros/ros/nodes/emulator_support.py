@@ -5,22 +5,34 @@ What only gyro_emulator needs: its IMU error parameters, its start gate, its sta
 (qref_ros.imu.files); the nested parameters (``gyroscope.noise_density``, …, ``seed``,
 ``magnetic_field``) are declared from ``imu.files.imu_parameters()`` with descriptors, and
 those given override the file's values. Neither given: an ideal sensor (docs/imu-errors.md).
+``lever_arm`` given overrides the file's ``lever_arm``. The status goes out once a second on
+``emulator/status`` and ``/diagnostics`` (``Reports``), on the steady clock: the emulator is
+the source of model time, so it never runs on sim time.
 """
 from __future__ import annotations
 
 import time
 from typing import Any, Callable, Collection, List, Mapping, Optional, Tuple, Union
 
-from qref_ros.imu.files import config_from_parameters, imu_parameters, load_imu_errors
+from qref_ros.core.kinematics import check_lever_arm, LeverArm, NO_LEVER_ARM
+from qref_ros.imu.files import (config_from_parameters, imu_parameters, load_imu_errors,
+                                load_lever_arm)
 from qref_ros.imu.sensor_errors import ImuErrorConfig
+from qref_ros.ros import topics
+from qref_ros.ros.nodes.common import publisher
 from qref_ros.ros.nodes.fast import FastLoop
 from qref_ros.ros.nodes.parameters import Spec
 from qref_ros.ros.nodes.realtime import RealtimeLoop
+from qref_ros.stream.health import EmulatorHealth, Progress
 from qref_ros.stream.pacing import StartPolicy
-from qref_ros.stream.status import EmulatorStatus
+from qref_ros.stream.status import diagnostics_cdr, EmulatorStatus
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
 
 SOURCE = 'imu_errors'
+LEVER_ARM = 'lever_arm'
 WAIT_LOG_PERIOD_S = 3.0
+REPORT_PERIOD_S = 1.0
 
 
 class StartGate:
@@ -61,11 +73,66 @@ class StartGate:
             self._start_line = ''
 
 
+def steady_clock() -> Clock:
+    """Return the clock of the emulator's timers: steady, whatever use_sim_time says."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+class Reports:
+    """
+    The emulator's status at REPORT_PERIOD_S on emulator/status and /diagnostics.
+
+    Judged by stream.health once per report; stamped with the system clock. ``close`` sends
+    the last one (ERROR when stopped before the planned end) and lets subscribers take it.
+    """
+
+    def __init__(self, node: Node, status: Callable[..., EmulatorStatus],
+                 on_tick: Callable[[], None]) -> None:
+        self.node, self.status, self.on_tick = node, status, on_tick
+        self.health = EmulatorHealth()
+        self.status_pub = publisher(node, topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
+        self.diagnostics_pub = publisher(node, topics.DIAGNOSTICS, topics.STATUS_DEPTH)
+        node.create_timer(REPORT_PERIOD_S, self.tick, clock=steady_clock())
+        if node.get_parameter('use_sim_time').value:
+            node.get_logger().warn('use_sim_time is true, but gyro_emulator is the source of '
+                                   'model time (/clock in fast mode): it keeps to the wall clock')
+
+    def publish(self, status: EmulatorStatus) -> None:
+        """Publish ``status`` on both topics."""
+        stamp = time.time_ns()
+        self.status_pub.publish(status.cdr(stamp))
+        self.diagnostics_pub.publish(diagnostics_cdr(
+            stamp, [status.diagnostic(self.node.get_name())]))
+
+    def tick(self) -> None:
+        """Once a period: the caller's tick, then the judged status."""
+        self.on_tick()
+        self.publish(self.status(self.health))
+
+    def close(self) -> EmulatorStatus:
+        """Publish the closing status and return it (for the report file)."""
+        status = self.status(self.health, stopping=True)
+        if self.node.context.ok():
+            self.publish(status)
+        return status
+
+
+def lever_arm_of(values: Mapping[str, Any], given: Collection[str]) -> LeverArm:
+    """Return ``lever_arm`` when given, else the imu_errors file's, else the centre."""
+    if LEVER_ARM in given:
+        return check_lever_arm(list(values[LEVER_ARM]), LEVER_ARM)
+    source = values.get(SOURCE, '')
+    found = load_lever_arm(source) if source else None
+    return found if found is not None else NO_LEVER_ARM
+
+
 def imu_specs() -> List[Spec]:
     """Return ``imu_errors`` and every nested error parameter, generated from imu_config."""
     specs = [Spec(SOURCE, '', 'IMU error model: an error file, a Kalibr imu.yaml or a preset '
                   '(config/imu: ideal, adis16448, stim300, tactical, consumer); empty and no '
-                  '<sensor>.<key> parameter given: an ideal sensor')]
+                  '<sensor>.<key> parameter given: an ideal sensor'),
+             Spec(LEVER_ARM, list(NO_LEVER_ARM), 'where the IMU sits from the rotation '
+                  "centre, body axes, m (not given: the imu_errors file's lever_arm, else 0)")]
     for p in imu_parameters():
         specs.append(Spec(p.name, p.default, p.description, low=p.low, high=p.high))
     return specs
@@ -95,13 +162,45 @@ def imu_error_config(values: Mapping[str, Any],
 
 
 def loop_status(loop: Union[FastLoop, RealtimeLoop], clock: str, finished: bool,
-                waiting_for: str) -> EmulatorStatus:
-    """Return what emulator/status and the report file carry, from the publishing loop."""
+                waiting_for: str, health: Optional[EmulatorHealth] = None,
+                stopping: bool = False, model: str = '') -> EmulatorStatus:
+    """
+    Return what emulator/status, /diagnostics and the report file carry, from the loop.
+
+    With ``health`` the status is judged against the previous report (stream.health; call it
+    once per report); ``stopping``: the node is closing.
+    """
     started = loop.started_ns
     published = max(0, loop.next_index - 1)
     status = EmulatorStatus(clock, published, published + 1 if started else 0, finished,
                             (time.monotonic_ns() - started) * 1e-9 if started else 0.0,
-                            waiting_for)
+                            waiting_for, model=model)
     status.lateness = loop.lateness.summary() if loop.lateness else {}
     status.scheduling = loop.scheduling
+    if health is not None:
+        judged = health.judge(_progress(loop, stopping))
+        status.level, status.rate_hz = judged.level, judged.rate_hz
+        status.summary = (f'waiting for {waiting_for}' if waiting_for and not started
+                          else judged.message)
+        status.late_tacts = loop.lateness.over_limit if loop.lateness else 0
+        if isinstance(loop, RealtimeLoop):
+            status.expected_rate_hz = loop.rate_factor * 1e9 / loop.core.dt_ns
     return status
+
+
+def _progress(loop: Union[FastLoop, RealtimeLoop], stopping: bool) -> Progress:
+    """Where ``loop`` stands now, for stream.health."""
+    now = time.monotonic_ns()
+    done = loop.core.done(loop.next_index)
+    last_sent = loop.last_sent
+    if isinstance(loop, RealtimeLoop):
+        schedule = loop.schedule
+        overdue = (now - schedule.due_ns(loop.next_index)
+                   if schedule is not None and loop.next_index and not done else 0)
+        expected = loop.rate_factor * 1e9 / loop.core.dt_ns
+    else:
+        overdue = now - last_sent[1] if loop.started_ns and not done else 0
+        expected = 0.0
+    return Progress(now, bool(loop.started_ns), bool(loop.started_ns) and done, last_sent,
+                    loop.lateness.over_limit if loop.lateness else 0, overdue, expected,
+                    loop.error or '', stopping)

@@ -51,6 +51,8 @@ class FastLoop:
         self.next_index = 0
         """Next tact to publish; tact 0 is the truth at t_0 alone."""
         self.started_ns = 0
+        self.last_sent = (0, 0)
+        """(index, monotonic send time) of the last tact published (stream.health)."""
         self.finished = False
         self.error: Optional[str] = None
         self.scheduling = 'fast'
@@ -66,9 +68,11 @@ class FastLoop:
         if self.next_index == 0:
             if not self._ready():
                 return
-            self._publish_initial(self.core.initial_truth())
+            # /clock first: a node on sim time never holds a message stamped ahead of it.
             self._publish_clock(self.core.clock(self.core.stamp_ns(0)))
+            self._publish_initial(self.core.initial_truth())
             self.next_index, self.started_ns = 1, time.monotonic_ns()
+            self.last_sent = (0, self.started_ns)
         if not self.flow_control and not self.core.done(self.next_index):
             self._publish_next(self.batch)
             self._wait_acked()
@@ -108,11 +112,12 @@ class FastLoop:
 
     def _publish_next(self, count: int) -> None:
         batch = self.core.batch(self.next_index, count)
+        if batch.imu:  # /clock at the batch's last stamp first, as at tact 0
+            self._publish_clock(self.core.clock(int(batch.tacts.stamp_ns[-1])))
         for messages in batch.messages():
             self._publish(messages)
-        if batch.imu:
-            self._publish_clock(self.core.clock(int(batch.tacts.stamp_ns[-1])))
         self.next_index += len(batch.imu)
+        self.last_sent = (self.next_index - 1, time.monotonic_ns())
 
     def stop(self) -> None:
         """Nothing to stop: the loop runs in the node's process loop."""

@@ -2,9 +2,10 @@
 gyro_emulator: a reference model published as a delta-angle IMU with exact truth.
 
 Topics: ``imu/data_raw`` (sensor_msgs/Imu, REP-145), ``imu/delta_angle`` (Vector3Stamped,
-θ*_n in rad), ``imu/mag`` (MagneticField, T), ``truth/orientation`` (QuaternionStamped,
-Λ(t_n)), ``emulator/description`` (latched JSON, core.description), ``/clock`` in fast mode,
-``emulator/status`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor topics
+θ*_n in rad), ``imu/delta_velocity`` (Vector3Stamped, Δv_n in m/s), ``imu/mag``
+(MagneticField, T), ``truth/orientation`` (QuaternionStamped, Λ(t_n)), ``emulator/description``
+(latched JSON, core.description), ``/clock`` in fast mode, ``emulator/status`` and
+``/diagnostics`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor topics
 only.
 ``realtime`` publishes tact n at start + n·Δt/rate_factor (ros.nodes.realtime); ``fast`` as fast
 as the consumers take (ros.nodes.fast). Tact 0 goes out as ``start_on`` says; the numbers and
@@ -20,7 +21,8 @@ from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                        subscribe_batches, write_report)
-from qref_ros.ros.nodes.emulator_support import imu_error_config, imu_specs, loop_status, StartGate
+from qref_ros.ros.nodes.emulator_support import (imu_error_config, imu_specs, lever_arm_of,
+                                                 loop_status, Reports, StartGate, steady_clock)
 from qref_ros.ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.ros.nodes.parameters import Spec
@@ -36,7 +38,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import String
 
-SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD)
+SENSOR_TOPICS = (topics.IMU_RAW, topics.DELTA_ANGLE, topics.TRUTH, topics.MAGNETIC_FIELD,
+                 topics.DELTA_VELOCITY)
+"""In the order of EmulatorBatch.messages()."""
 
 SPECS: List[Spec] = [
     *model_specs(),
@@ -76,11 +80,12 @@ class GyroEmulator(Node):
                               self.get_logger().info)
         fixed = stamp_ns_from_seconds('start_time', v['start_time']) if v['start_time'] else None
         fast = v['clock'] == 'fast'
-        errors = imu_error_config(v, getattr(self, '_parameter_overrides', {}))
+        given = getattr(self, '_parameter_overrides', {})
+        errors = imu_error_config(v, given)
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
                                  sensor_frame=v['frame_id'],
                                  reference_frame=v['reference_frame_id'], imu_errors=errors,
-                                 start_ns=fixed)
+                                 start_ns=fixed, lever_arm=lever_arm_of(v, given))
         if fixed is None:  # stamps from the wall clock: now (fast) or at tact 0 (realtime)
             now = time.time_ns()
             last = now + (self.core.steps or 0) * self.core.dt_ns
@@ -90,11 +95,11 @@ class GyroEmulator(Node):
         qos = qos_profile(v)
         self.description_pub = publisher(self, topics.EMULATOR_DESCRIPTION, LATCHED)
         self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS]
-        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub = self.sensor_pubs
+        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub, self.velocity_pub = \
+            self.sensor_pubs
         self.clock_pub = publisher(self, topics.CLOCK, QoSProfile(depth=10)) if fast else None
-        self.status_pub = publisher(self, topics.EMULATOR_STATUS, topics.STATUS_DEPTH)
         self.exit_code = 0
-        self.create_timer(1.0, self._report)
+        self.reports = Reports(self, self.status, self.gate.log_start)
         self.loop: Union[FastLoop, RealtimeLoop]
         if fast:
             self.loop = FastLoop(
@@ -102,7 +107,7 @@ class GyroEmulator(Node):
                 self.clock_pub.publish, self._wait_acked, batch=v['batch'],
                 window=v['flow_control_window'], flow_control=bool(v['flow_control_topic']),
                 timeout_s=v['flow_control_timeout'])
-            periodic(self, FAST_TICK_S, self.loop.tick)
+            periodic(self, FAST_TICK_S, self.loop.tick, clock=steady_clock())
         else:
             self.loop = RealtimeLoop(
                 self.core, self._ready, self._publish_tact, self._publish_initial,
@@ -161,26 +166,22 @@ class GyroEmulator(Node):
         if self.values['clock'] == 'fast':  # on this node's own loop: say it now
             self.gate.log_start()
 
-    def status(self) -> EmulatorStatus:
-        """Return what emulator/status and the report file carry."""
+    def status(self, health: Any = None, stopping: bool = False) -> EmulatorStatus:
+        """Return what emulator/status, /diagnostics and the report file carry."""
         return loop_status(self.loop, self.values['clock'], self.finished,
-                           self.gate.waiting_for)
-
-    def _report(self) -> None:
-        self.gate.log_start()  # in real time, the start line comes from here
-        self.status_pub.publish(self.status().cdr(self.get_clock().now().nanoseconds))
+                           self.gate.waiting_for, health, stopping, self.values['model'])
 
     def close(self) -> None:
         """Stop publishing, report, let reliable subscribers acknowledge the tail."""
         self.loop.stop()
-        self.gate.log_start()
-        status = self.status()
+        self.gate.log_start()  # in real time the start line comes from the 1 Hz report
+        status = self.reports.close()
         write_report(self.values['report_file'], status.as_dict())
         if self.loop.lateness and self.loop.lateness.count:
             print(f'gyro_emulator: {self.loop.lateness.line(status.scheduling)}', flush=True)
         print(f'gyro_emulator: {status.exit_line()}', flush=True)
         if self.context.ok():
-            for pub in self.sensor_pubs:
+            for pub in (*self.sensor_pubs, self.reports.diagnostics_pub):
                 pub.wait_for_all_acked(Duration(seconds=2))
 
     def destroy_node(self) -> None:

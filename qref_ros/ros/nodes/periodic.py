@@ -14,8 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import time
-from typing import Callable, Dict, List
+from typing import Callable, Dict, List, Optional
 
+from rclpy.clock import Clock
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.timer import Timer
@@ -53,10 +54,15 @@ def process_work(node: Node) -> ProcessWork:
     return _WORK.setdefault(id(node.context), ProcessWork())
 
 
-def periodic(node: Node, period_s: float, work: Callable[[], None]) -> None:
-    """Run ``work`` every ``period_s``: an executor timer of ``node`` unless ``spin`` takes it."""
-    process_work(node).jobs.append(Work(node, node.create_timer(period_s, work), period_s,
-                                        work))
+def periodic(node: Node, period_s: float, work: Callable[[], None],
+             clock: Optional[Clock] = None) -> None:
+    """
+    Run ``work`` every ``period_s``: an executor timer of ``node`` unless ``spin`` takes it.
+
+    ``clock``: the timer's clock (default the node's, which follows use_sim_time).
+    """
+    process_work(node).jobs.append(Work(node, node.create_timer(period_s, work, clock=clock),
+                                        period_s, work))
 
 
 def forget(node: Node) -> None:

@@ -20,7 +20,8 @@ LONGEST_SLEEP_S = 0.05
 PR_SET_TIMERSLACK = 29
 """prctl option (linux/prctl.h): this thread's timer slack, ns."""
 Publish = Callable[[Sequence[bytes]], None]
-"""Publish one tact's messages (imu/data_raw, imu/delta_angle, truth/orientation, imu/mag)."""
+"""Publish one tact's messages (EmulatorBatch.messages: imu/data_raw, imu/delta_angle,
+truth/orientation, imu/mag, imu/delta_velocity)."""
 
 
 REALTIME_SPECS = [
@@ -58,11 +59,15 @@ class RealtimeLoop:
         self.batch = batch
         self.spin_ns = round(spin_before_s * 1e9)
         self.priority = priority
-        self.lateness: Optional[LatenessStats] = LatenessStats(lateness_file)
+        self.lateness: Optional[LatenessStats] = LatenessStats(
+            lateness_file, round(core.dt_ns / rate_factor))
         self.warn = warn
         self.scheduling = 'normal'
         self.next_index = 0
         self.started_ns = 0
+        self.last_sent = (0, 0)
+        """(index, monotonic send time) of the last tact published (stream.health)."""
+        self.schedule: Optional[RealtimeSchedule] = None
         self.error: Optional[str] = None
         self.finished = False
         self._stop = threading.Event()
@@ -106,7 +111,7 @@ class RealtimeLoop:
             self.warn(f'realtime_priority = {self.priority} refused by the system ({error}); '
                       'publishing at normal priority')
 
-    def _encoded(self, first: int) -> List[Tuple[bytes, bytes, bytes, bytes]]:
+    def _encoded(self, first: int) -> List[Tuple[bytes, ...]]:
         """Messages of the ``batch`` tacts from ``first`` on, ready to publish (last first)."""
         return self.core.batch(first, self.batch).messages()[::-1]
 
@@ -116,17 +121,18 @@ class RealtimeLoop:
         anchor_ns = clock() + START_LEAD_NS
         if not core.started:  # tact 0 is stamped when it goes out: START_LEAD_NS from now
             core.start(time.time_ns() + START_LEAD_NS)
-        schedule = RealtimeSchedule(core.dt_ns, self.rate_factor, anchor_ns)
+        schedule = self.schedule = RealtimeSchedule(core.dt_ns, self.rate_factor, anchor_ns)
         ahead = [] if core.done(1) else self._encoded(1)
         initial = core.initial_truth()
         while clock() < anchor_ns:
             pass
         self._publish_initial(initial)
-        self.started_ns, self.next_index = anchor_ns, 1
+        self.started_ns, self.next_index, self.last_sent = anchor_ns, 1, (0, anchor_ns)
         while not stop.is_set() and not core.done(self.next_index):
             if self.rate_changed:
                 self.rate_changed = False
                 schedule.change_rate(self.rate_factor, self.next_index)
+                lateness.late_limit_ns = round(core.dt_ns / self.rate_factor)
             due_ns = schedule.due_ns(self.next_index)
             wait_ns = due_ns - clock()
             if wait_ns > self.spin_ns:
@@ -138,6 +144,7 @@ class RealtimeLoop:
                 now = clock()
             self._publish(ahead.pop())
             lateness.add(now - due_ns)
+            self.last_sent = (self.next_index, now)
             self.next_index += 1
             if not ahead and not core.done(self.next_index):
                 ahead = self._encoded(self.next_index)

@@ -7,6 +7,11 @@ increment (``truth``), or a given quaternion (``given``). A stamp gap or a resta
 source re-aligns from the truth instead of integrating across it; a duplicate or reordered
 stamp is dropped. Each batch runs the algorithm's compiled ``advance`` over its runs of
 consecutive samples, so the estimates equal the offline ones bit for bit.
+
+``imu/data``'s orientation covariance (REP-145: rad², about the fixed x, y, z axes) is
+diagonal: ``orientation_stddev``² (the algorithm's own error) plus the variance the input's
+angular_velocity_covariance carries into the attitude since the last alignment, Σ σ²_ω,k·Δt_k²
+per axis (the white rate noise integrates into an attitude random walk).
 """
 from __future__ import annotations
 
@@ -23,6 +28,8 @@ from qref_ros.stream import cdr
 from qref_ros.stream.sequence import FIRST, GAP, NEXT, RESTART, StampTracker
 from qref_ros.stream.status import IntegratorStatus
 
+ORIENTATION_STDDEV = 1e-6
+"""rad: the default σ of the algorithm's own attitude error in imu/data's covariance."""
 TRUTH_BUFFER = 4096
 """Truth quaternions kept by stamp for (re-)alignment."""
 PENDING_LIMIT = 4096
@@ -91,7 +98,8 @@ class IntegratorCore:
 
     def __init__(self, algorithm: CoefficientAlgorithm, *, input_kind: str = 'delta_angle',
                  alignment: str = 'truth', given_q0: Optional[ArrayLike] = None,
-                 frame_id: str = 'odom', publish_imu: bool = True) -> None:
+                 frame_id: str = 'odom', publish_imu: bool = True,
+                 orientation_stddev: float = ORIENTATION_STDDEV) -> None:
         if input_kind not in INPUTS:
             raise refuse('input', input_kind, f'must be one of {", ".join(INPUTS)}')
         if alignment not in ALIGNMENTS:
@@ -103,6 +111,12 @@ class IntegratorCore:
                                          [1.0, 0.0, 0.0, 0.0] if given_q0 is None else given_q0)
         self.frame_id = frame_id
         self.publish_imu = publish_imu
+        if not (np.isfinite(orientation_stddev) and orientation_stddev >= 0.0):
+            raise refuse('orientation_stddev', orientation_stddev, 'must be a finite number >= 0')
+        self.orientation_variance = float(orientation_stddev) ** 2
+        """rad², the algorithm's own part of imu/data's orientation covariance."""
+        self.walk_variance = np.zeros(3)
+        """rad² per axis the rate noise carried into the attitude since the alignment."""
         self.truth: 'OrderedDict[int, NDArray[np.float64]]' = OrderedDict()
         self.pending: List[Samples] = []
         self.tracker = StampTracker()
@@ -203,6 +217,7 @@ class IntegratorCore:
         if self.alignment == 'given' and self.aligned_ns is None:
             self.state = self.algorithm.start(self.given_q0)
             self.aligned_ns = self.last_input_ns = stamps[0] - (self.tracker.tact_ns or 0)
+            self.walk_variance = np.zeros(3)
             return 0
         tact = self.tracker.tact_ns or self._truth_tact()
         if tact is None:
@@ -215,6 +230,7 @@ class IntegratorCore:
         stamp0, index = found
         self.state = self.algorithm.start(self.truth[stamp0])
         self.aligned_ns = self.last_input_ns = stamp0
+        self.walk_variance = np.zeros(3)
         return index
 
     def _truth_tact(self) -> Optional[int]:
@@ -244,9 +260,12 @@ class IntegratorCore:
         out.stamps = np.concatenate([out.stamps, stamps[at]])
         out.quaternions = np.concatenate([out.quaternions, estimates])
         out.attitude += cdr.encode_quaternion_stamped(stamps[at], self.frame_id, estimates)
+        walk = self._walk(run, interval_s)
         if not self.publish_imu:
             return
         chosen = run.part(at)
+        orientation_cov = np.zeros((len(at), 9))
+        orientation_cov[:, [0, 4, 8]] = self.orientation_variance + walk[at]
         if self.input_kind == 'imu':
             rates = chosen.values
         else:
@@ -261,10 +280,22 @@ class IntegratorCore:
             rows = slice(start, end)
             out.imu += cdr.encode_imu(
                 chosen.stamps[rows], frame, estimates[rows], rates[rows], force[rows],
+                orientation_covariance=orientation_cov[rows],
                 angular_velocity_covariance=rate_cov if rate_cov.ndim == 1 else rate_cov[rows],
                 linear_acceleration_covariance=(force_cov if force_cov.ndim == 1
                                                 else force_cov[rows]))
             start = end
+
+    def _walk(self, run: Samples, interval_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Return the rate noise's attitude variance after each sample of ``run``, (k, 3)."""
+        if run.rate_covariance is None:
+            return np.broadcast_to(self.walk_variance, (len(run), 3))
+        variance = run.rate_covariance[:, [0, 4, 8]]
+        reported = run.rate_covariance[:, :1] != -1.0  # REP-145: -1 is "not reported"
+        steps = np.where(reported, np.maximum(variance, 0.0), 0.0) * (interval_s ** 2)[:, None]
+        walk = self.walk_variance + np.cumsum(steps, axis=0)
+        self.walk_variance = walk[-1].copy()
+        return walk
 
     def _finish(self) -> IntegratorOutput:
         self._integrate()

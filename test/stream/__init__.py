@@ -1,0 +1,1 @@
+"""Tests of qref_ros.stream: the processors of the nodes, without DDS."""
