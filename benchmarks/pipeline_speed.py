@@ -75,8 +75,9 @@ def pipeline(tacts: int, dt: float, env: dict, out: Path, separate: bool = False
     if result.returncode != 0:
         raise RuntimeError(f'qref run failed ({result.returncode}): {result.stderr[-2000:]}')
     counts = dict(re.findall(r'^\s+(/\S+)\s+(\d+)$', result.stdout, re.M))
-    expected = {'/imu/data_raw': tacts, '/imu/delta_angle': tacts, '/imu/data': tacts,
-                '/truth/orientation': tacts + 1, '/attitude/orientation': tacts,
+    expected = {'/imu/data_raw': tacts, '/imu/delta_angle': tacts, '/imu/delta_velocity': tacts,
+                '/imu/data': tacts, '/truth/orientation': tacts + 1,
+                '/attitude/orientation': tacts,
                 '/drift/error': tacts}
     lost = {k: (int(counts.get(k, 0)), n) for k, n in expected.items()
             if int(counts.get(k, 0)) != n}

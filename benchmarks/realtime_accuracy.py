@@ -219,7 +219,8 @@ def run_rate(rate_hz: float, seconds: float, root: Path, priority: int, spin_bef
 def print_result(r: Dict[str, object]) -> None:
     """Print the figures of one rate."""
     expected = {'/imu/data_raw': r['steps'], '/imu/delta_angle': r['steps'],
-                '/truth/orientation': r['steps'] + 1, '/attitude/orientation': r['steps'],
+                '/imu/delta_velocity': r['steps'], '/truth/orientation': r['steps'] + 1,
+                '/attitude/orientation': r['steps'],
                 '/imu/data': r['steps'], '/drift/error': r['steps']}
     lost = {t: n - r['counts'].get(t, 0) for t, n in expected.items()
             if r['counts'].get(t, 0) != n}

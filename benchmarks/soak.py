@@ -105,8 +105,9 @@ class NodeSampler(threading.Thread):
 
 def expected_counts(steps: int) -> Dict[str, int]:
     """Messages the bag must hold per topic for ``steps`` tacts (tact 0: truth only)."""
-    return {'/imu/data_raw': steps, '/imu/delta_angle': steps, '/truth/orientation': steps + 1,
-            '/attitude/orientation': steps, '/imu/data': steps, '/drift/error': steps}
+    return {'/imu/data_raw': steps, '/imu/delta_angle': steps, '/imu/delta_velocity': steps,
+            '/truth/orientation': steps + 1, '/attitude/orientation': steps, '/imu/data': steps,
+            '/drift/error': steps}
 
 
 def last_status(bag: Path) -> Dict[str, str]:

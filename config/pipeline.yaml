@@ -13,6 +13,7 @@ gyro_emulator:
     frame_id: imu_link        # REP-145 sensor frame
     reference_frame_id: odom  # frame of truth/orientation
     gravity: 9.80665          # m/s², specific force of +g up at rest
+    lever_arm: [0.0, 0.0, 0.0]  # m, body axes: where the IMU sits from the rotation centre
     qos_reliability: reliable # reliable also serves best-effort subscribers (imu_tools, EKF)
     qos_depth: 1000
     flow_control_window: 200
@@ -27,6 +28,7 @@ attitude_integrator:
     initial_orientation: [0.0, 0.0, 0.0, 1.0]   # x, y, z, w; used when alignment: given
     frame_id: odom
     publish_imu: true
+    orientation_stddev: 1.0e-6  # rad: imu/data's orientation covariance, the algorithm's part
     qos_reliability: reliable
     qos_depth: 1000
 
