@@ -60,9 +60,11 @@ def test_1khz_realtime_exact_stamps_counts_and_no_cumulative_lag(tmp_path, monke
     assert r['exit_code'] == 0, r['output']
     assert r['steps'] == steps
     assert r['counts'] == {'/truth/orientation': steps + 1, '/imu/data_raw': steps,
-                           '/imu/delta_angle': steps, '/attitude/orientation': steps,
-                           '/imu/data': steps, '/drift/error': steps,
-                           '/drift/status': r['counts']['/drift/status']}
+                           '/imu/delta_angle': steps, '/imu/delta_velocity': steps,
+                           '/attitude/orientation': steps, '/imu/data': steps,
+                           '/drift/error': steps, '/drift/status': r['counts']['/drift/status'],
+                           '/diagnostics': r['counts']['/diagnostics']}
+    assert r['counts']['/diagnostics'] >= 3 * 3  # three nodes, once a second, over 4 s
     assert r['gaps'] == 0 and r['stamps_exact']
     assert r['lateness_count'] == steps  # every tact was timed
     # No cumulative lag: the last second's tacts leave about as late as the first second's.

@@ -178,13 +178,13 @@ def loop_status(loop: Union[FastLoop, RealtimeLoop], clock: str, finished: bool,
     status.lateness = loop.lateness.summary() if loop.lateness else {}
     status.scheduling = loop.scheduling
     if health is not None:
-        judged = health.judge(_progress(loop, stopping))
+        progress = _progress(loop, stopping)
+        judged = health.judge(progress)
         status.level, status.rate_hz = judged.level, judged.rate_hz
         status.summary = (f'waiting for {waiting_for}' if waiting_for and not started
                           else judged.message)
-        status.late_tacts = loop.lateness.over_limit if loop.lateness else 0
-        if isinstance(loop, RealtimeLoop):
-            status.expected_rate_hz = loop.rate_factor * 1e9 / loop.core.dt_ns
+        status.late_tacts, status.expected_rate_hz = (progress.late_tacts,
+                                                      progress.expected_rate_hz)
     return status
 
 

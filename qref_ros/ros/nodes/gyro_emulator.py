@@ -83,9 +83,9 @@ class GyroEmulator(Node):
         given = getattr(self, '_parameter_overrides', {})
         errors = imu_error_config(v, given)
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
-                                 sensor_frame=v['frame_id'],
-                                 reference_frame=v['reference_frame_id'], imu_errors=errors,
-                                 start_ns=fixed, lever_arm=lever_arm_of(v, given))
+                                 sensor_frame=v['frame_id'], imu_errors=errors, start_ns=fixed,
+                                 reference_frame=v['reference_frame_id'],
+                                 lever_arm=lever_arm_of(v, given))
         if fixed is None:  # stamps from the wall clock: now (fast) or at tact 0 (realtime)
             now = time.time_ns()
             last = now + (self.core.steps or 0) * self.core.dt_ns
@@ -95,8 +95,7 @@ class GyroEmulator(Node):
         qos = qos_profile(v)
         self.description_pub = publisher(self, topics.EMULATOR_DESCRIPTION, LATCHED)
         self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS]
-        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub, self.velocity_pub = \
-            self.sensor_pubs
+        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub, _ = self.sensor_pubs
         self.clock_pub = publisher(self, topics.CLOCK, QoSProfile(depth=10)) if fast else None
         self.exit_code = 0
         self.reports = Reports(self, self.status, self.gate.log_start)
@@ -121,7 +120,8 @@ class GyroEmulator(Node):
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
             'start_time', 'rate_factor', 'qos_reliability', 'qos_depth', 'imu_errors', 'seed'])
-            + f', sensor={"ideal" if errors is None else "with errors"}')
+            + f', sensor={"ideal" if errors is None else "with errors"}, '
+            f'lever_arm={list(self.core.stream.lever_arm)}')
 
     @property
     def finished(self) -> bool:
