@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 import math
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from qref_ros.stream.cdr import encode_diagnostic_array
 
@@ -44,8 +44,36 @@ def _number(text: str) -> float:
         return math.nan
 
 
+class Reported:
+    """
+    A node's status in its two DiagnosticArray forms: its own topic and ``/diagnostics``.
+
+    Each status class gives NAME (its node), ``level``, ``message``, ``pairs()`` and
+    ``device`` (the part of its hardware_id after ``qref_ros/``).
+    """
+
+    NAME = ''
+    level: int
+    message: str
+    pairs: Callable[[], Pairs]
+
+    @property
+    def device(self) -> str:
+        """Return what the node stands for: the hardware_id is ``qref_ros/<device>``."""
+        return self.NAME
+
+    def cdr(self, stamp_ns: int) -> bytes:
+        """Return the DiagnosticArray CDR of its own status topic, stamped ``stamp_ns``."""
+        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
+
+    def diagnostic(self, node_name: str) -> Diagnostic:
+        """Return the status as /diagnostics carries it: ``<node_name>: <task>``."""
+        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
+                          f'{HARDWARE_ID}/{self.device}', self.pairs())
+
+
 @dataclass
-class EvaluatorStatus:
+class EvaluatorStatus(Reported):
     """What drift_evaluator reports on drift/status (and ``qref record`` writes alike)."""
 
     matched: int = 0
@@ -113,14 +141,10 @@ class EvaluatorStatus:
         """Key/value text in the order drift/status carries them."""
         return [(k, repr(v)) for k, v in self.values().items()]
 
-    def cdr(self, stamp_ns: int) -> bytes:
-        """Return the DiagnosticArray CDR of this status, stamped ``stamp_ns``."""
-        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
-
-    def diagnostic(self, node_name: str) -> Diagnostic:
-        """Return this status as /diagnostics carries it (``node_name: drift``)."""
-        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
-                          f'{HARDWARE_ID}/evaluator', self.pairs())
+    @property
+    def device(self) -> str:
+        """Return ``evaluator``."""
+        return 'evaluator'
 
     @classmethod
     def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> EvaluatorStatus:
@@ -140,7 +164,7 @@ class EvaluatorStatus:
 
 
 @dataclass
-class IntegratorStatus:
+class IntegratorStatus(Reported):
     """What attitude_integrator reports on attitude/status."""
 
     algorithm: str = ''
@@ -175,14 +199,10 @@ class IntegratorStatus:
         """Return 'ok' or that stamp problems were seen."""
         return 'ok' if self.problems == 0 else 'stamp problems seen'
 
-    def cdr(self, stamp_ns: int) -> bytes:
-        """Return the DiagnosticArray CDR of this status."""
-        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
-
-    def diagnostic(self, node_name: str) -> Diagnostic:
-        """Return this status as /diagnostics carries it (``node_name: attitude``)."""
-        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
-                          f'{HARDWARE_ID}/{self.algorithm}', self.pairs())
+    @property
+    def device(self) -> str:
+        """Return the algorithm."""
+        return self.algorithm
 
     @classmethod
     def from_pairs(cls, pairs: Sequence[Tuple[str, str]]) -> IntegratorStatus:
@@ -196,7 +216,7 @@ class IntegratorStatus:
 
 
 @dataclass
-class EmulatorStatus:
+class EmulatorStatus(Reported):
     """What gyro_emulator reports on emulator/status, and in its report file at exit."""
 
     clock: str = ''
@@ -246,14 +266,10 @@ class EmulatorStatus:
             values.append(('scheduling', self.scheduling))
         return [(k, v if isinstance(v, str) else repr(v)) for k, v in values]
 
-    def cdr(self, stamp_ns: int) -> bytes:
-        """Return the DiagnosticArray CDR of this status."""
-        return status_cdr(stamp_ns, self.NAME, self.level, self.message, self.pairs())
-
-    def diagnostic(self, node_name: str) -> Diagnostic:
-        """Return this status as /diagnostics carries it (``node_name: imu stream``)."""
-        return Diagnostic(self.level, diagnostic_name(node_name, self.NAME), self.message,
-                          f'{HARDWARE_ID}/{self.model or "emulator"}', self.pairs())
+    @property
+    def device(self) -> str:
+        """Return the reference model."""
+        return self.model or 'emulator'
 
     def exit_line(self) -> str:
         """Return the emulator's last line: what it published, or what it waited for."""
