@@ -314,6 +314,14 @@ NUMBER_CASES = [
     c('rates', '--duration', '1e7', '--step', '1', words=('--step = 1.0', 'rows')),
     c('rates', '--duration', 'nan', words=('argument --duration', "'nan'")),
     c('rates', '--duration', '1e308', words=('--duration = 1e+308', 'at most 2147483647 s')),
+    # the lever arm: 3 finite numbers within ±1000 m, as the option, --config or the error file
+    c('record', '--bag', 'new', '--lever-arm', '1,2',
+      words=('argument --lever-arm', "'1,2'", 'must be 3 finite numbers')),
+    c('run', '--lever-arm=0,nan,0', words=('argument --lever-arm', "'0,nan,0'", '3 finite')),
+    c('hil', '--lever-arm', '0,0,2000', words=('argument --lever-arm', "'0,0,2000'",
+                                               'within ±1000 m')),
+    c('record', '--bag', 'new', '--imu', 'c.yaml', config=b'lever_arm: [0.1, 2000, 0]\n',
+      words=("imu = 'c.yaml'", 'lever_arm = [0.1, 2000, 0]', 'within ±1000 m')),
 ]
 
 PATH_CASES = [
@@ -472,6 +480,8 @@ CONFIG_CASES += [
       words=('--dt = nan',)),
     c('eval', '--config', 'c.yaml', config=_yaml('k2: nan'),
       words=("--config 'c.yaml': k2 = nan is not allowed",)),
+    c('run', '--config', 'c.yaml', config=_yaml('lever_arm: [0.1, 0.2]'),
+      words=("--config 'c.yaml': lever_arm = [0.1, 0.2]", '3 finite numbers')),
 ]
 
 # a ROS domain Fast DDS cannot open: Fast DDS itself would end the process with exit code 1
@@ -671,6 +681,9 @@ NODE_CASES = [
     n('attitude_integrator', ("qos_reliability = 'sometimes'", 'reliable, best_effort'),
       qos_reliability='sometimes'),
     n('attitude_integrator', ("normalize = 'maybe'", 'must be a bool'), normalize='maybe'),
+    n('attitude_integrator', ('orientation_stddev = -1.0', '[0, 3.15]'),
+      orientation_stddev='-1.0'),
+    n('gyro_emulator', ('lever_arm = [0.1, 0.2]', '3 finite numbers'), lever_arm='[0.1,0.2]'),
     n('drift_evaluator', ("bag = 'bag'", 'exists', '-p overwrite:=true'), bag='bag'),
     n('drift_evaluator', ("bag = 'notes'", 'not a bag', 'todo.txt', 'not deleting'),
       bag='notes', overwrite='true'),

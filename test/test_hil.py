@@ -121,10 +121,35 @@ def test_qref_hil_passes_madgwick_and_its_tilt_is_the_recorded_one(madgwick, tmp
     assert 0 < independent < 0.5
     # Same estimates, two computations: equal to rounding (arccos near 1 loses ~1e-8 rad).
     assert report['tilt_error_deg_max'] == pytest.approx(independent, rel=1e-6, abs=1e-6)
+    _check_recorded_imu_topics(tmp_path / 'good', report['tacts'])
     bad = _hil(tmp_path, 'bad', '--max-tilt-deg', '1e-9')
     assert bad.returncode == 1, bad.stdout + bad.stderr
     assert 'qref hil: FAIL: tilt_error_deg_max' in bad.stdout
     assert not json.loads((tmp_path / 'bad.json').read_text())['passed']
+
+
+def _check_recorded_imu_topics(bag: Path, tacts: int) -> None:
+    """Check the hil bag with rosbags: Δv per tact, the emulator's /diagnostics with its rate."""
+    from rosbags.highlevel import AnyReader
+
+    velocity, statuses = [], []
+    with AnyReader([bag]) as reader:
+        wanted = [c for c in reader.connections
+                  if c.topic in ('/imu/delta_velocity', '/diagnostics')]
+        for connection, _, raw in reader.messages(connections=wanted):
+            message = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == '/imu/delta_velocity':
+                velocity.append(message)
+            else:
+                statuses += [s for s in message.status if s.name == 'gyro_emulator: imu stream']
+    assert len(velocity) == tacts and {m.header.frame_id for m in velocity} == {'imu_link'}
+    # Δv over 10 ms of a slow precession: about g·Δt, never zero.
+    assert all(0.09 < np.linalg.norm([m.vector.x, m.vector.y, m.vector.z]) < 0.1
+               for m in velocity)
+    assert statuses and {s.hardware_id for s in statuses} == {'qref_ros/precession'}
+    values = [{kv.key: kv.value for kv in s.values} for s in statuses]
+    assert {v['expected_rate_hz'] for v in values} == {'100.0'}
+    assert any(abs(float(v['rate_hz']) - 100.0) < 10.0 for v in values), values
 
 
 def test_qref_hil_without_a_stack_says_so(domain, tmp_path):
