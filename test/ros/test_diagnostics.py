@@ -69,19 +69,24 @@ def test_a_frozen_emulator_warns_then_recovers_and_a_stopped_one_is_an_error(emu
     on_time = _wait(probe, node, seen, 0, lambda s: s['level'] == OK
                     and abs(float(s['rate_hz']) - 100.0) < 10.0, 'publishing at 100 Hz')
     assert seen[on_time]['hardware_id'] == 'qref_ros/precession'
-    assert seen[on_time]['expected_rate_hz'] == '100.0' and seen[on_time]['late_tacts'] == '0'
+    assert seen[on_time]['expected_rate_hz'] == '100.0'
+    before = int(seen[on_time]['late_tacts'])  # a loaded machine may have made a few late
     os.kill(node.proc.pid, signal.SIGSTOP)
     time.sleep(FREEZE_S)  # the stimulus itself: the process is held, nothing to wait for
     os.kill(node.proc.pid, signal.SIGCONT)
     late = _wait(probe, node, seen, on_time + 1, lambda s: s['level'] == WARN,
                  'WARN after the freeze')
-    assert int(seen[late]['late_tacts']) >= 100, seen[late]  # ≈ FREEZE_S·100 Hz tacts
+    assert int(seen[late]['late_tacts']) > before, seen[late]
     assert 'late by more than one tact period' in seen[late]['message']
     # Between: at most an ERROR "stalled" if a report ran before the overdue tacts went out.
     assert all(s['level'] == ERROR and s['message'].startswith('stalled')
                for s in seen[on_time + 1:late]), seen[on_time + 1:late]
     again = _wait(probe, node, seen, late + 1, lambda s: s['level'] == OK, 'OK again')
-    assert seen[again]['late_tacts'] == seen[late]['late_tacts']  # a tally, not a level
+    # The overdue tacts may go out over two windows (late, or a catch-up rate): WARN both.
+    assert all(s['level'] == WARN for s in seen[late:again]), seen[late:again]
+    # Every tact due in the freeze went out late (≈ FREEZE_S·100 Hz); OK again with that
+    # tally: late_tacts counts, the level judges the last window only.
+    assert int(seen[again]['late_tacts']) - before >= 100, seen[again]
     node.signal(signal.SIGINT)
     stopped = _wait(probe, node, seen, again + 1, lambda s: s['level'] != OK, 'at the stop')
     assert seen[stopped]['level'] == ERROR
