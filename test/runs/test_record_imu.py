@@ -166,3 +166,20 @@ def test_the_imu_at_a_lever_arm_reads_the_rigid_body_terms_more(bags):
     # The truth stays the body's, the gyro too (a rigid body turns alike everywhere).
     for topic in ('/truth/orientation', '/imu/delta_angle'):
         assert _vectors_or_quaternions(lever[topic]) == _vectors_or_quaternions(centred[topic])
+
+
+def test_reproduce_takes_the_lever_arm_from_the_description_and_refuses_another(bags, tmp_path):
+    from qref_ros.bag.description import bag_description
+
+    source = bags['lever']
+    assert bag_description(source).lever_arm == list(LEVER_ARM)
+    copy = tmp_path / 'copy'
+    assert cli.main(['record', '--reproduce', str(source), '--bag', str(copy), '--quiet']) == 0
+    original, again = _rosbags(source), _rosbags(copy)
+    for topic, field in (('/imu/data_raw', 'linear_acceleration'),
+                         ('/imu/delta_velocity', 'vector')):
+        assert np.array_equal(_vectors(again[topic], field), _vectors(original[topic], field))
+    # The sensor is fixed by the bag: another lever arm is refused, nothing is written.
+    assert cli.main(['record', '--reproduce', str(source), '--bag', str(tmp_path / 'x'),
+                     '--lever-arm', '0,0,0', '--quiet']) == 2
+    assert not (tmp_path / 'x').exists()
