@@ -16,7 +16,9 @@ from typing import Dict, List
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
-from test_faults_support import FIG3, new_domain, NodeProcess, Probe
+from support import FIG3
+from support.nodes import NodeProcess
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
@@ -31,9 +33,8 @@ def _level(status) -> int:
 
 
 @pytest.fixture
-def emulator(tmp_path):
-    domain = new_domain()
-    probe = Probe(domain)
+def emulator(domain, tmp_path):
+    probe = Probe(domain, watch=False)
     seen: List[Dict[str, object]] = []
 
     def take(msg: DiagnosticArray) -> None:
@@ -52,16 +53,20 @@ def emulator(tmp_path):
 
 
 def _wait(probe: Probe, node: NodeProcess, seen: List[Dict[str, object]], since: int,
-          condition, what: str, timeout: float = 15.0) -> int:
-    """Spin until a status after index ``since`` meets ``condition``; return its index."""
-    deadline = time.monotonic() + timeout
-    while True:
-        found = next((i for i in range(since, len(seen)) if condition(seen[i])), None)
-        if found is not None:
-            return found
-        assert time.monotonic() < deadline, f'no status {what}: {seen[since:]}'
-        assert node.alive(), node.output()
-        probe.executor.spin_once(timeout_sec=0.05)
+          condition, what: str, timeout: float = 15.0, running: bool = True) -> int:
+    """
+    Spin until a status after index ``since`` meets ``condition``; return its index.
+
+    ``running``: fail as soon as the node has exited.
+    """
+    found: List[int] = []
+
+    def met() -> bool:
+        found[:] = [i for i in range(since, len(seen)) if condition(seen[i])][:1]
+        return bool(found)
+
+    probe.wait_for(met, timeout, f'a status {what} after {since}', [node] if running else ())
+    return found[0]
 
 
 def test_a_frozen_emulator_warns_then_recovers_and_a_stopped_one_is_an_error(emulator):
@@ -88,7 +93,8 @@ def test_a_frozen_emulator_warns_then_recovers_and_a_stopped_one_is_an_error(emu
     # tally: late_tacts counts, the level judges the last window only.
     assert int(seen[again]['late_tacts']) - before >= 100, seen[again]
     node.signal(signal.SIGINT)
-    stopped = _wait(probe, node, seen, again + 1, lambda s: s['level'] != OK, 'at the stop')
+    stopped = _wait(probe, node, seen, again + 1, lambda s: s['level'] != OK, 'at the stop',
+                    running=False)  # the node exits after its last status
     assert seen[stopped]['level'] == ERROR
     assert seen[stopped]['message'].startswith('stopped after'), seen[stopped]
     assert node.wait() == 0

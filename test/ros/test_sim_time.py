@@ -9,19 +9,18 @@ wall clock instead of the node's sim-time clock shows at once.
 """
 from __future__ import annotations
 
-import time
 from typing import Dict, List, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu, MagneticField
-from test_faults_support import FIG3, new_domain, NodeProcess
+from support import FIG3
+from support.nodes import NodeProcess
+from support.probe import Probe
 
 pytestmark = pytest.mark.ros
 
@@ -40,21 +39,16 @@ def _ns(stamp) -> int:
 class OutsideNode:
     """An rclpy node on sim time taking the emulator's topics: (stamp, clock) per message."""
 
-    def __init__(self, domain: int) -> None:
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('outside_stack', context=self.context,
-                                      parameter_overrides=[Parameter('use_sim_time',
-                                                                     value=True)])
+    def __init__(self, probe: Probe) -> None:
+        self.node = probe.add(rclpy.create_node(
+            'outside_stack', context=probe.context,
+            parameter_overrides=[Parameter('use_sim_time', value=True)]))
         self.seen: Dict[str, List[Tuple[int, int]]] = {topic: [] for topic in TOPICS}
         self.statuses: Dict[str, List[int]] = {}
         qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
         for topic, kind in TOPICS.items():
             self.node.create_subscription(kind, topic, self._taker(topic), qos)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_status, 100)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
 
     def _taker(self, topic: str):
         def take(msg) -> None:
@@ -66,48 +60,38 @@ class OutsideNode:
         for status in msg.status:
             self.statuses.setdefault(status.name, []).append(_ns(msg.header.stamp))
 
-    def spin_until(self, done, timeout: float, nodes: List[NodeProcess]) -> None:
-        deadline = time.monotonic() + timeout
-        while not done():
-            assert time.monotonic() < deadline, {t: len(v) for t, v in self.seen.items()}
-            dead = [n for n in nodes if not n.alive() and n.proc.returncode]
-            assert not dead, dead[0].output()
-            self.executor.spin_once(timeout_sec=0.02)
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def test_an_outside_node_on_sim_time_never_holds_a_stamp_ahead_of_its_clock(tmp_path):
-    domain = new_domain()
-    outside = OutsideNode(domain)
+def test_an_outside_node_on_sim_time_never_holds_a_stamp_ahead_of_its_clock(domain, tmp_path):
     sim = {'use_sim_time': True, 'poll_period': 0.005}
-    nodes = [NodeProcess('attitude_integrator', sim, domain, tmp_path),
-             NodeProcess('drift_evaluator', {**sim, 'bag': str(tmp_path / 'bag')}, domain,
-                         tmp_path)]
-    try:
-        # The evaluator records imu/data_raw, delta_angle, truth; the integrator takes delta
-        # and truth; this test's node takes all three.
-        nodes.append(NodeProcess('gyro_emulator', {
-            **FIG3, 'clock': 'fast', 'dt': DT, 'duration': DURATION,
-            'start_time': START_S, 'start_on': 'min_subscribers', 'min_subscribers': [2, 3, 3],
-            'flow_control_topic': 'drift/error', 'flow_control_window': 400,
-            'poll_period': 0.005}, domain, tmp_path))
-        outside.spin_until(lambda: all(len(v) >= STEPS for v in outside.seen.values())
-                           and len(outside.seen['truth/orientation']) == STEPS + 1
-                           and nodes[2].proc.poll() is not None, 60.0, nodes)
-        assert nodes[2].wait() == 0, nodes[2].output()
-        for node in nodes[:2]:
-            node.signal(2)
-            assert node.wait() == 0, node.output()
-        outside.executor.spin_once(timeout_sec=0.1)  # the nodes' last statuses
-    finally:
-        for node in nodes:
-            node.stop()
-        seen, statuses = outside.seen, outside.statuses
-        outside.close()
+    with Probe(domain, watch=False) as probe:
+        outside = OutsideNode(probe)
+        nodes = [NodeProcess('attitude_integrator', sim, domain, tmp_path),
+                 NodeProcess('drift_evaluator', {**sim, 'bag': str(tmp_path / 'bag')}, domain,
+                             tmp_path)]
+        try:
+            # The evaluator records imu/data_raw, delta_angle, truth; the integrator takes
+            # delta and truth; this test's node takes all three.
+            emulator = NodeProcess('gyro_emulator', {
+                **FIG3, 'clock': 'fast', 'dt': DT, 'duration': DURATION,
+                'start_time': START_S, 'start_on': 'min_subscribers',
+                'min_subscribers': [2, 3, 3], 'flow_control_topic': 'drift/error',
+                'flow_control_window': 400, 'poll_period': 0.005}, domain, tmp_path)
+            nodes.append(emulator)
+
+            def all_taken() -> bool:
+                code = emulator.poll()
+                assert code in (None, 0), emulator.output()
+                return code == 0 and all(len(v) >= STEPS for v in outside.seen.values()) \
+                    and len(outside.seen['truth/orientation']) == STEPS + 1
+
+            probe.wait_for(all_taken, 60.0, 'every tact on every topic', nodes[:2], 0.02)
+            for node in nodes[:2]:
+                assert node.end() == 0, node.output()
+            probe.spin_for(0.1)  # the nodes' last statuses
+        finally:
+            for node in nodes:
+                node.stop()
+    seen, statuses = outside.seen, outside.statuses
     end_ns = round((START_S + DURATION) * S)
     for topic, pairs in seen.items():
         assert len(pairs) == (STEPS + 1 if topic == 'truth/orientation' else STEPS), topic
