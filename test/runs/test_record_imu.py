@@ -4,7 +4,7 @@
 The bags are read back by ``rosbags`` and by ``mcap`` with ``mcap_ros2``'s decoder; the
 references are written out here: the quaternion (3) and the body rate (6) of Plaksiy (2013)
 with the derivative of (6) by hand, the specific force as the third row of the rotation matrix
-times g, every tact integral by scipy's adaptive quadrature (``quad_vec``).
+(support.rotations) times g, every tact integral by scipy's adaptive quadrature (``quad_vec``).
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from qref_ros.cli import main as cli
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from scipy.integrate import quad_vec
+from support.rotations import rotation_matrix
 
 G = 9.80665
 EPS = np.finfo(float).eps
@@ -34,11 +35,11 @@ W3, H3 = 2 * XI * K1 + K2 + XI ** 2 * K2 - ETA ** 2 * K3, K2 - XI ** 2 * K2 + ET
 
 
 def force_at(t: float) -> np.ndarray:
-    """R(Λ(t))ᵀ (0, 0, g) of the quaternion (3)."""
+    """R(Λ(t))ᵀ (0, 0, g) of the quaternion (3): g times the third row of R(Λ)."""
     s1, c1, s2, c2 = np.sin(K1 * t), np.cos(K1 * t), np.sin(K2 * t), np.cos(K2 * t)
-    w, x = c1 * c2 - XI * s1 * s2, ETA * s1 * np.cos(K3 * t)
-    y, z = ETA * s1 * np.sin(K3 * t), c1 * s2 + XI * s1 * c2
-    return G * np.array([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z])
+    q = [c1 * c2 - XI * s1 * s2, ETA * s1 * np.cos(K3 * t), ETA * s1 * np.sin(K3 * t),
+         c1 * s2 + XI * s1 * c2]
+    return G * rotation_matrix(np.array(q))[2]
 
 
 def rate_at(t: float) -> Tuple[np.ndarray, np.ndarray]:
