@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from qref_ros.checks import output_directory, Refusal, refuse
 from qref_ros.cli.settings import (add_imu_options, add_model_options, number, option,
-                                   resolve_imu)
+                                   resolve_imu, resolve_lever_arm)
 from qref_ros.runs.settings import Spelling
 
 SENSORS = ('gyroscope', 'accelerometer')
@@ -190,7 +190,7 @@ def offline_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
     except ValueError as error:
         raise spelling.error(error) from None
     core = EmulatorCore(make_model(name, **params), dt, duration, start_ns=0,
-                        imu_errors=config)
+                        imu_errors=config, lever_arm=resolve_lever_arm(args))
     parts: Dict[str, List[NDArray[np.float64]]] = {s: [] for s in sensors}
     largest = dict.fromkeys(sensors, 0.0)
     for first in range(1, steps + 1, BATCH_TACTS):
@@ -246,10 +246,10 @@ def bag_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
     from qref_ros.imu.sensor_errors import ImuErrorConfig
     from qref_ros.stream import cdr
 
-    offline = [k for k in ('imu', 'seed', 'model', 'config', 'dt', 'duration')
+    offline = [k for k in ('imu', 'seed', 'lever_arm', 'model', 'config', 'dt', 'duration')
                if getattr(args, k, None) is not None]
     if offline:
-        raise Refusal(f'--{offline[0]}',
+        raise Refusal(f'--{offline[0].replace("_", "-")}',
                       rule="a bag's run description says what produced it")
     description = bag_description(args.bag)
     if description is None:
@@ -272,7 +272,7 @@ def bag_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
         order = np.argsort(stamps, kind='stable')
         decoded[topic] = (stamps[order], rows[order])
     stream = GyroStream(description.reference_model(), description.dt, description.start_ns,
-                        gravity=description.gravity)
+                        gravity=description.gravity, lever_arm=tuple(description.lever_arm))
     errors: Errors = {}
     for sensor in sensors:
         topic = '/imu/data_raw' if sensor == 'accelerometer' else '/' + TOPICS[args.gyro_topic]
