@@ -29,15 +29,20 @@ import pytest
 
 WORKER_VARIABLE = 'QREF_TEST_WORKER'
 JOBS_VARIABLE = 'QREF_TEST_JOBS'
+ALONE = 'alone'
+"""The group run by the main process after the workers have ended: tests whose bounds are
+on real-time delivery to a subscriber at normal priority, which CPU work beside them would
+starve."""
 GROUPS = {
     'core': 'work', 'imu': 'work', 'stream': 'work', 'bag': 'work', 'studies': 'work',
     'cli': 'work', 'package': 'work', 'test_record': 'work',
-    'test_faults': 'faults', 'test_faults_system': 'faults', 'test_realtime': 'faults',
+    'test_faults': 'faults', 'test_faults_system': 'faults', 'test_realtime': ALONE,
     'test_bad_input': 'faults', 'test_imu_wiring': 'faults',
     'test_bad_input_suite': '', 'test_sweep': '',
 }
 """
-Test file or folder → the worker that runs it (a file's entry first; '': the main process).
+Test file or folder → the worker that runs it (a file's entry first; '': the main process;
+ALONE: the main process, once the workers are done).
 
 ``work`` is CPU work (the core, bags, lint, an install); ``faults`` and the main process
 (HIL, nodes) mostly wait for real time, so three processes share two cores. The split
@@ -124,6 +129,13 @@ class Worker:
                 return [*self._pending.pop(item.nodeid), failed, teardown]
             time.sleep(POLL_S)
 
+    def wait(self, timeout_s: float = 120.0) -> None:
+        """Wait for the worker process to end (its tests are all reported by then)."""
+        try:
+            self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.stop()
+
     def stop(self) -> None:
         """End the worker if it still runs; remove its files."""
         if self.proc.poll() is None:
@@ -170,18 +182,21 @@ class Parallel:
             groups.setdefault(_group(item), []).append(item)
         if len(groups) < 2:
             return
-        own = groups.pop('', [])
+        own, alone = groups.pop('', []), groups.pop(ALONE, [])
         for name, group in groups.items():
             self.workers[name] = Worker(name, group, config)
             for item in group:
                 self.owner[item.nodeid] = self.workers[name]
-        items[:] = own + [item for group in groups.values() for item in group]
+        items[:] = own + [item for group in groups.values() for item in group] + alone
 
     @pytest.hookimpl(tryfirst=True)
     def pytest_runtest_protocol(self, item, nextitem):
         """Report a worker's test as the worker ran it (or run it here if the worker died)."""
         worker = self.owner.get(item.nodeid)
         if worker is None:
+            if _group(item) == ALONE:
+                for other in self.workers.values():
+                    other.wait()
             return None
         reports = worker.reports_of(item)
         if reports is None:
