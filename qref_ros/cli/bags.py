@@ -11,7 +11,8 @@ from typing import Any, Dict, List, Optional, Tuple
 
 from qref_ros.checks import named_path, Refusal, refuse
 from qref_ros.cli.settings import (add_imu_options, add_run_options, add_timing_option,
-                                   resolve_imu, resolve_run, resolve_timing, run_start_ns)
+                                   resolve_imu, resolve_lever_arm, resolve_run, resolve_timing,
+                                   run_start_ns)
 from qref_ros.cli.ui import progress, summary_lines
 from qref_ros.signals import Interrupted, keeping, noted
 
@@ -82,7 +83,8 @@ def record_command(args: argparse.Namespace) -> int:
         settings = {'model': run.model, 'algorithm': run.algorithm, 'dt': run.dt,
                     'duration': run.duration, 'frame': run.frame,
                     'start_ns': run_start_ns(run, args.start_time), 'imu_errors': errors,
-                    'timing': resolve_timing(args, errors), 'magnetometer': args.mag}
+                    'lever_arm': resolve_lever_arm(args), 'timing': resolve_timing(args, errors),
+                    'magnetometer': args.mag}
         spelling = run.spelling
     check_bag_option(args.bag, args.overwrite)
     bar = progress(args, 'record')
@@ -138,7 +140,8 @@ def _print_record(args: argparse.Namespace, result: Any) -> None:
               'full summary')
 
 
-REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'start_time', 'timing')
+REPRODUCE_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'lever_arm',
+                   'start_time', 'timing')
 """Settings that ``--reproduce`` takes from the source bag's description. The evaluation side
 (--algorithm, --normalize, --frame) may be given: it changes no sensor or truth message, and a
 live bag's description names no algorithm (the default is taken then)."""
@@ -272,6 +275,10 @@ def description_lines(description: Any, outcome: Any = None,
                  if value not in (0.0, [0.0] * 3, [0.0] * 9)]
         lines.append(f'  IMU errors        seed {errors.get("seed")}: '
                      + ('; '.join(terms) if terms else 'every term zero'))
+    lever_arm = d.get('lever_arm') or [0.0, 0.0, 0.0]
+    if any(lever_arm):
+        lines.append('  lever arm         ' + ', '.join(f'{v:g}' for v in lever_arm)
+                     + ' m (body axes)')
     timing = d.get('timing')
     if isinstance(timing, dict):
         from qref_ros.imu.timing import timing_keys

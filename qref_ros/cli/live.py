@@ -7,7 +7,8 @@ from typing import Any, Dict, Optional, Tuple
 from qref_ros.checks import named_path, Refusal
 from qref_ros.cli.bags import add_bag_output
 from qref_ros.cli.settings import (add_imu_options, add_run_options, add_timing_option, number,
-                                   positive, resolve_imu, resolve_run, resolve_timing)
+                                   positive, resolve_imu, resolve_lever_arm, resolve_run,
+                                   resolve_timing)
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros.topics import ESTIMATE_TYPES
 from qref_ros.runs.hil import CLOCKS, DEFAULT_THRESHOLDS, THRESHOLDS
@@ -18,8 +19,8 @@ from qref_ros.signals import noted
 
 CLOCK_HELP = ('realtime: tact n goes out at start + n·Δt/rate-factor on the wall clock, '
               'stamped with the wall clock; fast: as fast as the nodes take them')
-PLAY_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'timing', 'algorithm',
-              'normalize')
+PLAY_FIXED = ('model', 'dt', 'duration', 'config', 'imu', 'seed', 'lever_arm', 'timing',
+              'algorithm', 'normalize')
 """What ``qref hil --play`` takes from the played bag, refused as an option."""
 HIL_NAMES = {'estimate_type': '--estimate-type', 'alignment': '--alignment', 'clock': '--clock',
              'play': '--play',
@@ -101,7 +102,7 @@ def hil_options(args: argparse.Namespace) -> Any:
     errors = resolve_imu(args)
     try:
         return HilOptions(
-            emulator_extra=_imu_parameters(errors), timing=resolve_timing(args, errors),
+            emulator_extra=_imu_parameters(args, errors), timing=resolve_timing(args, errors),
             estimate_topic=args.estimate_topic,
             estimate_type=args.estimate_type, alignment=args.alignment, wait_s=args.wait,
             clock=args.clock, rate_factor=args.rate_factor,
@@ -145,12 +146,13 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
 
     The IMU error model (--imu, --seed) reaches the emulator as its nested parameters
     (imu.files.parameters_from_config: every key, so the node builds the same model), the
-    timing faults (--timing) as its ``timing.<key>`` parameters.
+    lever arm resolved here as its ``lever_arm``, the timing faults (--timing) as its
+    ``timing.<key>`` parameters.
     """
     run = resolve_run(args, stamped=True)
     errors = resolve_imu(args)
     timing = resolve_timing(args, errors)
-    imu = {**_imu_parameters(errors), **(timing.parameters() if timing is not None else {})}
+    imu = {**_imu_parameters(args, errors), **(timing.parameters() if timing is not None else {})}
     return run, PipelineOptions(
         clock=args.clock, rate_factor=args.rate_factor,
         bag=default_bag('qref_run') if args.bag is None else named_path('--bag', args.bag),
@@ -160,8 +162,14 @@ def resolve(args: argparse.Namespace, emulator_extra: Optional[Dict[str, object]
         recorder_idle=bool(getattr(args, 'recorder_idle', False)))
 
 
-def _imu_parameters(errors: Any) -> Dict[str, object]:
-    """Return the emulator's nested parameters of an IMU error model (none: the ideal sensor)."""
+def _imu_parameters(args: argparse.Namespace, errors: Any) -> Dict[str, object]:
+    """
+    Return the emulator's parameters of the error model ``errors`` and of --lever-arm.
+
+    None for an ideal sensor at the rotation centre.
+    """
     from qref_ros.imu.files import parameters_from_config
 
-    return {} if errors is None else parameters_from_config(errors)
+    lever_arm = resolve_lever_arm(args)
+    return {**({} if errors is None else parameters_from_config(errors)),
+            **({'lever_arm': list(lever_arm)} if any(lever_arm) else {})}

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
 import json
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, List, Mapping, Optional
 
+from qref_ros.core.kinematics import check_lever_arm, NO_LEVER_ARM
 from qref_ros.core.models import make_model, model_entry, ReferenceModel
 from qref_ros.core.timegrid import tact_ns
 
@@ -19,9 +20,12 @@ KEY = 'qref_ros'
 """The custom_data / MCAP metadata key under which a bag stores its description (JSON)."""
 OUTCOME_KEY = 'qref_ros_outcome'
 """The key of the bag's outcome (RunOutcome, JSON): what was written and why it ended."""
-ENDINGS = ('completed', 'interrupted', 'stopped', 'disk full', 'cut, repaired')
+INCREMENT_TOPIC = '/imu/delta_angle'
+"""The topic whose messages are the tacts a bag holds (RunOutcome.tacts)."""
+ENDINGS = ('completed', 'interrupted', 'stopped', 'disk full', 'write failed', 'cut, repaired')
 """Why a recording ended: its planned span written; stopped early by a signal; an unbounded
-run stopped; the disk (or quota) full; cut (the writer killed) and rebuilt by bag-repair."""
+run stopped; the disk (quota, file size limit) full; another write error; cut (the writer
+killed) and rebuilt by bag-repair."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,9 @@ class RunDescription:
     timing: Optional[Dict[str, Any]] = None
     """The timing faults with their seed (imu.timing.TimingConfig.to_mapping), None: none;
     left out of the JSON when None."""
+    lever_arm: List[float] = field(default_factory=lambda: list(NO_LEVER_ARM))
+    """Where the IMU sits from the rotation centre, body axes, m (a description without it:
+    at the centre)."""
     algorithm: Optional[str] = None
     normalize: bool = False
     frame: str = 'inertial'
@@ -55,6 +62,7 @@ class RunDescription:
     def __post_init__(self) -> None:
         model_entry(self.model)
         tact_ns(self.dt)
+        object.__setattr__(self, 'lever_arm', list(check_lever_arm(self.lever_arm)))
 
     def reference_model(self) -> ReferenceModel:
         """Build the model itself."""

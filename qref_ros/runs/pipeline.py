@@ -87,11 +87,11 @@ def expected_records(increments: int, truths: int,
     """
     if faults is not None:
         sent = int(faults.get('samples_sent', 0))
-        return {**{topics.absolute(t): sent for t in (topics.DELTA_ANGLE, topics.IMU_RAW,
-                                                      topics.TIME_REFERENCE)},
+        return {**{topics.absolute(t): sent for t in (topics.DELTA_ANGLE, topics.DELTA_VELOCITY,
+                                                      topics.IMU_RAW, topics.TIME_REFERENCE)},
                 topics.absolute(topics.TRUTH): truths}
-    per_tact = (topics.DELTA_ANGLE, topics.IMU_RAW, topics.ATTITUDE, topics.IMU_DATA,
-                topics.DRIFT_ERROR)
+    per_tact = (topics.DELTA_ANGLE, topics.DELTA_VELOCITY, topics.IMU_RAW, topics.ATTITUDE,
+                topics.IMU_DATA, topics.DRIFT_ERROR)
     return {**{topics.absolute(t): increments for t in per_tact},
             topics.absolute(topics.TRUTH): truths}
 

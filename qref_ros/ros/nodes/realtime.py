@@ -21,8 +21,9 @@ LONGEST_SLEEP_S = 0.05
 PR_SET_TIMERSLACK = 29
 """prctl option (linux/prctl.h): this thread's timer slack, ns."""
 Publish = Callable[[Sequence[Optional[bytes]]], None]
-"""Publish one row of messages aligned with the emulator's publishers (imu/data_raw,
-imu/delta_angle, truth/orientation, imu/mag[, imu/time_reference]); None: not that topic."""
+"""Publish one row of messages aligned with the emulator's publishers (EmulatorBatch.messages:
+imu/data_raw, imu/delta_angle, truth/orientation, imu/mag, imu/delta_velocity[,
+imu/time_reference]); None: not that topic."""
 
 
 REALTIME_SPECS = [
@@ -65,20 +66,28 @@ class PacedLoop:
     offset over ``rate_factor`` after it, on the monotonic clock. The source computes ahead
     right after an event went out; the thread sleeps until ``spin_before_s`` before the next
     is due and spins for the rest, optionally at SCHED_FIFO ``priority``. The lateness of
-    every event after the first is kept (``lateness``, ``lateness_file``).
+    every event after the first is kept (``lateness``, ``lateness_file``); one later than
+    ``period_ns`` over the rate factor counts in ``over_limit`` (0: none).
     """
 
     def __init__(self, source: EventSource, *, rate_factor: float, spin_before_s: float,
-                 priority: int, lateness_file: str, warn: Callable[[str], None]) -> None:
+                 priority: int, lateness_file: str, warn: Callable[[str], None],
+                 period_ns: int = 0) -> None:
         self.source = source
         self.rate_factor = rate_factor
         self.rate_changed = False
         self.spin_ns = round(spin_before_s * 1e9)
         self.priority = priority
-        self.lateness: Optional[LatenessStats] = LatenessStats(lateness_file)
+        self.period_ns = period_ns
+        self.lateness: Optional[LatenessStats] = LatenessStats(
+            lateness_file, round(period_ns / rate_factor))
         self.warn = warn
         self.scheduling = 'normal'
         self.started_ns = 0
+        self.last_sent = (0, 0)
+        """(index, monotonic send time) of the last event published (stream.health)."""
+        self.schedule: Optional[RealtimeSchedule] = None
+        self.events_sent = 0
         self.error: Optional[str] = None
         self.finished = False
         self._stop = threading.Event()
@@ -131,16 +140,17 @@ class PacedLoop:
         event = source.next_event()
         if event is None:
             return
-        schedule = RealtimeSchedule(self.rate_factor, anchor_ns, event[0])
+        schedule = self.schedule = RealtimeSchedule(self.rate_factor, anchor_ns, event[0])
         while clock() < anchor_ns:
             pass
         source.publish(event[1])
-        self.started_ns = anchor_ns
+        self.started_ns, self.last_sent = anchor_ns, (self.sent_index(), anchor_ns)
         event = source.next_event()
         while not stop.is_set() and event is not None:
             if self.rate_changed:
                 self.rate_changed = False
                 schedule.change_rate(self.rate_factor, event[0])
+                lateness.late_limit_ns = round(self.period_ns / self.rate_factor)
             due_ns = schedule.due_ns(event[0])
             wait_ns = due_ns - clock()
             if wait_ns > self.spin_ns:
@@ -152,7 +162,13 @@ class PacedLoop:
                 now = clock()
             source.publish(event[1])
             lateness.add(now - due_ns)
+            self.events_sent += 1
+            self.last_sent = (self.sent_index(), now)
             event = source.next_event()
+
+    def sent_index(self) -> int:
+        """Index of the last event published (the first is 0)."""
+        return self.events_sent
 
 
 _INITIAL = object()
@@ -221,7 +237,8 @@ class RealtimeLoop(PacedLoop):
     out. Tact 0 goes out as soon as ``ready()``; unless the core was started with a fixed
     stamp, it is stamped with the wall clock at that moment, so a message's age at a
     subscriber is its transport delay. With timing faults the events are the core's: the
-    truth at n·Δt, each sample when it is released.
+    truth at n·Δt, each sample when it is released. A tact later than Δt/rate_factor counts
+    in the lateness's ``over_limit``.
     """
 
     def __init__(self, core: EmulatorCore, ready: Callable[[], bool], publish: Publish,
@@ -231,12 +248,17 @@ class RealtimeLoop(PacedLoop):
         self.core = core
         self.events = _EmulatorEvents(core, ready, publish, publish_initial, batch)
         super().__init__(self.events, rate_factor=rate_factor, spin_before_s=spin_before_s,
-                         priority=priority, lateness_file=lateness_file, warn=warn)
+                         priority=priority, lateness_file=lateness_file, warn=warn,
+                         period_ns=core.dt_ns)
 
     @property
     def next_index(self) -> int:
         """Next truth tact to publish; tact 0 is the truth at t_0 alone."""
         return self.events.next_index
+
+    def sent_index(self) -> int:
+        """Return the last truth tact published."""
+        return max(0, self.events.next_index - 1)
 
 
 DDS_THREAD, SHARED_MEMORY_THREAD = 'dds.', 'dds.shm'
