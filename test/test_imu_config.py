@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from qref_ros.config import parse_yaml, ros_scalar
 from qref_ros.config import SOURCE_CONFIG_DIR
-from qref_ros.imu.files import (config_from_parameters, imu_parameters, kalibr_config,
-                                load_error_file, load_imu_errors, parameters_from_config, PRESETS)
+from qref_ros.imu.files import (config_from_parameters, imu_parameters, load_error_file,
+                                load_imu_errors, parameters_from_config, PRESETS)
 from qref_ros.imu.sensor_errors import ImuErrorConfig, SensorTermConfig
 import yaml
 
@@ -121,7 +121,8 @@ magnetometer: {resolution: 1e-8}
 
 @pytest.mark.parametrize('text, expected', [
     ('gyroscope:\n  noise_densty: 1e-3\n', 'gyroscope.noise_densty is not a gyroscope key'),
-    ('gyroscop:\n  noise_density: 1e-3\n', 'gyroscop is not a key of an error file'),
+    ('gyroscop:\n  noise_density: 1e-3\n',
+     'gyroscop is not allowed: not a key of an error file'),
     ('seed: 2\ngyroscop:\n  noise_density: 1e-3\n', 'gyroscop is not a key of an IMU error'),
     ('seed: 1\nmagnetometer:\n  g_sensitivity: [0, 0, 0, 0, 0, 0, 0, 0, 0]\n',
      'magnetometer.g_sensitivity is not a magnetometer key'),
@@ -138,8 +139,8 @@ magnetometer: {resolution: 1e-8}
      "duplicate key 'noise_density'"),
     ('seed: yes\n', 'seed = True is not allowed'),
     ('gyroscope: 3\n', 'gyroscope = 3 is not allowed: must be a mapping'),
-    ('- 1\n- 2\n', 'must be a mapping'),
-    ('whatever: 1\n', 'whatever is not a key of an error file'),
+    ('- 1\n- 2\n', 'not an IMU description: not a mapping of keys'),
+    ('whatever: 1\n', 'whatever is not allowed: not a key of an error file'),
 ])
 def test_bad_error_files_name_the_file_and_the_key(tmp_path, text, expected):
     path = write(tmp_path, text)
@@ -157,17 +158,28 @@ def test_kalibr_file_is_accepted_as_it_is(tmp_path):
     assert config.magnetometer.is_ideal and config.seed == 0
 
 
-def test_kalibr_random_walk_is_a_pure_random_walk_and_rotors_keys_map_by_name():
-    config = kalibr_config({'gyroscope_noise_density': 3.39e-4, 'gyroscope_random_walk': 3.88e-5,
-                            'gyroscope_bias_correlation_time': 1000.0,
-                            'gyroscope_turn_on_bias_sigma': 8.7e-3,
-                            'accelerometer_turn_on_bias_sigma': 0.196,
-                            'accelerometer_bias_correlation_time': 300.0})
-    assert config.gyroscope.random_walk == 3.88e-5  # K, not a Gauss–Markov driving density
-    assert config.gyroscope.bias_stability == 0.0
-    assert config.gyroscope.bias_correlation_time == 1000.0
-    assert config.gyroscope.turn_on_bias_sigma == 8.7e-3
-    assert config.accelerometer.turn_on_bias_sigma == 0.196
+def test_kalibr_random_walk_is_a_pure_random_walk_and_rotors_keys_are_rotors(tmp_path):
+    kalibr = load_imu_errors(str(write(tmp_path, KALIBR_FILE)))
+    assert kalibr.gyroscope.random_walk == 2.66e-5  # K, not a Gauss–Markov driving density
+    assert kalibr.gyroscope.bias_stability == 0.0
+    # rotors' xacro spelling of the same keys plus its correlation time and turn-on bias: the
+    # random walk is then the driving density q of rotors' Gauss–Markov bias from zero.
+    rotors = load_imu_errors(str(write(tmp_path, """\
+gyroscope_noise_density: 3.39e-4
+gyroscope_random_walk: 3.88e-5
+gyroscope_bias_correlation_time: 1000.0
+gyroscope_turn_on_bias_sigma: 8.7e-3
+accelerometer_noise_density: 4.0e-3
+accelerometer_random_walk: 6.0e-3
+accelerometer_bias_correlation_time: 300.0
+accelerometer_turn_on_bias_sigma: 0.196
+""", 'rotors.yaml')))
+    assert rotors.gyroscope.random_walk == 0.0
+    assert rotors.gyroscope.bias_stability == 3.88e-5 * math.sqrt(1000.0 / 2.0)
+    assert rotors.gyroscope.bias_correlation_time == 1000.0
+    assert rotors.gyroscope.gauss_markov_start == 'zero'
+    assert rotors.gyroscope.turn_on_bias_sigma == 8.7e-3
+    assert rotors.accelerometer.turn_on_bias_sigma == 0.196
 
 
 @pytest.mark.parametrize('text, expected', [
@@ -180,7 +192,7 @@ def test_kalibr_random_walk_is_a_pure_random_walk_and_rotors_keys_map_by_name():
     (KALIBR_FILE.replace('update_rate:                 200.0', 'update_rate: 0'),
      'update_rate = 0 is not allowed: must be a finite number > 0 (Hz)'),
     (KALIBR_FILE + 'gyroscope_noise_densty: 1e-4\n',
-     'gyroscope_noise_densty is not a key of a Kalibr imu.yaml'),
+     'gyroscope_noise_densty is not allowed: not a Kalibr imu.yaml key'),
 ])
 def test_bad_kalibr_files_name_the_flat_key(tmp_path, text, expected):
     message = one_line_error(load_imu_errors, str(write(tmp_path, text)))
@@ -246,10 +258,15 @@ def test_keys_stay_names_and_empty_values_are_null():
 def test_flat_parameter_list():
     entries = imu_parameters()
     names = [entry.name for entry in entries]
-    assert len(names) == len(set(names)) == 2 + 11 + 10 + 10
+    assert len(names) == len(set(names)) == 2 + 16 + 15 + 14
     table = {entry.name: entry for entry in entries}
     assert tuple(table['gyroscope.noise_density']) == (
-        'gyroscope.noise_density', 0.0, 'gyroscope: white noise density N, rad/s/√Hz', 0.0, None)
+        'gyroscope.noise_density', 0.0, 'gyroscope: white noise density N, rad/s/√Hz; one '
+        'value or 3 (per axis)', 0.0, None, (3,), ())
+    assert table['gyroscope.non_orthogonality_sigma'].lengths == (6,)
+    assert table['accelerometer.gauss_markov_start'].choices == ('stationary', 'zero',
+                                                                 'turn_on')
+    assert 'magnetometer.round_each_sample' not in table  # it always rounds
     assert table['gyroscope.scale_misalignment'].default == [0.0] * 9
     assert table['accelerometer.rate_ramp'].low is None  # a ramp may be negative
     assert 'accelerometer.g_sensitivity' not in table

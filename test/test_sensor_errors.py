@@ -588,7 +588,7 @@ def test_apply_refuses_gaps_another_dt_and_bad_shapes():
     ('gyroscope', {'resolution': 0.1, 'measurement_range': 0.01}, 'gyroscope.resolution = 0.1 '
      'is not allowed: must be <= gyroscope.measurement_range = 0.01 (rad/s)'),
     ('gyroscope', {'bias_stability': 1e-4}, 'gyroscope.bias_correlation_time = 0.0 is not '
-     'allowed: must be > 0 s when gyroscope.bias_stability > 0'),
+     'allowed: must be > 0 s on every axis where gyroscope.bias_stability > 0'),
     ('accelerometer', {'g_sensitivity': (1.0,) * 9}, 'accelerometer.g_sensitivity = [1.0,'),
     ('gyroscope', {'rate_ramp': 'fast'}, "gyroscope.rate_ramp = 'fast' is not allowed: must be "
      'a finite number (rad/s²)'),

@@ -80,7 +80,8 @@ def allan_command(args: argparse.Namespace) -> int:
               f'{"configured":>10}  unit')
         for row in entry['table']:
             fitted = ' '.join(f'{v:11.4e}' for v in row['fitted'])
-            wanted = '—' if row['configured'] is None else f'{row["configured"]:.4e}'
+            wanted = ('—' if row['configured'] is None else ','.join(
+                f'{v:.4e}' for v in np.ravel(row['configured'])))
             print(f'  {row["term"]:<17} {row["symbol"]:>2} {row["slope"]:>+5g}  {fitted}  '
                   f'{wanted:>10}  {row["unit"]}')
         if entry['plot']:

@@ -35,6 +35,8 @@ SEED_MAX = 2 ** 63 - 1
 """Largest seed: the emulator's ``seed`` is a ROS integer parameter (int64)."""
 IMU_SOURCE_KEY = 'imu_errors'
 """The --config key (the emulator's parameter) naming an error file or preset."""
+IMU_FORMAT_KEY = 'imu_format'
+"""The --config key (the emulator's parameter) naming that file's dialect."""
 
 
 def number(text: str) -> float:
@@ -191,13 +193,18 @@ def seed_number(text: str) -> int:
 
 
 def add_imu_options(parser: argparse.ArgumentParser) -> None:
-    """--imu FILE|PRESET and --seed N: the IMU error model of a run (default: ideal)."""
+    """--imu FILE|PRESET, --imu-format NAME and --seed N: the IMU error model of a run."""
+    from qref_ros.imu.dialects import NAMES
     from qref_ros.imu.files import PRESETS
 
     g = parser.add_argument_group('IMU errors (docs/imu-errors.md)')
     g.add_argument('--imu', metavar='FILE|PRESET',
-                   help='IMU error model: an error file, a Kalibr imu.yaml or a preset ('
-                   + ', '.join(PRESETS) + '); default: an ideal sensor')
+                   help='IMU error model: a description file in any dialect (an error file, '
+                   'Kalibr, OpenVINS, EuRoC, Gazebo SDF, rotors, IMU-Simulator, gnss-ins-sim) '
+                   'or a preset (' + ', '.join(PRESETS) + '); default: an ideal sensor')
+    g.add_argument('--imu-format', choices=NAMES, metavar='NAME',
+                   help="the dialect of --imu's file, when its content should not tell it: "
+                   + ', '.join(NAMES))
     g.add_argument('--seed', type=seed_number, metavar='N',
                    help="seed of the error streams, an integer >= 0 (default: the file's)")
 
@@ -220,14 +227,26 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
         if not isinstance(source, str):
             raise refuse(IMU_SOURCE_KEY, source, 'must be an error file or a preset name')
     flat = _imu_parameters(config)
+    dialect = imu_format(args, config, source)
     seed = getattr(args, 'seed', None)
     if source is None and not flat:
         if seed is not None:
             raise refuse('seed', seed, 'needs --imu (an ideal sensor draws no random numbers)')
         return None
-    base = load_imu_errors(source) if source is not None else None
+    base = load_imu_errors(source, dialect=dialect) if source is not None else None
     errors = config_from_parameters(flat, base)
     return errors if seed is None else errors.with_seed(seed)
+
+
+def imu_format(args: argparse.Namespace, config: Dict[str, Any],
+               source: Optional[str]) -> Optional[str]:
+    """The dialect of the IMU file: --imu-format, else a --config file's ``imu_format``."""
+    given = getattr(args, 'imu_format', None)
+    if given is None and config.get(IMU_FORMAT_KEY):
+        given = config[IMU_FORMAT_KEY]
+    if given is not None and source is None:
+        raise refuse('--imu-format', given, 'needs --imu (the file it says the dialect of)')
+    return given
 
 
 def _imu_parameters(config: Dict[str, Any]) -> Dict[str, Any]:

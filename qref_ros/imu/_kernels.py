@@ -20,6 +20,10 @@ input ``x`` (an increment for the gyroscope, a sample for the other sensors):
     y = v + e (increments) or v + e/Δt (samples)  the error's exact integral over the tact
     y = clip(y, ±limit); then quantised: with carry (u = r + y, m = round(u/q), y = m q,
         r = u − y) or plain rounding.
+
+Every coefficient is per axis (column i of ``c`` for axis i); the terms of an axis whose
+coefficient is zero add nothing (an axis of quantum 0 is not quantised, of limit ∞ not
+clipped), so a term set once for the three axes gives the same bytes as three equal values.
 """
 from __future__ import annotations
 
@@ -30,7 +34,7 @@ from qref_ros.core import _kernels  # noqa: F401  (points numba at a writable ca
 
 FloatArray = NDArray[np.float64]
 
-# Layout of the coefficient vector ``c`` (float64).
+# Layout of the coefficient rows of ``c`` (float64, (COEFFICIENTS, 3): one column per axis).
 C_DT = 0
 """Δt, s."""
 C_SCALE = 1
@@ -56,9 +60,9 @@ C_MARKOV_2 = 10
 C_RAMP = 11
 """R, rate ramp (sensor unit per s)."""
 C_LIMIT = 12
-"""Saturation limit of a row: range·s."""
+"""Saturation limit of a row: range·s (∞: not clipped)."""
 C_QUANTUM = 13
-"""Quantum of a row: resolution·s."""
+"""Quantum of a row: resolution·s (0: not quantised)."""
 COEFFICIENTS = 14
 
 # Layout of the flag vector ``f`` (int64, 0 or 1).
@@ -124,8 +128,8 @@ def corrupt_compiled(x, force, first_index, c, f, bias, matrix, g_matrix,
     ``markov`` (k, 2, 3) the unit normals of the three stochastic terms (z₁ then z₂), drawn
     from their streams in order (empty when the term is off).
     """
-    dt = c[C_DT]
-    scale = c[C_SCALE]
+    dt = c[C_DT, 0]
+    scale = c[C_SCALE, 0]
     e = np.zeros(3)
     u = np.zeros(3)
     for n in range(x.shape[0]):
@@ -144,23 +148,22 @@ def corrupt_compiled(x, force, first_index, c, f, bias, matrix, g_matrix,
             e[i] = 0.0
         if f[F_WHITE]:
             for i in range(3):
-                e[i] = c[C_WHITE] * white[n, i]
+                e[i] = c[C_WHITE, i] * white[n, i]
         if f[F_WALK]:
             for i in range(3):
-                e[i] = (e[i] + walk_bias[i] * dt + c[C_WALK_1] * walk[n, 0, i]
-                        + c[C_WALK_2] * walk[n, 1, i])
-                walk_bias[i] = walk_bias[i] + c[C_WALK_STEP] * walk[n, 0, i]
+                e[i] = (e[i] + walk_bias[i] * dt + c[C_WALK_1, i] * walk[n, 0, i]
+                        + c[C_WALK_2, i] * walk[n, 1, i])
+                walk_bias[i] = walk_bias[i] + c[C_WALK_STEP, i] * walk[n, 0, i]
         if f[F_MARKOV]:
             for i in range(3):
-                e[i] = (e[i] + c[C_MARKOV_MEAN] * markov_bias[i] + c[C_MARKOV_1] * markov[n, 0, i]
-                        + c[C_MARKOV_2] * markov[n, 1, i])
-                markov_bias[i] = (c[C_MARKOV_PHI] * markov_bias[i]
-                                  + c[C_MARKOV_STEP] * markov[n, 0, i])
+                e[i] = (e[i] + c[C_MARKOV_MEAN, i] * markov_bias[i]
+                        + c[C_MARKOV_1, i] * markov[n, 0, i] + c[C_MARKOV_2, i] * markov[n, 1, i])
+                markov_bias[i] = (c[C_MARKOV_PHI, i] * markov_bias[i]
+                                  + c[C_MARKOV_STEP, i] * markov[n, 0, i])
         if f[F_RAMP]:
             t_end = (first_index + n) * dt
-            ramp = c[C_RAMP] * (t_end - 0.5 * dt) * dt
             for i in range(3):
-                e[i] = e[i] + ramp
+                e[i] = e[i] + c[C_RAMP, i] * (t_end - 0.5 * dt) * dt
         for i in range(3):
             y = out[n, i]
             if f[F_WHITE] or f[F_WALK] or f[F_MARKOV] or f[F_RAMP]:
@@ -169,14 +172,14 @@ def corrupt_compiled(x, force, first_index, c, f, bias, matrix, g_matrix,
                 else:
                     y = y + e[i]
             if f[F_LIMIT]:
-                y = min(max(y, -c[C_LIMIT]), c[C_LIMIT])
-            if f[F_QUANTUM]:
+                y = min(max(y, -c[C_LIMIT, i]), c[C_LIMIT, i])
+            if f[F_QUANTUM] and c[C_QUANTUM, i] > 0.0:
                 if f[F_CARRY]:
                     total = remainder[i] + y
-                    y = np.floor(total / c[C_QUANTUM] + 0.5) * c[C_QUANTUM]
+                    y = np.floor(total / c[C_QUANTUM, i] + 0.5) * c[C_QUANTUM, i]
                     remainder[i] = total - y
                 else:
-                    y = np.floor(y / c[C_QUANTUM] + 0.5) * c[C_QUANTUM]
+                    y = np.floor(y / c[C_QUANTUM, i] + 0.5) * c[C_QUANTUM, i]
             out[n, i] = y
     return out
 
@@ -190,8 +193,8 @@ def corrupt_numpy(x, force, first_index, c, f, bias, matrix, g_matrix,
     random walk is a sequential ``cumsum``, which adds in the same order as the compiled loop.
     """
     k = x.shape[0]
-    dt = c[C_DT]
-    scale = c[C_SCALE]
+    dt = c[C_DT, 0]
+    scale = c[C_SCALE, 0]
     u = x + bias * scale if f[F_BIAS] else x.copy()
     y = u
     if f[F_MATRIX]:
@@ -217,21 +220,22 @@ def corrupt_numpy(x, force, first_index, c, f, bias, matrix, g_matrix,
         markov_bias[:] = level
     if f[F_RAMP]:
         t_end = (first_index + np.arange(k)) * dt
-        e = e + (c[C_RAMP] * (t_end - 0.5 * dt) * dt)[:, None]
+        e = e + c[C_RAMP] * (t_end - 0.5 * dt)[:, None] * dt
     if f[F_WHITE] or f[F_WALK] or f[F_MARKOV] or f[F_RAMP]:
         y = y + e / dt if f[F_SAMPLES] else y + e
     if f[F_LIMIT]:
         y = np.minimum(np.maximum(y, -c[C_LIMIT]), c[C_LIMIT])
     if f[F_QUANTUM]:
-        quantum = c[C_QUANTUM]
+        on = c[C_QUANTUM] > 0.0
+        quantum = np.where(on, c[C_QUANTUM], 1.0)
         if f[F_CARRY]:
             carried = remainder.copy()
             for n in range(k):
                 total = carried + y[n]
-                y[n] = np.floor(total / quantum + 0.5) * quantum
-                carried = total - y[n]
+                y[n] = np.where(on, np.floor(total / quantum + 0.5) * quantum, y[n])
+                carried = np.where(on, total - y[n], carried)
             remainder[:] = carried
         else:
-            y = np.floor(y / quantum + 0.5) * quantum
+            y = np.where(on, np.floor(y / quantum + 0.5) * quantum, y)
     out[:] = y
     return out

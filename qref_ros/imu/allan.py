@@ -215,35 +215,54 @@ def gauss_markov_adev(tau: ArrayLike, sigma: float, correlation_time: float) -> 
 
 @dataclass(frozen=True)
 class ConfiguredNoise:
-    """A sensor's configured terms in Allan form, for the table and the plot."""
+    """
+    A sensor's configured terms in Allan form, for the table and the plot.
 
-    quantization: float
+    Each value is one number, or an array (3,) when the term is set per axis.
+    """
+
+    quantization: Any
     """Q = q/√12 of the integrated value, q = resolution·Δt."""
-    noise_density: float
-    random_walk: float
-    rate_ramp: float
-    bias_stability: float
+    noise_density: Any
+    random_walk: Any
+    rate_ramp: Any
+    bias_stability: Any
     """σ_ss of the Gauss–Markov bias (its Allan curve is drawn exactly, not as B)."""
-    bias_correlation_time: float
+    bias_correlation_time: Any
 
     @classmethod
     def of(cls, term: SensorTermConfig, dt: float) -> ConfiguredNoise:
         """Allan-form values of ``term`` at sample period ``dt``."""
-        return cls(quantization=term.resolution * dt / math.sqrt(12.0),
-                   noise_density=term.noise_density, random_walk=term.random_walk,
-                   rate_ramp=abs(term.rate_ramp), bias_stability=term.bias_stability,
-                   bias_correlation_time=term.bias_correlation_time)
+        def value(key: str) -> Any:
+            v = getattr(term, key)
+            return np.array(v, dtype=float) if isinstance(v, tuple) else v
+
+        return cls(quantization=value('resolution') * dt / math.sqrt(12.0),
+                   noise_density=value('noise_density'), random_walk=value('random_walk'),
+                   rate_ramp=abs(value('rate_ramp')), bias_stability=value('bias_stability'),
+                   bias_correlation_time=value('bias_correlation_time'))
+
+    @property
+    def per_axis(self) -> bool:
+        """Tell whether some term differs between axes."""
+        return any(np.ndim(getattr(self, f)) for f in self.__dataclass_fields__)
 
     def adev(self, tau: ArrayLike) -> FloatArray:
-        """Theoretical σ(τ) of the configured stochastic terms, (len(tau),)."""
+        """Theoretical σ(τ) of the configured terms, (len(tau),), or (len(tau), 3) per axis."""
         tau = np.asarray(tau, dtype=float)
-        squares = np.array([self.quantization, self.noise_density, 0.0, self.random_walk,
-                            self.rate_ramp]) ** 2
+        axes = 3 if self.per_axis else 1
+        squares = np.stack([np.broadcast_to(np.asarray(v, dtype=float), (axes,)) for v in (
+            self.quantization, self.noise_density, 0.0, self.random_walk, self.rate_ramp)]) ** 2
         variance = _basis(tau) @ squares
-        if self.bias_stability > 0.0:
-            variance = variance + gauss_markov_adev(tau, self.bias_stability,
-                                                    self.bias_correlation_time) ** 2
-        return np.sqrt(variance)
+        sigma = np.broadcast_to(np.asarray(self.bias_stability, dtype=float), (axes,))
+        correlation = np.broadcast_to(np.asarray(self.bias_correlation_time, dtype=float),
+                                      (axes,))
+        for axis in range(axes):
+            if sigma[axis] > 0.0:
+                variance[:, axis] += gauss_markov_adev(tau, sigma[axis],
+                                                       correlation[axis]) ** 2
+        out = np.sqrt(variance)
+        return out if self.per_axis else out[:, 0]
 
 
 def table_rows(result: AllanResult,
@@ -255,10 +274,18 @@ def table_rows(result: AllanResult,
         value = None
         if configured is not None and name != 'bias_instability':
             value = getattr(configured, name)
+            value = value.tolist() if isinstance(value, np.ndarray) else value
         rows.append({'term': name, 'symbol': TERM_SYMBOLS[name], 'slope': TERM_SLOPES[name],
                      'unit': units[name], 'fitted': getattr(result.fit, name).tolist(),
                      'configured': value})
     return rows
+
+
+def _shown(value: Any) -> str:
+    """One value, or the per-axis values, in 3 digits."""
+    if np.ndim(value):
+        return '[' + ', '.join(f'{v:.3g}' for v in np.asarray(value).ravel()) + ']'
+    return f'{float(value):.3g}'
 
 
 def plot_allan(result: AllanResult, path: str | Path,
@@ -293,7 +320,7 @@ def plot_allan(result: AllanResult, path: str | Path,
     for name in TERM_NAMES:
         value = float(getattr(mean_fit, name)[0])
         wanted = getattr(configured, name, None) if configured is not None else None
-        shown = '—' if wanted is None else f'{wanted:.3g}'
+        shown = '—' if wanted is None else _shown(wanted)
         lines.append(f'{TERM_SYMBOLS[name]}  {value:10.3g}  {shown:>10}  {units[name]}')
         if value <= 0.0:
             continue
@@ -302,13 +329,13 @@ def plot_allan(result: AllanResult, path: str | Path,
         where = int(np.argmax(guide / np.where(total > 0.0, total, 1.0)))
         ax.annotate(f'{TERM_SYMBOLS[name]} ({TERM_SLOPES[name]:+g})', (tau[where], guide[where]),
                     textcoords='offset points', xytext=(4, -10), fontsize=8, color='0.3')
-    if configured is not None and configured.bias_stability > 0.0:
-        lines.append(f'Gauss–Markov σ {configured.bias_stability:.3g} '
+    if configured is not None and np.any(np.asarray(configured.bias_stability) > 0.0):
+        lines.append(f'Gauss–Markov σ {_shown(configured.bias_stability)} '
                      f'{unit_of(result.sensor, "bias_stability")}, '
-                     f'T_c {configured.bias_correlation_time:.3g} s (in the dashed curve)')
+                     f'T_c {_shown(configured.bias_correlation_time)} s (in the dashed curve)')
     if configured is not None:
-        ax.plot(tau, configured.adev(tau), '--', color='black', linewidth=1.2,
-                label='configured')
+        drawn = ax.plot(tau, configured.adev(tau), '--', color='black', linewidth=1.2)
+        drawn[0].set_label('configured')
     figure.subplots_adjust(bottom=0.27, top=0.93)
     figure.text(0.1, 0.02, '\n'.join(lines), fontsize=8, family='monospace',
                 verticalalignment='bottom')

@@ -1,22 +1,22 @@
 """
-IMU error configuration: error files, Kalibr imu.yaml, presets, and the flat ROS form.
+IMU error configuration: description files in every dialect, presets, the flat ROS form.
 
-Files are read with the one YAML rule of qref_ros.config (ROS's). Layout, keys and the Kalibr
-mapping: docs/imu-errors.md.
+A file is read in the dialect its content shows (qref_ros.imu.dialects; ``imu_format`` forces
+one); presets are qref error files in config/imu. Layout, keys and every dialect's mapping:
+docs/imu-errors.md.
 """
 from __future__ import annotations
 
 import array
-import math
 import os
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
 from qref_ros.checks import refuse
-from qref_ros.config import find_config, parse_yaml
-from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfig,
-                                        NONNEGATIVE_KEYS, sensor_keys, SENSORS, SensorTermConfig,
-                                        unit_of, VECTOR_KEYS)
+from qref_ros.config import find_config
+from qref_ros.imu.error_config import (AXES_KEYS, CHOICE_KEYS, FLAG_KEYS, ImuErrorConfig,
+                                       NONNEGATIVE_KEYS, sensor_keys, SENSORS, unit_of,
+                                       VECTOR_KEYS)
 
 PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 """Preset names: config/imu/<name>.yaml (installed under share/qref_ros/config/imu)."""
@@ -24,25 +24,8 @@ PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 PRESET_FOLDER = 'imu'
 """The presets' folder in the package's config (config/imu, share/qref_ros/config/imu)."""
 
-KALIBR_KEYS: Dict[str, Tuple[str, str]] = {
-    'gyroscope_noise_density': ('gyroscope', 'noise_density'),
-    'gyroscope_random_walk': ('gyroscope', 'random_walk'),
-    'accelerometer_noise_density': ('accelerometer', 'noise_density'),
-    'accelerometer_random_walk': ('accelerometer', 'random_walk'),
-    'gyroscope_bias_correlation_time': ('gyroscope', 'bias_correlation_time'),
-    'gyroscope_turn_on_bias_sigma': ('gyroscope', 'turn_on_bias_sigma'),
-    'accelerometer_bias_correlation_time': ('accelerometer', 'bias_correlation_time'),
-    'accelerometer_turn_on_bias_sigma': ('accelerometer', 'turn_on_bias_sigma'),
-}
-"""Flat Kalibr (and rotors/Gazebo) key → (section, key). ``*_random_walk`` is K."""
 
-KALIBR_OTHER_KEYS = ('rostopic', 'update_rate', 'time_offset', 'model', 'T_i_b')
-"""Kalibr keys that describe the recording, not the errors: accepted, checked, not used."""
-
-ERROR_FILE_KEYS = ('seed', 'magnetic_field') + SENSORS
-
-
-# --- error files, Kalibr files, presets ----------------------------------------------------
+# --- description files and presets ---------------------------------------------------------
 
 def preset_path(name: str) -> Path:
     """File of preset ``name`` (config/imu, found as every config file is); else a refusal."""
@@ -53,82 +36,45 @@ def preset_path(name: str) -> Path:
     raise refuse('imu', name, f'no such file, and not a preset (one of {", ".join(PRESETS)})')
 
 
-def load_imu_errors(source: str | Path, seed: Optional[int] = None) -> ImuErrorConfig:
+def load_description(source: str | Path, dialect: Optional[str] = None) -> Any:
     """
-    Error model of ``source``: an error file, a Kalibr imu.yaml, or a preset name.
+    The ``Reading`` of ``source`` (a file, or a preset: a qref error file of config/imu): the
+    model, its dialect and the sample rate the file names (None when it names none).
+    """
+    from qref_ros.imu.dialects import read_description
 
-    An existing path is read as a file; otherwise ``source`` must be a preset name. ``seed``
-    (the command line's ``--seed``) replaces the file's. Any problem is one ValueError line
-    naming the file and the key.
-    """
     path = Path(source)
     if path.exists():
-        config = load_error_file(path)
-    elif isinstance(source, str) and os.sep not in source and not source.endswith('.yaml'):
-        config = load_error_file(preset_path(source))
-    else:
-        raise refuse('imu', str(source),
-                     f'no such file, and not a preset (one of {", ".join(PRESETS)})')
+        return read_description(path, dialect)
+    if isinstance(source, str) and os.sep not in source and not source.endswith('.yaml'):
+        path = preset_path(source)
+        if dialect not in (None, 'qref'):
+            raise refuse('imu_format', dialect, f'{source} is a preset (a qref error file): '
+                         'a format is for a file')
+        return read_description(path, 'qref')
+    raise refuse('imu', str(source),
+                 f'no such file, and not a preset (one of {", ".join(PRESETS)})')
+
+
+def load_imu_errors(source: str | Path, seed: Optional[int] = None,
+                    dialect: Optional[str] = None) -> ImuErrorConfig:
+    """
+    Error model of ``source``: a description file in any dialect, or a preset name.
+
+    An existing path is read as a file, in ``dialect`` or the one its content shows;
+    otherwise ``source`` must be a preset name. ``seed`` (the command line's ``--seed``)
+    replaces the file's. Any problem is one ValueError line naming the file, the dialect and
+    the key.
+    """
+    config = load_description(source, dialect).config
     return config if seed is None else config.with_seed(seed)
 
 
-def load_error_file(path: str | Path) -> ImuErrorConfig:
-    """Read an error file or a Kalibr imu.yaml (told apart by their keys)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding='utf-8')
-    except (OSError, UnicodeDecodeError) as error:
-        reason = getattr(error, 'strerror', None) or str(error)
-        raise ValueError(f'imu = {str(path)!r} cannot be read: {reason}') from None
-    document = parse_yaml(text, f'imu = {str(path)!r}')
-    try:
-        return config_from_document(document)
-    except ValueError as error:
-        raise ValueError(f'imu = {str(path)!r}: {error}') from None
+def load_error_file(path: str | Path, dialect: Optional[str] = None) -> ImuErrorConfig:
+    """Read a description file (any dialect, told apart by content unless ``dialect``)."""
+    from qref_ros.imu.dialects import read_description
 
-
-def config_from_document(document: Any) -> ImuErrorConfig:
-    """Error model of a parsed file: the nested error-file form or a flat Kalibr file."""
-    if not isinstance(document, Mapping) or not document:
-        raise ValueError('must be a mapping: an error file (' + ', '.join(ERROR_FILE_KEYS)
-                         + ') or a Kalibr imu.yaml (' + ', '.join(KALIBR_KEYS) + ')')
-    keys = set(document)
-    if keys & set(ERROR_FILE_KEYS):
-        return ImuErrorConfig.from_mapping(document)
-    if keys & set(KALIBR_KEYS):
-        return kalibr_config(document)
-    unknown = sorted(str(k) for k in keys)[0]
-    raise ValueError(f'{unknown} is not a key of an error file (' + ', '.join(ERROR_FILE_KEYS)
-                     + ') nor of a Kalibr imu.yaml (' + ', '.join(KALIBR_KEYS) + ')')
-
-
-def kalibr_config(document: Mapping[str, Any], seed: int = 0) -> ImuErrorConfig:
-    """
-    Error model of a flat Kalibr imu.yaml (rotors/Gazebo keys accepted too).
-
-    ``*_noise_density`` → noise_density (N); ``*_random_walk`` → random_walk: K of a pure bias
-    random walk, as Kalibr's IMU noise model defines it, not the driving density of a
-    Gauss–Markov bias (rotors' reading); ``*_bias_correlation_time`` and
-    ``*_turn_on_bias_sigma`` → the keys of those names. ``update_rate`` is checked (> 0 Hz) but
-    not used: densities do not depend on the rate, and Δt is the emulator's.
-    """
-    sections: Dict[str, Dict[str, Any]] = {'gyroscope': {}, 'accelerometer': {}}
-    names: Dict[str, Dict[str, str]] = {'gyroscope': {}, 'accelerometer': {}}
-    for key, value in document.items():
-        if key in KALIBR_KEYS:
-            sensor, ours = KALIBR_KEYS[key]
-            sections[sensor][ours] = check_value(str(key), sensor, ours, value)
-            names[sensor][ours] = str(key)
-        elif key == 'update_rate':
-            rate = value if not isinstance(value, bool) else None
-            if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-                raise refuse('update_rate', value, 'must be a finite number > 0 (Hz)')
-        elif key not in KALIBR_OTHER_KEYS:
-            raise ValueError(f'{key} is not a key of a Kalibr imu.yaml: the keys are '
-                             + ', '.join(tuple(KALIBR_KEYS) + KALIBR_OTHER_KEYS))
-    terms = {sensor: checked_term(sensor, SensorTermConfig(**sections[sensor]), names[sensor])
-             for sensor in sections}
-    return ImuErrorConfig(seed=seed, **terms)
+    return read_description(Path(path), dialect).config
 
 
 # --- the flat form: nested ROS parameters --------------------------------------------------
@@ -141,6 +87,9 @@ class ImuParameter(NamedTuple):
     description: str
     low: Optional[float]
     high: Optional[float]
+    lengths: Tuple[int, ...] = ()
+    """Besides one number: the lengths of a list it may be (per axis)."""
+    choices: Tuple[str, ...] = ()
 
 
 _DESCRIPTIONS = {
@@ -148,13 +97,19 @@ _DESCRIPTIONS = {
     'random_walk': 'bias random walk density K (Kalibr random_walk)',
     'bias_stability': 'steady-state sigma of the Gauss-Markov bias',
     'bias_correlation_time': 'correlation time of the Gauss-Markov bias',
+    'gauss_markov_start': 'the Gauss-Markov bias at t = 0: stationary, zero, or turn_on (the '
+                          'turn-on draw, which then decays)',
     'turn_on_bias_sigma': 'sigma of the constant bias drawn once per run',
     'bias': 'constant bias added to the drawn one (x, y, z)',
     'rate_ramp': 'bias ramp R (bias R*t)',
     'scale_misalignment': 'M of (I + M), row-major 3x3: scale factors and cross-coupling',
     'g_sensitivity': 'G, row-major 3x3: gyro error G*f for specific force f',
+    'scale_factor_sigma': 'sigma of the scale-factor errors drawn once per run',
+    'misalignment_sigma': 'sigma of the axes\' rotation angles drawn once per run',
+    'non_orthogonality_sigma': 'sigma of the six non-orthogonality angles drawn once per run',
     'measurement_range': 'saturation: output clipped to +-range (0 = unlimited)',
     'resolution': 'quantum of the output (0 = not quantised; gyro/accel carry the remainder)',
+    'round_each_sample': 'quantise by rounding each sample instead of carrying the remainder',
 }
 
 
@@ -167,11 +122,21 @@ def imu_parameters() -> List[ImuParameter]:
                         'z up), T', None, None)]
     for sensor in SENSORS:
         for key in sensor_keys(sensor):
-            default: Any = [0.0] * VECTOR_KEYS[key] if key in VECTOR_KEYS else 0.0
-            low = 0.0 if key in NONNEGATIVE_KEYS else None
-            out.append(ImuParameter(f'{sensor}.{key}', default,
-                                    f'{sensor}: {_DESCRIPTIONS[key]}, '
-                                    f'{unit_of(sensor, key)}', low, None))
+            name, meaning = f'{sensor}.{key}', f'{sensor}: {_DESCRIPTIONS[key]}'
+            if key in FLAG_KEYS:
+                out.append(ImuParameter(name, False, meaning, None, None))
+            elif key in CHOICE_KEYS:
+                out.append(ImuParameter(name, CHOICE_KEYS[key][0], meaning, None, None,
+                                        choices=CHOICE_KEYS[key]))
+            elif key in VECTOR_KEYS:
+                out.append(ImuParameter(name, [0.0] * VECTOR_KEYS[key],
+                                        f'{meaning}, {unit_of(sensor, key)}', None, None))
+            else:
+                low = 0.0 if key in NONNEGATIVE_KEYS else None
+                per = 'per axis' if AXES_KEYS[key] == 3 else 'per angle'
+                out.append(ImuParameter(name, 0.0, f'{meaning}, {unit_of(sensor, key)}; one '
+                                        f'value or {AXES_KEYS[key]} ({per})', low, None,
+                                        lengths=(AXES_KEYS[key],)))
     return out
 
 

@@ -3,28 +3,30 @@ Seeded IMU errors on an exact truth: gyroscope, accelerometer and magnetometer.
 
 The terms, their exact discrete formulas, units, order of application, seeding and the
 streaming contract are described in docs/imu-errors.md; this module implements them. Pure
-numpy except the per-tact loop (qref_ros.imu._kernels, numba, with a numpy twin).
+numpy except the per-tact loop (qref_ros.imu._kernels, numba, with a numpy twin). The
+configuration (keys, units, checks) is qref_ros.imu.error_config, whose names are also
+importable from here.
 """
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass
 import math
 import numbers
-from typing import Any, Callable, Dict, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from qref_ros.checks import Refusal, refuse
 from qref_ros.core import quaternion as quat
-from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD
+from qref_ros.imu.error_config import (  # noqa: F401  (the configuration, importable from here)
+    _number, AXES_KEYS, Axes, check_value, checked_term, FLAG_KEYS, ImuErrorConfig,
+    NONNEGATIVE_KEYS, SCALAR_KEYS, sensor_keys, SENSORS, SensorTermConfig, term_from_mapping,
+    unit_of, VECTOR_KEYS)
 
 FloatArray = NDArray[np.float64]
 
-SENSORS = ('gyroscope', 'accelerometer', 'magnetometer')
-"""Sensor sections, in the order of their SeedSequence spawn key."""
-
-TERMS = ('turn_on_bias', 'white_noise', 'random_walk', 'gauss_markov')
+TERMS = ('turn_on_bias', 'white_noise', 'random_walk', 'gauss_markov', 'turn_on_matrix')
 """Random terms, in the order of their SeedSequence spawn key: stream (sensor, term)."""
 
 CHUNK_TACTS = 8192
@@ -32,252 +34,8 @@ CHUNK_TACTS = 8192
 COMPILED_DRAW_TACTS = 256
 """From this many tacts a chunk's normals are drawn by numba (a fixed cost to hand it a
 Generator, then cheaper normals) rather than by numpy: the same numbers either way."""
-
-
-SCALAR_KEYS = ('noise_density', 'random_walk', 'bias_stability', 'bias_correlation_time',
-               'turn_on_bias_sigma', 'rate_ramp', 'measurement_range', 'resolution')
-NONNEGATIVE_KEYS = frozenset(SCALAR_KEYS) - {'rate_ramp'}
-VECTOR_KEYS = {'bias': 3, 'scale_misalignment': 9, 'g_sensitivity': 9}
-"""List-valued keys and their lengths (matrices row-major)."""
-
-_UNITS = {
-    'gyroscope': {
-        'noise_density': 'rad/s/√Hz', 'random_walk': 'rad/s²/√Hz', 'bias_stability': 'rad/s',
-        'bias_correlation_time': 's', 'turn_on_bias_sigma': 'rad/s', 'bias': 'rad/s',
-        'rate_ramp': 'rad/s²', 'scale_misalignment': 'dimensionless',
-        'g_sensitivity': '(rad/s)/(m/s²)', 'measurement_range': 'rad/s', 'resolution': 'rad/s'},
-    'accelerometer': {
-        'noise_density': 'm/s²/√Hz', 'random_walk': 'm/s³/√Hz', 'bias_stability': 'm/s²',
-        'bias_correlation_time': 's', 'turn_on_bias_sigma': 'm/s²', 'bias': 'm/s²',
-        'rate_ramp': 'm/s³', 'scale_misalignment': 'dimensionless',
-        'measurement_range': 'm/s²', 'resolution': 'm/s²'},
-    'magnetometer': {
-        'noise_density': 'T/√Hz', 'random_walk': 'T/s/√Hz', 'bias_stability': 'T',
-        'bias_correlation_time': 's', 'turn_on_bias_sigma': 'T', 'bias': 'T',
-        'rate_ramp': 'T/s', 'scale_misalignment': 'dimensionless',
-        'measurement_range': 'T', 'resolution': 'T'},
-}
-
-
-def unit_of(sensor: str, key: str) -> str:
-    """Return the unit of ``key`` in ``sensor``'s section, as messages and docs name it."""
-    return _UNITS[sensor][key]
-
-
-def sensor_keys(sensor: str) -> Tuple[str, ...]:
-    """Keys allowed in ``sensor``'s section (g_sensitivity only for the gyroscope)."""
-    return tuple(f.name for f in fields(SensorTermConfig) if f.name in _UNITS[sensor])
-
-
-@dataclass(frozen=True)
-class SensorTermConfig:
-    """
-    Error terms of one sensor (all zero: an ideal sensor). Units in ``unit_of``.
-
-    Densities are continuous-time; ``measurement_range`` 0 means unlimited, ``resolution`` 0
-    means not quantised.
-    """
-
-    noise_density: float = 0.0
-    """N: white noise on the rate (angle random walk for the gyroscope)."""
-    random_walk: float = 0.0
-    """K: density of the bias random walk (rate random walk); Kalibr's ``*_random_walk``."""
-    bias_stability: float = 0.0
-    """σ_ss: steady-state standard deviation of the first-order Gauss–Markov bias."""
-    bias_correlation_time: float = 0.0
-    """T_c of the Gauss–Markov bias, s (> 0 whenever bias_stability > 0)."""
-    turn_on_bias_sigma: float = 0.0
-    """σ of the constant bias drawn once per run, per axis."""
-    bias: Tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Constant bias added to the drawn turn-on bias."""
-    rate_ramp: float = 0.0
-    """R: bias growing as R·t on every axis (signed)."""
-    scale_misalignment: Tuple[float, ...] = (0.0,) * 9
-    """M of (I + M), row-major: diagonal scale-factor errors, off-diagonal cross-coupling."""
-    g_sensitivity: Tuple[float, ...] = (0.0,) * 9
-    """G, row-major: gyro error G·f for specific force f (gyroscope only)."""
-    measurement_range: float = 0.0
-    """Saturation: the output is clipped to ±range (0: unlimited)."""
-    resolution: float = 0.0
-    """Quantum of the output value (rate, specific force, field); 0: not quantised."""
-
-    @property
-    def is_ideal(self) -> bool:
-        """Tell whether every term is zero."""
-        return all(_is_zero(getattr(self, f.name)) for f in fields(self))
-
-
-def _is_zero(value: Any) -> bool:
-    if isinstance(value, tuple):
-        return all(v == 0.0 for v in value)
-    return value == 0.0
-
-
-def _number(value: Any) -> Optional[float]:
-    """``value`` as a finite float, or None (bools and strings are not numbers)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        return None
-    result = float(value)
-    return result if math.isfinite(result) else None
-
-
-def check_value(name: str, sensor: str, key: str, value: Any) -> Any:
-    """
-    Return ``value`` of ``sensor``'s ``key`` normalised (float, or tuple of floats).
-
-    Raises ValueError naming the parameter as ``name`` (the spelling the user wrote), the
-    value and what is allowed, e.g. ``gyroscope.noise_density = -1.0 is not allowed: must be
-    a finite number >= 0 (rad/s/√Hz)``.
-    """
-    if key not in _UNITS[sensor]:
-        allowed = ', '.join(sensor_keys(sensor))
-        raise ValueError(f'{name} is not a {sensor} key: the keys are {allowed}')
-    unit = unit_of(sensor, key)
-    if key in VECTOR_KEYS:
-        size = VECTOR_KEYS[key]
-        items = None
-        if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray)
-                                                and value.ndim == 1):
-            items = [_number(v) for v in value]
-        if items is None or len(items) != size or any(v is None for v in items):
-            shape = ', row-major 3×3' if size == 9 else ''
-            raise refuse(name, value, f'must be a list of {size} finite numbers ({unit}{shape})')
-        return tuple(items)
-    number = _number(value)
-    if key in NONNEGATIVE_KEYS:
-        if number is None or number < 0.0:
-            raise refuse(name, value, f'must be a finite number >= 0 ({unit})')
-    elif number is None:
-        raise refuse(name, value, f'must be a finite number ({unit})')
-    return number
-
-
-def _shown(value: Any) -> str:
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    return repr(value)
-
-
-def checked_term(sensor: str, term: SensorTermConfig,
-                 names: Optional[Mapping[str, str]] = None) -> SensorTermConfig:
-    """
-    Return ``term`` with every value checked and normalised; raise ValueError otherwise.
-
-    ``names`` maps a key to the name the user wrote (default ``<sensor>.<key>``), so that a
-    Kalibr file's error names ``gyroscope_noise_density``.
-    """
-    if sensor not in SENSORS:
-        raise refuse('sensor', sensor, f'must be one of {", ".join(SENSORS)}')
-    names = dict(names or {})
-
-    def name(key: str) -> str:
-        return names.get(key, f'{sensor}.{key}')
-
-    values: Dict[str, Any] = {}
-    for f in fields(term):
-        value = getattr(term, f.name)
-        if f.name not in _UNITS[sensor]:  # g_sensitivity of another sensor: zeros only
-            if not (isinstance(value, (list, tuple))
-                    and all(_number(v) == 0.0 for v in value)):
-                raise refuse(name(f.name), value, 'only the gyroscope has a g-sensitivity')
-            values[f.name] = (0.0,) * VECTOR_KEYS[f.name]
-            continue
-        values[f.name] = check_value(name(f.name), sensor, f.name, value)
-    if values['bias_stability'] > 0.0 and values['bias_correlation_time'] <= 0.0:
-        correlation, stability = name('bias_correlation_time'), name('bias_stability')
-        raise refuse(correlation, term.bias_correlation_time,
-                     f'must be > 0 s when {stability} > 0')
-    low, high = values['resolution'], values['measurement_range']
-    if low > 0.0 and high > 0.0 and low > high:
-        resolution, limit = name('resolution'), name('measurement_range')
-        raise refuse(resolution, term.resolution,
-                     f"must be <= {limit} = {high!r} ({unit_of(sensor, 'resolution')})")
-    return SensorTermConfig(**values)
-
-
-def term_from_mapping(sensor: str, mapping: Mapping[str, Any]) -> SensorTermConfig:
-    """Build ``sensor``'s terms from a section of an error file; unknown keys are refused."""
-    if not isinstance(mapping, Mapping):
-        raise refuse(sensor, mapping,
-                     f'must be a mapping of error keys ({", ".join(sensor_keys(sensor))})')
-    values = {}
-    for key, value in mapping.items():
-        check_value(f'{sensor}.{key}', sensor, str(key), value)
-        values[str(key)] = value
-    return checked_term(sensor, SensorTermConfig(**values))
-
-
-@dataclass(frozen=True)
-class ImuErrorConfig:
-    """The whole error model: a seed, the reference magnetic field and three sensors."""
-
-    seed: int = 0
-    """Root of np.random.SeedSequence; each (sensor, term) stream is its own child."""
-    gyroscope: SensorTermConfig = field(default_factory=SensorTermConfig)
-    accelerometer: SensorTermConfig = field(default_factory=SensorTermConfig)
-    magnetometer: SensorTermConfig = field(default_factory=SensorTermConfig)
-    magnetic_field: Tuple[float, float, float] = DEFAULT_MAGNETIC_FIELD
-    """Field in the reference frame, T; the magnetometer reads it rotated into the body."""
-
-    def __post_init__(self) -> None:
-        """Check every value; raise ValueError naming the first bad one."""
-        seed = self.seed
-        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-            raise refuse('seed', seed, 'must be an integer >= 0')
-        object.__setattr__(self, 'seed', int(seed))
-        for sensor in SENSORS:
-            term = getattr(self, sensor)
-            if not isinstance(term, SensorTermConfig):
-                raise refuse(sensor, term, 'must be a SensorTermConfig')
-            object.__setattr__(self, sensor, checked_term(sensor, term))
-        values = self.magnetic_field
-        items = [_number(v) for v in values] if isinstance(values, (list, tuple)) else None
-        if items is None or len(items) != 3 or any(v is None for v in items):
-            raise refuse('magnetic_field', values,
-                         'must be a list of 3 finite numbers (T, reference frame)')
-        object.__setattr__(self, 'magnetic_field', tuple(items))
-
-    @property
-    def is_ideal(self) -> bool:
-        """Tell whether no sensor has an error term."""
-        return all(getattr(self, sensor).is_ideal for sensor in SENSORS)
-
-    def with_seed(self, seed: int) -> ImuErrorConfig:
-        """Return the same model with another seed (``--seed`` overrides the file)."""
-        return replace(self, seed=seed)
-
-    def to_mapping(self) -> Dict[str, Any]:
-        """Nested plain-Python form (the error file's layout); ``from_mapping`` inverts it."""
-        out: Dict[str, Any] = {'seed': self.seed, 'magnetic_field': list(self.magnetic_field)}
-        for sensor in SENSORS:
-            term = getattr(self, sensor)
-            out[sensor] = {key: (list(getattr(term, key)) if key in VECTOR_KEYS
-                                 else getattr(term, key)) for key in sensor_keys(sensor)}
-        return out
-
-    @classmethod
-    def from_mapping(cls, mapping: Mapping[str, Any]) -> ImuErrorConfig:
-        """
-        Build from the nested form: ``seed``, ``magnetic_field`` and the sensor sections.
-
-        Missing sections and keys are zero (ideal); unknown keys raise ValueError naming them.
-        """
-        if not isinstance(mapping, Mapping):
-            raise refuse('error model', mapping,
-                         f'must be a mapping with seed, magnetic_field, {", ".join(SENSORS)}')
-        known = ('seed', 'magnetic_field') + SENSORS
-        for key in mapping:
-            if key not in known:
-                raise ValueError(f'{key} is not a key of an IMU error model: the keys are '
-                                 + ', '.join(known))
-        values: Dict[str, Any] = {}
-        for sensor in SENSORS:
-            if sensor in mapping and mapping[sensor] is not None:
-                values[sensor] = term_from_mapping(sensor, mapping[sensor])
-        for key in ('seed', 'magnetic_field'):
-            if key in mapping:
-                values[key] = mapping[key]
-        return cls(**values)
+TOLERANCE_KEYS = ('scale_factor_sigma', 'misalignment_sigma', 'non_orthogonality_sigma')
+"""The terms of the matrix drawn once per run (``tolerance_matrix``)."""
 
 
 @dataclass
@@ -405,6 +163,33 @@ def gauss_markov_integral_coefficients(dt: float, correlation_time: float,
     return phi, correlation_time * one_minus_phi, a, b, c
 
 
+def tolerance_matrix(scale_factor: ArrayLike, angles: ArrayLike,
+                     non_orthogonality: ArrayLike) -> FloatArray:
+    """
+    Distortion of the axes drawn once per run: R · O · S, as rwth-irt's IMU-Simulator builds it.
+
+    S = diag(1 + s) (scale-factor errors s, per axis); O = [[1, −n₀, n₁], [n₂, 1, −n₃],
+    [−n₄, n₅, 1]] (non-orthogonality angles n, rad); R = R_x(α) R_y(β) R_z(γ) (the rigid
+    misalignment, angles (α, β, γ), rad): its ``calcScaleFactorModel`` and
+    ``calcMisalignmentModel`` (src/imu_simulator.cpp) applied in that order.
+    """
+    s = np.asarray(scale_factor, dtype=float)
+    a = np.asarray(angles, dtype=float)
+    n = np.asarray(non_orthogonality, dtype=float)
+    cx, sx, cy, sy, cz, sz = (np.cos(a[0]), np.sin(a[0]), np.cos(a[1]), np.sin(a[1]),
+                              np.cos(a[2]), np.sin(a[2]))
+    rotation = (np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+                @ np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+                @ np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]]))
+    skew = np.array([[1.0, -n[0], n[1]], [n[2], 1.0, -n[3]], [-n[4], n[5], 1.0]])
+    return rotation @ skew @ np.diag(1.0 + s)
+
+
+def _factor(value: Axes) -> Any:
+    """A term as a multiplier of three draws: the number itself, or the per-axis array."""
+    return np.array(value, dtype=float) if isinstance(value, tuple) else value
+
+
 @dataclass(frozen=True)
 class _Channel:
     """One sensor's terms turned into kernel inputs (for one Δt)."""
@@ -414,58 +199,63 @@ class _Channel:
     samples: bool
     """Rows are samples (accelerometer, magnetometer) rather than increments (gyroscope)."""
     carry: bool
+    """Quantise with the remainder carried (else round each sample)."""
+    matrix: FloatArray
+    """M of (I + M) as applied: the configured one, composed with the run's drawn one."""
 
     def inputs(self, dt: float) -> Tuple[FloatArray, NDArray[np.int64], FloatArray, FloatArray]:
-        """Coefficients, flags, M and G for the kernels of _sensor_kernels."""
+        """Coefficients (per axis), flags, M and G for the kernels of _sensor_kernels."""
         kernels = _kernels()
         term = self.term
         scale = 1.0 if self.samples else dt
-        c = np.zeros(kernels.COEFFICIENTS)
+        c = np.zeros((kernels.COEFFICIENTS, 3))
         f = np.zeros(kernels.FLAGS, dtype=np.int64)
         c[kernels.C_DT] = dt
         c[kernels.C_SCALE] = scale
-        f[kernels.F_BIAS] = term.turn_on_bias_sigma > 0.0 or any(b != 0.0 for b in term.bias)
-        matrix = np.array(term.scale_misalignment, dtype=float).reshape(3, 3)
-        f[kernels.F_MATRIX] = bool(np.any(matrix != 0.0))
+        f[kernels.F_BIAS] = term.on('turn_on_bias_sigma') or any(b != 0.0 for b in term.bias)
+        f[kernels.F_MATRIX] = bool(np.any(self.matrix != 0.0))
         g_matrix = np.array(term.g_sensitivity, dtype=float).reshape(3, 3)
         f[kernels.F_G] = bool(np.any(g_matrix != 0.0))
-        if term.noise_density > 0.0:
-            f[kernels.F_WHITE] = 1
-            c[kernels.C_WHITE] = term.noise_density * math.sqrt(dt)
-        if term.random_walk > 0.0:
-            f[kernels.F_WALK] = 1
-            c[kernels.C_WALK_STEP] = term.random_walk * math.sqrt(dt)
-            c[kernels.C_WALK_1] = term.random_walk * dt ** 1.5 / 2.0
-            c[kernels.C_WALK_2] = term.random_walk * dt ** 1.5 / math.sqrt(12.0)
-        if term.bias_stability > 0.0:
-            f[kernels.F_MARKOV] = 1
-            (c[kernels.C_MARKOV_PHI], c[kernels.C_MARKOV_MEAN], c[kernels.C_MARKOV_STEP],
-             c[kernels.C_MARKOV_1], c[kernels.C_MARKOV_2]) = gauss_markov_integral_coefficients(
-                dt, term.bias_correlation_time, term.bias_stability)
-        if term.rate_ramp != 0.0:
-            f[kernels.F_RAMP] = 1
-            c[kernels.C_RAMP] = term.rate_ramp
-        if term.measurement_range > 0.0:
-            f[kernels.F_LIMIT] = 1
-            c[kernels.C_LIMIT] = term.measurement_range * scale
-        if term.resolution > 0.0:
-            f[kernels.F_QUANTUM] = 1
-            c[kernels.C_QUANTUM] = term.resolution * scale
+        f[kernels.F_WHITE] = term.on('noise_density')
+        f[kernels.F_WALK] = term.on('random_walk')
+        f[kernels.F_MARKOV] = term.on('bias_stability')
+        f[kernels.F_RAMP] = term.on('rate_ramp')
+        f[kernels.F_LIMIT] = term.on('measurement_range')
+        f[kernels.F_QUANTUM] = term.on('resolution')
+        values = {key: term.axes(key).tolist() for key in (
+            'noise_density', 'random_walk', 'bias_stability', 'bias_correlation_time',
+            'rate_ramp', 'measurement_range', 'resolution')}
+        for i in range(3):
+            density, walk = values['noise_density'][i], values['random_walk'][i]
+            c[kernels.C_WHITE, i] = density * math.sqrt(dt)
+            c[kernels.C_WALK_STEP, i] = walk * math.sqrt(dt)
+            c[kernels.C_WALK_1, i] = walk * dt ** 1.5 / 2.0
+            c[kernels.C_WALK_2, i] = walk * dt ** 1.5 / math.sqrt(12.0)
+            sigma = values['bias_stability'][i]
+            if sigma > 0.0:
+                (c[kernels.C_MARKOV_PHI, i], c[kernels.C_MARKOV_MEAN, i],
+                 c[kernels.C_MARKOV_STEP, i], c[kernels.C_MARKOV_1, i],
+                 c[kernels.C_MARKOV_2, i]) = gauss_markov_integral_coefficients(
+                    dt, values['bias_correlation_time'][i], sigma)
+            c[kernels.C_RAMP, i] = values['rate_ramp'][i]
+            limit = values['measurement_range'][i]
+            c[kernels.C_LIMIT, i] = limit * scale if limit > 0.0 else math.inf
+            c[kernels.C_QUANTUM, i] = values['resolution'][i] * scale
         f[kernels.F_CARRY] = int(self.carry)
         f[kernels.F_SAMPLES] = int(self.samples)
-        return c, f, matrix, g_matrix
+        return c, f, self.matrix, g_matrix
 
-    def variance(self, dt: float) -> float:
+    def variance(self, dt: float) -> FloatArray:
         """
-        Per-sample variance of the output value's white part: N²/Δt + quantisation.
+        Per-sample variance of the output value's white part, per axis: N²/Δt + quantisation.
 
         Quantisation with the remainder carried adds q_v²/6 (the error of a value is the
         difference of two remainders, each of variance q_v²/12, q_v the value's quantum);
         plain rounding adds q_v²/12.
         """
         term = self.term
-        white = term.noise_density ** 2 / dt
-        quantum = term.resolution ** 2 / (6.0 if self.carry else 12.0)
+        white = term.axes('noise_density') ** 2 / dt
+        quantum = term.axes('resolution') ** 2 / (6.0 if self.carry else 12.0)
         return white + quantum
 
 
@@ -488,16 +278,34 @@ class SensorErrorModel:
         self._corrupt_rows: Callable[..., FloatArray] = (
             kernels.corrupt_compiled if compiled else kernels.corrupt_numpy)
         self._channels = {
-            'gyroscope': _Channel('gyroscope', config.gyroscope, samples=False, carry=True),
-            'accelerometer': _Channel('accelerometer', config.accelerometer, samples=True,
-                                      carry=True),
-            'magnetometer': _Channel('magnetometer', config.magnetometer, samples=True,
-                                     carry=False),
-        }
+            sensor: _Channel(sensor, getattr(config, sensor), samples=sensor != 'gyroscope',
+                             carry=(sensor != 'magnetometer'
+                                    and not getattr(config, sensor).round_each_sample),
+                             matrix=self._matrix(sensor))
+            for sensor in SENSORS}
         self._field = np.array(config.magnetic_field, dtype=float)
         self._ideal = {sensor: getattr(config, sensor).is_ideal for sensor in SENSORS}
         self._inputs: Dict[Tuple[str, float], Tuple[Any, ...]] = {}
         """Kernel inputs per (sensor, Δt), computed once."""
+
+    def _matrix(self, sensor: str) -> FloatArray:
+        """
+        M as applied: (I + M)·D − I, D = ``tolerance_matrix`` of the run's draws; M alone
+        when no tolerance is set.
+
+        Twelve normals of stream (sensor, turn_on_matrix), drawn once: s (x, y, z), the
+        rotation angles (x, y, z), the six non-orthogonality angles, each times its σ.
+        """
+        term: SensorTermConfig = getattr(self.config, sensor)
+        matrix = np.array(term.scale_misalignment, dtype=float).reshape(3, 3)
+        if not any(term.on(key) for key in TOLERANCE_KEYS):
+            return matrix
+        seed = self.streams(sensor)['turn_on_matrix']
+        z = np.random.Generator(np.random.PCG64(seed)).standard_normal(12)
+        drawn = tolerance_matrix(term.axes('scale_factor_sigma') * z[:3],
+                                 term.axes('misalignment_sigma') * z[3:6],
+                                 term.axes('non_orthogonality_sigma') * z[6:])
+        return (np.eye(3) + matrix) @ drawn - np.eye(3)
 
     @classmethod
     def from_config(cls, config: ImuErrorConfig) -> SensorErrorModel:
@@ -527,13 +335,23 @@ class SensorErrorModel:
             return np.random.Generator(np.random.PCG64(seeds[name]))
 
         turn_on = np.array(term.bias, dtype=float)
-        if term.turn_on_bias_sigma > 0.0:
-            turn_on = turn_on + term.turn_on_bias_sigma * generator(
+        drawn = np.zeros(3)
+        if term.on('turn_on_bias_sigma'):
+            drawn = _factor(term.turn_on_bias_sigma) * generator(
                 'turn_on_bias').standard_normal(3)
         markov = generator('gauss_markov')
         markov_bias = np.zeros(3)
-        if term.bias_stability > 0.0:
-            markov_bias = term.bias_stability * markov.standard_normal(3)  # stationary start
+        start = term.gauss_markov_start
+        if term.on('bias_stability'):
+            stationary = _factor(term.bias_stability) * markov.standard_normal(3)
+            if start == 'stationary':
+                markov_bias = stationary
+            elif start == 'turn_on':  # the drawn bias decays as part of the Gauss–Markov bias
+                decays = term.axes('bias_stability') > 0.0
+                markov_bias = np.where(decays, drawn, 0.0)
+                drawn = np.where(decays, 0.0, drawn)
+        if term.on('turn_on_bias_sigma'):
+            turn_on = turn_on + drawn
         return ChannelState(last_index=0, turn_on_bias=turn_on, walk_bias=np.zeros(3),
                             markov_bias=markov_bias, remainder=np.zeros(3),
                             white=generator('white_noise'), walk=generator('random_walk'),

@@ -1,8 +1,8 @@
 """
 What only gyro_emulator needs: its IMU error parameters, its start gate, its status.
 
-``imu_errors:=FILE|PRESET`` loads an error file, a Kalibr imu.yaml or a preset of config/imu
-(qref_ros.imu.files); the nested parameters (``gyroscope.noise_density``, …, ``seed``,
+``imu_errors:=FILE|PRESET`` loads an IMU description in any dialect (told by its content, or
+``imu_format``) or a preset of config/imu (qref_ros.imu.files); the nested parameters (``gyroscope.noise_density``, …, ``seed``,
 ``magnetic_field``) are declared from ``imu.files.imu_parameters()`` with descriptors, and
 those given override the file's values. Neither given: an ideal sensor (docs/imu-errors.md).
 """
@@ -20,6 +20,7 @@ from qref_ros.stream.pacing import StartPolicy
 from qref_ros.stream.status import EmulatorStatus
 
 SOURCE = 'imu_errors'
+FORMAT = 'imu_format'
 WAIT_LOG_PERIOD_S = 3.0
 
 
@@ -63,11 +64,17 @@ class StartGate:
 
 def imu_specs() -> List[Spec]:
     """Return ``imu_errors`` and every nested error parameter, generated from imu_config."""
-    specs = [Spec(SOURCE, '', 'IMU error model: an error file, a Kalibr imu.yaml or a preset '
-                  '(config/imu: ideal, adis16448, stim300, tactical, consumer); empty and no '
-                  '<sensor>.<key> parameter given: an ideal sensor')]
+    from qref_ros.imu.dialects import NAMES
+
+    specs = [Spec(SOURCE, '', 'IMU error model: a description file (any dialect of '
+                  'docs/imu-errors.md) or a preset (config/imu: ideal, adis16448, stim300, '
+                  'tactical, consumer); empty and no <sensor>.<key> parameter given: an ideal '
+                  'sensor'),
+             Spec(FORMAT, '', "the dialect of imu_errors' file (empty: told by its content)",
+                  choices=('',) + NAMES)]
     for p in imu_parameters():
-        specs.append(Spec(p.name, p.default, p.description, low=p.low, high=p.high))
+        specs.append(Spec(p.name, p.default, p.description, low=p.low, high=p.high,
+                          lengths=p.lengths, choices=p.choices))
     return specs
 
 
@@ -86,7 +93,7 @@ def imu_error_config(values: Mapping[str, Any],
     base = None
     if source:
         try:
-            base = load_imu_errors(source)
+            base = load_imu_errors(source, dialect=values.get(FORMAT) or None)
         except ValueError as error:
             text = str(error)
             raise ValueError(f'{SOURCE}{text[3:]}' if text.startswith('imu ') else text) \

@@ -48,25 +48,35 @@ class Spec:
     choices: Tuple[str, ...] = ()
     high_open: bool = False
     """True when ``high`` itself is not allowed (e.g. half_angle < π)."""
+    lengths: Tuple[int, ...] = ()
+    """A number that may also be a list of one of these lengths (a value per axis)."""
 
     def allowed(self) -> str:
         """Human-readable rule, as used in the error messages."""
         kind = _type_name(self.default)
         if self.choices:
             return 'must be one of ' + ', '.join(self.choices)
+        per = (' or a list of ' + ' or '.join(str(n) for n in self.lengths) + ' such values'
+               if self.lengths else '')
         if self.low is not None or self.high is not None:
             low = '-inf' if self.low is None else f'{self.low:g}'
             high = 'inf' if self.high is None else f'{self.high:g}'
             bracket = '(' if self.low_open else '['
             closing = ')' if self.high_open else ']'
-            return f'must be {_article(kind)} {kind} in {bracket}{low}, {high}{closing}'
-        return f'must be {_article(kind)} {kind}'
+            return f'must be {_article(kind)} {kind} in {bracket}{low}, {high}{closing}{per}'
+        return f'must be {_article(kind)} {kind}{per}'
 
     def check(self, value: Any) -> Optional[Refusal]:
         """Return the refusal of ``value``, or None when it is allowed."""
         if value is None:  # Type.NOT_SET: what rcl makes of `-p name:=[]`
             return refuse(self.name, [], f'{self.allowed()} ({EMPTY_LIST})')
         refused = refuse(self.name, value, self.allowed())
+        if self.lengths and isinstance(value, list):
+            one = Spec(self.name, self.default, self.description, low=self.low, high=self.high,
+                       low_open=self.low_open, high_open=self.high_open)
+            if len(value) not in self.lengths or any(one.check(v) for v in value):
+                return refused
+            return None
         expected = type(self.default)
         if isinstance(self.default, list):
             element = type(self.default[0])
