@@ -153,7 +153,7 @@ def sweep_command(args: argparse.Namespace) -> int:
     """Run every case of a grid and write OUT/results.csv (and OUT/sweep.png)."""
     from qref_ros.studies.engine import open_engine
     from qref_ros.studies.sweep import batch_size_for, run_sweep
-    from qref_ros.studies.sweep_output import (Earlier, OUTPUT_NAMES, plot_heat_map, PLOT_NAME,
+    from qref_ros.studies.sweep_output import (Earlier, OUTPUT_NAMES, PLOT_NAME, plot_sweep,
                                                read_earlier, ResultsFile, row_values)
 
     cases, varying = resolve_cases(args)
@@ -198,9 +198,9 @@ def sweep_command(args: argparse.Namespace) -> int:
     elapsed = time.monotonic() - begin
     results.rewrite(cases)
     plot = None
-    if len(varying) == 2:
-        plot = plot_heat_map(out / PLOT_NAME, varying, cases, results.rows,
-                             _plot_title(cases, varying))
+    if varying:  # a heat map over two axes, a line over one, nothing over three or more
+        plot = plot_sweep(out / PLOT_NAME, varying, cases, results.rows,
+                          _plot_title(cases, varying))
     rows = [row_values(results.rows[case.cells()]) for case in cases]
     report = {'out': str(out), 'results': str(results.path),
               'plot': None if plot is None else str(plot), 'cases': len(cases),
@@ -227,8 +227,10 @@ def _plot_title(cases: Sequence[Case], varying: Sequence[Tuple[str, Sequence]]) 
     fixed = [f'{k}={v:.4g}' for k, v in first.params if k not in names
              and not (k == 'eta' and 'xi' in names)]
     fixed += [] if 'algorithm' in names else [first.algorithm]
-    fixed += [] if 'dt' in names else [f'Δt={first.dt:g} s']
-    return f'{first.model}: drift rate over {first.duration:g} s; ' + ', '.join(fixed)
+    fixed += [] if 'dt' in names else [f'Δt={first.dt:g}\N{NO-BREAK SPACE}s']
+    # No-break spaces keep a number with its unit when the plot wraps the title.
+    return (f'{first.model}: drift rate over {first.duration:g}\N{NO-BREAK SPACE}s; '
+            + ', '.join(fixed))
 
 
 def _print_sweep(report: Dict[str, Any], engine: Any) -> None:
@@ -277,6 +279,8 @@ def worst_command(args: argparse.Namespace) -> int:
 
 
 def _print_worst(report: Dict[str, Any]) -> None:
+    from qref_ros.studies.worst_report import exclusion_text
+
     w = report['worst']
     print(f'worst of {report["algorithm"]} at Δt = {report["dt"]:g} s over '
           f'{report["duration"]:g} s, {report["evaluations"]} runs, seed {report["seed"]}'
@@ -287,6 +291,7 @@ def _print_worst(report: Dict[str, Any]) -> None:
           f'max |ω| {w["max_rate_rad_s"]:.4g} rad/s')
     print('paper cases, evaluated the same way:')
     for c in report['paper_cases']:
+        why = exclusion_text(c['excluded_by'], report['max_rate'])
         print(f'  fig. {c["figure"]}: drift {c["drift_rate_deg_h"]:.6e} deg/h, max |ω| '
               f'{c["max_rate_rad_s"]:.4g} rad/s, worst/case {c["worst_to_case"]:.3g}'
-              + ('' if c['inside_bounds'] and c['admissible'] else ' (outside the bounds)'))
+              + (f' ({why})' if why else ''))
