@@ -16,9 +16,9 @@ any work. A signal ends a command with 128 + its number (signals.Interrupted.exi
 
 def command_groups() -> tuple:
     """Return the modules whose ``register`` adds their subcommands, in help order."""
-    from qref_ros.cli import allan, bags, live, offline, sweep
+    from qref_ros.cli import allan, bags, imu, live, offline, sweep
 
-    return (offline, sweep, bags, live, allan)
+    return (offline, sweep, bags, live, allan, imu)
 
 
 class _Parser(argparse.ArgumentParser):

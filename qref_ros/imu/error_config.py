@@ -231,6 +231,9 @@ def checked_term(sensor: str, term: SensorTermConfig,
         values[f.name] = check_value(name(f.name), sensor, f.name, value)
     checked = SensorTermConfig(**values)
     stability, correlation = checked.axes('bias_stability'), checked.axes('bias_correlation_time')
+    if values.get('gauss_markov_start') == 'turn_on' and not np.any(
+            checked.axes('turn_on_bias_sigma')[stability > 0.0]):
+        checked = replace(checked, gauss_markov_start='zero')  # no draw to start from: 0
     if np.any((stability > 0.0) & (correlation <= 0.0)):
         raise refuse(name('bias_correlation_time'), term.bias_correlation_time,
                      f"must be > 0 s on every axis where {name('bias_stability')} > 0")

@@ -19,6 +19,7 @@ from qref_ros.config import parse_yaml
 from qref_ros.imu.dialects import (euroc, gazebo, gnss_ins_sim, kalibr, openvins, qref, rotors,
                                    rwth)
 from qref_ros.imu.dialects.base import Document, Reading, Written
+from qref_ros.imu.error_config import ImuErrorConfig
 
 DIALECTS: Dict[str, ModuleType] = {module.NAME: module for module in (
     qref, kalibr, openvins, euroc, gazebo, rotors, rwth, gnss_ins_sim)}
@@ -52,7 +53,7 @@ def parse(path: Path, text: str, dialect: Optional[str] = None) -> Document:
     """Parse a description: XML (SDF, URDF), a Python dictionary, or YAML (OpenCV header too)."""
     source = f'imu = {str(path)!r}'
     start = text.lstrip('\ufeff \t\r\n')
-    if dialect in XML or (dialect is None and start.startswith('<')):
+    if start.startswith('<'):
         try:
             return Document(path, 'xml', ElementTree.fromstring(start))
         except ElementTree.ParseError as error:
@@ -105,7 +106,14 @@ def read_description(path: Path, dialect: Optional[str] = None) -> Reading:
     return DIALECTS[dialect or detect(document)].read(document)
 
 
-def write_description(config: object, dialect: str, rate_hz: Optional[float]) -> Written:
+def needs_rate(dialect: str, config: ImuErrorConfig) -> bool:
+    """Tell whether writing ``config`` in ``dialect`` needs a sample rate."""
+    return dialect in NEEDS_RATE or (dialect == gnss_ins_sim.NAME
+                                     and config.magnetometer.on('noise_density'))
+
+
+def write_description(config: ImuErrorConfig, dialect: str,
+                      rate_hz: Optional[float]) -> Written:
     """The model in ``dialect``; a dialect that states a rate needs ``rate_hz``."""
     return DIALECTS[dialect].write(config, rate_hz)
 
@@ -118,5 +126,5 @@ def comment(dialect: str, lines: List[str]) -> List[str]:
     return [f'# {line}' if line else '#' for line in lines]
 
 
-__all__ = ['comment', 'detect', 'DIALECTS', 'NAMES', 'NEEDS_RATE', 'parse', 'read_description',
-           'Reading', 'write_description', 'Written']
+__all__ = ['comment', 'detect', 'DIALECTS', 'NAMES', 'needs_rate', 'NEEDS_RATE', 'parse',
+           'read_description', 'Reading', 'write_description', 'Written']

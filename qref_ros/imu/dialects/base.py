@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 import math
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from qref_ros.checks import NO_VALUE, Refusal, show
+from qref_ros.checks import NO_VALUE, Refusal
+from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD
 from qref_ros.imu.error_config import (checked_term, ImuErrorConfig, RULE_KEYS, sensor_keys,
                                        SENSORS, SensorTermConfig, unit_of)
 
@@ -52,6 +53,13 @@ class Written:
     text: str = ''
     conversions: List[str] = field(default_factory=list)
     not_held: List[str] = field(default_factory=list)
+    first_line: str = ''
+    """A line that must open the file, before any comment (OpenCV's ``%YAML:1.0``)."""
+
+    def with_comments(self, comments: Sequence[str]) -> str:
+        """The file: its first line, the comment lines, then the text."""
+        head = [self.first_line] if self.first_line else []
+        return '\n'.join(head + list(comments)) + '\n' + self.text
 
 
 class Where:
@@ -263,14 +271,23 @@ def markov_note(sensor: str, term: SensorTermConfig, unit: str) -> str:
 
 
 def list_not_held(config: ImuErrorConfig, written: Written, tool: str,
-                  held: Mapping[str, Any]) -> None:
+                  held: Mapping[str, Any], markov_as_walk: bool = False,
+                  holds_seed: bool = False) -> None:
     """
     Add to ``written.not_held`` every term of ``config`` that ``tool`` cannot hold.
 
     ``held[sensor]`` is the set of keys the dialect writes for that sensor; a sensor absent
     from ``held`` is not in the dialect at all. A Gauss–Markov bias is stated with its
-    bias-instability reading and its random-walk limit.
+    random-walk limit (``markov_as_walk``: the dialect was given that limit). The seed and a
+    reference magnetic field other than the default are named too (no dialect but qref's and
+    IMU-Simulator's holds a seed; none holds the field).
     """
+    if config.seed and not holds_seed:
+        written.not_held.append(f'seed {config.seed}: {tool} holds none (qref\'s --seed sets '
+                                'it)')
+    if tuple(config.magnetic_field) != tuple(DEFAULT_MAGNETIC_FIELD):
+        written.not_held.append(f'magnetic_field {shown(config.magnetic_field)} T: the '
+                                'reference field is the emulator\'s, not the sensor\'s')
     for sensor in SENSORS:
         term: SensorTermConfig = getattr(config, sensor)
         if sensor not in held:
@@ -286,10 +303,13 @@ def list_not_held(config: ImuErrorConfig, written: Written, tool: str,
             if key == 'bias_correlation_time' and 'bias_stability' not in held[sensor]:
                 continue
             if key == 'bias_stability':
+                limit = (f'a random walk of K = σ·√(2/T_c) = {shown(_walk_limit(term))} '
+                         f'{unit_of(sensor, "random_walk")} for τ ≪ T_c')
                 written.not_held.append(
-                    markov_note(sensor, term, unit_of(sensor, key)) + f'; {tool} has no '
-                    'Gauss–Markov bias (for τ ≪ T_c it is a random walk of K = σ·√(2/T_c) = '
-                    f'{shown(_walk_limit(term))} {unit_of(sensor, "random_walk")})')
+                    f'{sensor} Gauss–Markov bias σ = {shown(term.bias_stability)} '
+                    f'{unit_of(sensor, key)}, T_c = {shown(term.bias_correlation_time)} s: '
+                    + (f'written as {limit}; its bound beyond T_c is not held' if markov_as_walk
+                       else f'{tool} has none (it is {limit})'))
                 continue
             rounding = '' if key != 'resolution' else (
                 ' (each sample rounded)' if term.round_each_sample else ' (remainder carried)')
@@ -302,3 +322,38 @@ def _walk_limit(term: SensorTermConfig) -> Any:
     sigma, correlation = term.axes('bias_stability'), term.axes('bias_correlation_time')
     safe = np.where(correlation > 0.0, correlation, 1.0)
     return per_axis(np.where(correlation > 0.0, sigma * np.sqrt(2.0 / safe), 0.0))
+
+
+def model_notes(config: ImuErrorConfig, rate_hz: Optional[float]) -> List[str]:
+    """
+    The model's figures in the other readings users meet: per sample at ``rate_hz``
+    (N·√rate, K/√rate per step), a Gauss–Markov bias as a bias-instability figure, and a
+    per-run draw as the uniform interval ±√3·σ of the same σ.
+    """
+    notes = []
+    for sensor in SENSORS:
+        term: SensorTermConfig = getattr(config, sensor)
+        if term.is_ideal:
+            continue
+        unit = unit_of(sensor, 'bias')
+        if rate_hz:
+            if term.on('noise_density'):
+                notes.append(f'{sensor} white noise per sample at {text(rate_hz)} Hz: N·√rate = '
+                             f'{shown(each(term.noise_density, lambda v: v * rate_hz ** 0.5))} '
+                             f'{unit} (N = {shown(term.noise_density)} '
+                             f'{unit_of(sensor, "noise_density")})')
+            if term.on('random_walk'):
+                notes.append(f'{sensor} bias random walk per step at {text(rate_hz)} Hz: '
+                             f'K/√rate = {shown(each(term.random_walk, lambda v: v / rate_hz ** 0.5))}'
+                             f' {unit} (K = {shown(term.random_walk)} '
+                             f'{unit_of(sensor, "random_walk")})')
+        if term.on('bias_stability'):
+            notes.append(markov_note(sensor, term, unit))
+        for key in ('turn_on_bias_sigma', 'scale_factor_sigma', 'misalignment_sigma',
+                    'non_orthogonality_sigma'):
+            if term.on(key):
+                notes.append(f'{sensor} {key} σ = {shown(getattr(term, key))} '
+                             f'{unit_of(sensor, key)}: a uniform draw in '
+                             f'±{shown(each(getattr(term, key), lambda v: v * 3 ** 0.5))} '
+                             'has this σ (interval = √3·σ)')
+    return notes

@@ -18,6 +18,9 @@ from qref_ros.imu.error_config import ImuErrorConfig
 NAME = 'euroc'
 TITLE = 'EuRoC sensor.yaml'
 KEYS = ('sensor_type', 'comment', 'T_BS', 'rate_hz') + tuple(kalibr.NOISE_KEYS)
+READING = ('*_noise_density = N, *_random_walk = K (continuous); T_BS and rate_hz describe '
+           'the recording',)
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 
 
 def looks_like(document: Document) -> bool:
@@ -64,7 +67,7 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
     noise_text = kalibr.noise_lines(config, written, 'EuRoC')
     list_not_held(config, written, 'EuRoC sensor.yaml',
                   {'gyroscope': {'noise_density', 'random_walk'},
-                   'accelerometer': {'noise_density', 'random_walk'}})
+                   'accelerometer': {'noise_density', 'random_walk'}}, markov_as_walk=True)
     written.conversions.append('the noise keys are N and K (continuous), as in Kalibr')
     identity = ', '.join(text(v) for v in np.eye(4).ravel())
     lines = ['sensor_type: imu', 'comment: IMU error model written by qref imu show',

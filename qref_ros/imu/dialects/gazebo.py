@@ -22,6 +22,13 @@ from qref_ros.imu.dialects.xml_support import child, children, local, value
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig
 
 NAME = 'gazebo-sdf'
+READING = ('N = stddev/√update_rate (a per-sample σ at the sensor\'s rate); bias = mean',
+           'turn_on_bias_sigma = √(bias_mean² + bias_stddev²): Gazebo gives the drawn bias a random '
+           'sign, this model draws a normal of the same σ',
+           'bias_stability = dynamic_bias_stddev·√(T_c/2), T_c = dynamic_bias_correlation_time; '
+           'the Gauss–Markov bias starts at the turn-on draw (gauss_markov_start: turn_on)',
+           'resolution = precision, each sample rounded (gaussian_quantized)')
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 TITLE = 'Gazebo SDF <sensor type="imu">'
 CHANNELS = {'angular_velocity': 'gyroscope', 'linear_acceleration': 'accelerometer'}
 OLD_CHANNELS = {'rate': 'gyroscope', 'accel': 'accelerometer'}

@@ -24,6 +24,11 @@ from qref_ros.imu.dialects.base import (config_of, Document, inverse, list_not_h
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig
 
 NAME = 'gnss-ins-sim'
+READING = ('N = gyro_arw·π/180/60, accel_vrw/60; bias = gyro_b·π/180/3600, accel_b',
+           'bias_stability = *_b_stability (a Gauss–Markov σ from 0) with *_b_corr; *_b_corr '
+           'inf: white noise of *_b_stability per sample at fs',
+           'magnetometer: N = mag_std·1e-6/√fs, bias = mag_hi·1e-6, (I + M) = mag_si')
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 TITLE = 'gnss-ins-sim IMU error dictionary'
 DEG = math.pi / 180.0
 REQUIRED = ('gyro_b', 'gyro_b_stability', 'gyro_arw', 'accel_b', 'accel_b_stability',

@@ -17,8 +17,8 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 import numpy as np
 from numpy.typing import NDArray
 from qref_ros.imu.dialects.base import (config_of, Document, largest, list_not_held, mapping,
-                                        matrix, number, only_keys, Reading, shown, text, Where,
-                                        Written)
+                                        matrix, number, only_keys, per_axis, Reading, shown,
+                                        text, Where, Written)
 from qref_ros.imu.error_config import ImuErrorConfig, unit_of
 
 FloatArray = NDArray[np.float64]
@@ -36,6 +36,11 @@ NOISE_KEYS: Dict[str, Tuple[str, str]] = {
 RECORDING_KEYS = ('rostopic', 'update_rate', 'time_offset', 'model', 'T_i_b')
 """Keys of where the IMU is and what was recorded: checked, not part of the errors."""
 MODELS = ('calibrated', 'scale-misalignment')
+READING = ('*_noise_density = N, *_random_walk = K of a pure random walk (continuous, one value '
+           'for the three axes)',
+           'scale-misalignment: (I + M) = M·C_gyro_i, G = A·C_gyro_i, (I + M_a) = '
+           'accelerometers.M')
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 IMU_NAME = re.compile(r'imu\d+$')
 ROTATION_TOLERANCE = 1e-6
 """How far from orthonormal (max |CᵀC − I|) a written rotation matrix may be."""
@@ -184,14 +189,29 @@ def triangle_and_rotation(a: FloatArray) -> Tuple[FloatArray, FloatArray]:
 
 def rows_text(m: FloatArray, indent: str) -> List[str]:
     """A matrix as YAML rows, every number exact."""
-    return [f'{indent}- [{", ".join(text(v) for v in row)}]' for row in m]
+    return [f'{indent}- [{", ".join(text(v + 0.0) for v in row)}]' for row in m]
 
 
 def noise_lines(config: ImuErrorConfig, written: Written, tool: str) -> List[str]:
-    """The four noise keys of ``config`` (one value per sensor), and what they cannot hold."""
+    """
+    The four noise keys of ``config`` (one value per sensor), and what they cannot hold.
+
+    An estimator's random walk stands for every bias that wanders: a Gauss–Markov bias of σ
+    and T_c is, for τ ≪ T_c, a random walk of K = σ·√(2/T_c), so ``*_random_walk`` is
+    √(K² + 2σ²/T_c) per axis (stated when the model has such a bias).
+    """
     lines = []
     for key, (sensor, ours) in NOISE_KEYS.items():
-        value = getattr(getattr(config, sensor), ours)
+        term = getattr(config, sensor)
+        value = getattr(term, ours)
+        if ours == 'random_walk' and term.on('bias_stability'):
+            sigma, correlation = term.axes('bias_stability'), term.axes('bias_correlation_time')
+            limit = np.where(sigma > 0.0, 2.0 * sigma ** 2 / np.where(sigma > 0.0, correlation,
+                                                                       1.0), 0.0)
+            value = per_axis(np.sqrt(term.axes('random_walk') ** 2 + limit))
+            written.conversions.append(
+                f'{key} = √(K² + 2σ²/T_c) = {shown(value)} {unit_of(sensor, ours)}: the '
+                f'{sensor} Gauss–Markov bias as the random walk it is for τ ≪ T_c')
         if isinstance(value, tuple):
             written.not_held.append(f'{sensor} {ours} per axis {shown(value)}: {tool} takes '
                                     'one value for the three axes; written: the largest')
@@ -214,7 +234,7 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
     if matrices:
         held['gyroscope'] |= {'scale_misalignment', 'g_sensitivity'}
         held['accelerometer'].add('scale_misalignment')
-    list_not_held(config, written, 'Kalibr', held)
+    list_not_held(config, written, 'Kalibr', held, markov_as_walk=True)
     written.conversions.append(
         f'*_noise_density = N (continuous); Kalibr discretises it as N·√update_rate, at '
         f'{text(rate_hz)} Hz gyroscope {shown(largest(gyro.noise_density) * rate_hz ** 0.5)} '

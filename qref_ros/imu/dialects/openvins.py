@@ -25,6 +25,9 @@ FloatArray = NDArray[np.float64]
 NAME = 'openvins'
 TITLE = 'OpenVINS kalibr_imu_chain.yaml'
 MATRICES = ('Tw', 'R_IMUtoGYRO', 'Ta', 'R_IMUtoACC', 'Tg')
+READING = ('*_noise_density = N, *_random_walk = K (continuous), as Kalibr',
+           '(I + M) = Tw·R_IMUtoGYRO, G = Tg, (I + M_a) = Ta·R_IMUtoACC (OpenVINS\'s simulator)')
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 MODELS = {'kalibr': 'lower', 'calibrated': 'lower', 'rpng': 'upper'}
 """OpenVINS model → the triangle of Dw and Da it keeps."""
 TRIANGLE_TOLERANCE = 1e-9
@@ -94,7 +97,7 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
     list_not_held(config, written, 'OpenVINS',
                   {'gyroscope': {'noise_density', 'random_walk', 'scale_misalignment',
                                  'g_sensitivity'},
-                   'accelerometer': {'noise_density', 'random_walk', 'scale_misalignment'}})
+                   'accelerometer': {'noise_density', 'random_walk', 'scale_misalignment'}}, markov_as_walk=True)
     tw, r_gyro = kalibr.triangle_and_rotation(
         np.eye(3) + np.reshape(gyro.scale_misalignment, (3, 3)))
     ta, r_accel = kalibr.triangle_and_rotation(
@@ -104,7 +107,8 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
     written.conversions.append('(I + M) = Tw·R_IMUtoGYRO and (I + M_a) = Ta·R_IMUtoACC with '
                                'Tw, Ta lower triangular (model kalibr; an LQ factorisation), '
                                'Tg = G')
-    lines = ['%YAML:1.0', '', 'imu0:', '  T_i_b:'] + kalibr.rows_text(np.eye(4), '    ')
+    written.first_line = '%YAML:1.0'
+    lines = ['imu0:', '  T_i_b:'] + kalibr.rows_text(np.eye(4), '    ')
     lines += ['  ' + line for line in noise_text]
     lines += ['  rostopic: /imu0', '  time_offset: 0.0', f'  update_rate: {text(rate_hz)}',
               '  model: "kalibr"']

@@ -10,11 +10,13 @@ from typing import Any, List, Mapping, Optional
 from qref_ros.checks import Refusal
 from qref_ros.core.ideal_imu import DEFAULT_MAGNETIC_FIELD
 from qref_ros.imu.dialects.base import Document, numbers_text, Reading, text, Where, Written
-from qref_ros.imu.error_config import ImuErrorConfig, sensor_keys, SENSORS, unit_of
+from qref_ros.imu.error_config import CHOICE_KEYS, ImuErrorConfig, sensor_keys, SENSORS, unit_of
 
 NAME = 'qref'
 TITLE = 'qref error file'
 KEYS = ('seed', 'magnetic_field') + SENSORS
+READING = ('the keys are the model\'s own (docs/imu-errors.md)',)
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 
 
 def looks_like(document: Document) -> bool:
@@ -50,18 +52,22 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float] = None) -> Written:
     for sensor in SENSORS:
         term = getattr(config, sensor)
         entries = [(key, getattr(term, key)) for key in sensor_keys(sensor)
-                   if _set(getattr(term, key))]
+                   if _set(key, getattr(term, key))]
         if not entries:
             lines.append(f'{sensor}: {{}}')
             continue
         lines.append(f'{sensor}:')
         for key, value in entries:
-            shown = (numbers_text(value) if isinstance(value, tuple) else text(value))
+            shown = (numbers_text(value) if isinstance(value, tuple) else
+                     value if isinstance(value, str) else text(value))
             lines.append(f'  {key}: {shown}  # {unit_of(sensor, key)}')
     return Written('\n'.join(lines) + '\n')
 
 
-def _set(value: Any) -> bool:
+def _set(key: str, value: Any) -> bool:
+    """Tell whether a key differs from its default (unwritten keys are their default)."""
     if isinstance(value, tuple):
         return any(v != 0.0 for v in value)
+    if key in CHOICE_KEYS:
+        return value != CHOICE_KEYS[key][0]
     return bool(value)

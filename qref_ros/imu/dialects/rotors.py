@@ -25,6 +25,10 @@ from qref_ros.imu.dialects.xml_support import children, local, value
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig, unit_of
 
 NAME = 'rotors'
+READING = ('N = *NoiseDensity; bias_stability = *RandomWalk·√(T_c/2), T_c = '
+           '*BiasCorrelationTime; the Gauss–Markov bias starts at 0 (rotors) or at the turn-on '
+           'draw (PX4\'s libgazebo_imu_plugin.so)',)
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 TITLE = 'rotors/PX4 gazebo_imu_plugin parameters'
 PARTS = {'NoiseDensity': ('noise_density', 'density'), 'RandomWalk': ('random_walk', 'walk'),
          'BiasCorrelationTime': ('bias_correlation_time', 's'),

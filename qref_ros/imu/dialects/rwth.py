@@ -23,6 +23,12 @@ from qref_ros.imu.dialects.base import (axes_values, config_of, Document, invers
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig, unit_of
 
 NAME = 'rwth'
+READING = ('N and K as they are; bias_stability = B·√(ln2/π)/0.4365 = 1.0761·B with '
+           'correlation_time, from 0',
+           '*_sigma = interval/√3 (a uniform draw in ±interval has this σ); scale factor in %',
+           'resolution rounds each sample; general and environmental settings are the '
+           'simulation\'s')
+"""How the reader maps the dialect onto the model (stated by qref imu show)."""
 TITLE = 'rwth-irt IMU-Simulator YAML'
 ROOT = 'imu_simulator'
 SECTIONS = ('general_settings', 'model_parameter_settings', 'model_enable_settings',
@@ -179,7 +185,8 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
             written.not_held.append(f'{sensor} resolution with the remainder carried: '
                                     'IMU-Simulator rounds each sample (not written)')
     list_not_held(config, written, 'IMU-Simulator',
-                  {'gyroscope': held | {'resolution'}, 'accelerometer': held | {'resolution'}})
+                  {'gyroscope': held | {'resolution'}, 'accelerometer': held | {'resolution'}},
+                  holds_seed=True)
     written.conversions += [
         'B = σ·0.4365/√(ln2/π) = 0.9293·σ: IMU-Simulator drives a Gauss–Markov bias of steady '
         'state σ = B·√(ln2/π)/0.4365 (its S_B)',
