@@ -1,11 +1,13 @@
 # IMU error preset "consumer": a consumer-grade MEMS IMU.
-# Source: the consumer-grade IMU_errors of P. D. Groves' MATLAB software for "Principles of GNSS,
+# Source: a grade's typical values, neither a datasheet nor a fit: the consumer-grade IMU_errors
+# of P. D. Groves' MATLAB software for "Principles of GNSS,
 # Inertial, and Multisensor Integrated Navigation Systems", 2nd ed. (2013) (Inertial_Demo_3.m;
 # the reference sheet names demo 7): biases b_g = (−180, 260, −160) °/h and
 # b_a = (9000, −13000, 8000) µg, scale factor and cross-coupling M_g, M_a in ppm (1–6 %),
 # g-dependent bias G_g in °/h/g, gyro noise 1 °/√h, accelerometer noise 1000 µg/√Hz,
 # quantisation 2e-3 rad/s and 1e-1 m/s² (with the residual carried, as here). Converted with
 # 1° = π/180 rad, g = 9.80665 m/s². No magnetometer in the source: ideal.
+source: "typical values of a grade, neither a datasheet nor a fit: Groves, Principles of GNSS, Inertial, and Multisensor Integrated Navigation Systems, 2nd ed., MATLAB software, consumer-grade IMU_errors"
 seed: 0
 gyroscope:
   noise_density: 2.908882086657216e-04       # rad/s/√Hz = 1 °/√h

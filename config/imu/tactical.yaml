@@ -1,11 +1,13 @@
 # IMU error preset "tactical": a tactical-grade IMU.
-# Source: the tactical-grade IMU_errors of P. D. Groves' MATLAB software for "Principles of GNSS,
+# Source: a grade's typical values, neither a datasheet nor a fit: the tactical-grade IMU_errors
+# of P. D. Groves' MATLAB software for "Principles of GNSS,
 # Inertial, and Multisensor Integrated Navigation Systems", 2nd ed. (2013) (the reference sheet
 # names its demo 9): biases b_g = (−9, 13, −8) °/h and b_a = (900, −1300, 800) µg, scale factor
 # and cross-coupling M_g, M_a in ppm, g-dependent bias G_g in °/h/g, gyro noise 0.01 °/√h,
 # accelerometer noise 100 µg/√Hz, quantisation 2e-4 rad/s and 1e-2 m/s² (Groves quantises the
 # rate with the residual carried, as here). Converted with 1° = π/180 rad, g = 9.80665 m/s².
 # No magnetometer in the source: ideal.
+source: "typical values of a grade, neither a datasheet nor a fit: Groves, Principles of GNSS, Inertial, and Multisensor Integrated Navigation Systems, 2nd ed., MATLAB software, tactical-grade IMU_errors"
 seed: 0
 gyroscope:
   noise_density: 2.908882086657216e-06       # rad/s/√Hz = 0.01 °/√h

@@ -53,7 +53,7 @@ def show_command(args: argparse.Namespace) -> int:
     sections: List[Tuple[str, List[str]]] = [
         ('read from ' + (DIALECTS[reading_dialect].TITLE if reading_dialect else 'a bag'),
          list(DIALECTS[reading_dialect].READING) if reading_dialect else
-         ['the run description\'s error model, as recorded']),
+         ["the run description's error model, as recorded"]),
         ('written', written.conversions),
         ('the model' + (f' at {rate:g} Hz' if rate else ''), model_notes(config, rate)),
         (f'not held by {target.TITLE} (left out)', written.not_held),
@@ -66,9 +66,9 @@ def show_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def read_source(source: str, dialect: Optional[str]) -> Tuple[str, Optional[str], Any,
-                                                             Optional[float]]:
-    """(label, dialect read or None for a bag, model, rate) of a preset, a file or a bag."""
+def read_source(source: str, dialect: Optional[str]
+                ) -> Tuple[str, Optional[str], Any, Optional[float]]:
+    """Return (label, dialect read or None for a bag, model, rate) of a preset, file or bag."""
     from qref_ros.imu.files import load_description, PRESETS
 
     path = Path(source)

@@ -250,7 +250,7 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
 
 def imu_format(args: argparse.Namespace, config: Dict[str, Any],
                source: Optional[str]) -> Optional[str]:
-    """The dialect of the IMU file: --imu-format, else a --config file's ``imu_format``."""
+    """Return the dialect of the IMU file: --imu-format, else a --config file's ``imu_format``."""
     given = getattr(args, 'imu_format', None)
     if given is None and config.get(IMU_FORMAT_KEY):
         given = config[IMU_FORMAT_KEY]

@@ -66,8 +66,11 @@ def unit_of(sensor: str, key: str) -> str:
 
 
 def sensor_keys(sensor: str) -> Tuple[str, ...]:
-    """Keys allowed in ``sensor``'s section (g_sensitivity only for the gyroscope; the
-    magnetometer always rounds each sample)."""
+    """
+    Return the keys allowed in ``sensor``'s section.
+
+    g_sensitivity is the gyroscope's only; the magnetometer always rounds each sample.
+    """
     return tuple(f.name for f in fields(SensorTermConfig) if f.name in _UNITS[sensor])
 
 
@@ -149,7 +152,7 @@ def _number(value: Any) -> Optional[float]:
 
 
 def _items(value: Any) -> Optional[list]:
-    """The items of a list, tuple or 1-D array; None for anything else."""
+    """Return the items of a list, tuple or 1-D array; None for anything else."""
     if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.ndim == 1):
         return [_number(v) for v in value]
     return None
@@ -241,7 +244,7 @@ def checked_term(sensor: str, term: SensorTermConfig,
     if np.any((low > 0.0) & (high > 0.0) & (low > high)):
         limit = name('measurement_range')
         raise refuse(name('resolution'), term.resolution,
-                     f"must be <= {limit} = {_plain(checked.measurement_range)} "
+                     f'must be <= {limit} = {_plain(checked.measurement_range)} '
                      f"({unit_of(sensor, 'resolution')})")
     return checked
 

@@ -38,8 +38,10 @@ def preset_path(name: str) -> Path:
 
 def load_description(source: str | Path, dialect: Optional[str] = None) -> Any:
     """
-    The ``Reading`` of ``source`` (a file, or a preset: a qref error file of config/imu): the
-    model, its dialect and the sample rate the file names (None when it names none).
+    Return the ``Reading`` of ``source``: its model, dialect and the sample rate it names.
+
+    ``source`` is a file, or a preset (a qref error file of config/imu); the rate is None when
+    the file names none.
     """
     from qref_ros.imu.dialects import read_description
 
@@ -105,7 +107,7 @@ _DESCRIPTIONS = {
     'scale_misalignment': 'M of (I + M), row-major 3x3: scale factors and cross-coupling',
     'g_sensitivity': 'G, row-major 3x3: gyro error G*f for specific force f',
     'scale_factor_sigma': 'sigma of the scale-factor errors drawn once per run',
-    'misalignment_sigma': 'sigma of the axes\' rotation angles drawn once per run',
+    'misalignment_sigma': "sigma of the axes' rotation angles drawn once per run",
     'non_orthogonality_sigma': 'sigma of the six non-orthogonality angles drawn once per run',
     'measurement_range': 'saturation: output clipped to +-range (0 = unlimited)',
     'resolution': 'quantum of the output (0 = not quantised; gyro/accel carry the remainder)',

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from qref_ros.checks import Refusal, refuse
 from qref_ros.core import quaternion as quat
 from qref_ros.imu.error_config import (  # noqa: F401  (the configuration, importable from here)
-    _number, AXES_KEYS, Axes, check_value, checked_term, FLAG_KEYS, ImuErrorConfig,
+    _number, Axes, AXES_KEYS, check_value, checked_term, FLAG_KEYS, ImuErrorConfig,
     NONNEGATIVE_KEYS, SCALAR_KEYS, sensor_keys, SENSORS, SensorTermConfig, term_from_mapping,
     unit_of, VECTOR_KEYS)
 
@@ -186,7 +186,7 @@ def tolerance_matrix(scale_factor: ArrayLike, angles: ArrayLike,
 
 
 def _factor(value: Axes) -> Any:
-    """A term as a multiplier of three draws: the number itself, or the per-axis array."""
+    """Return a term as a multiplier of three draws: the number itself, or the per-axis array."""
     return np.array(value, dtype=float) if isinstance(value, tuple) else value
 
 
@@ -290,8 +290,9 @@ class SensorErrorModel:
 
     def _matrix(self, sensor: str) -> FloatArray:
         """
-        M as applied: (I + M)·D − I, D = ``tolerance_matrix`` of the run's draws; M alone
-        when no tolerance is set.
+        Return M as applied: (I + M)·D − I, D the ``tolerance_matrix`` of the run's draws.
+
+        M alone when no tolerance is set.
 
         Twelve normals of stream (sensor, turn_on_matrix), drawn once: s (x, y, z), the
         rotation angles (x, y, z), the six non-orthogonality angles, each times its σ.

@@ -1,4 +1,4 @@
-"""IMU descriptions in every dialect: read in their own meaning, told apart, written back, refused."""
+"""IMU descriptions in every dialect: read in their own meaning, told apart, written, refused."""
 from __future__ import annotations
 
 import math
@@ -7,7 +7,8 @@ from typing import Dict, List
 
 import numpy as np
 import pytest
-from qref_ros.imu.dialects import (comment, DIALECTS, read_description, write_description)
+from qref_ros.config import parse_yaml, SOURCE_CONFIG_DIR
+from qref_ros.imu.dialects import comment, DIALECTS, read_description, write_description
 from qref_ros.imu.error_config import ImuErrorConfig, sensor_keys, SENSORS, SensorTermConfig
 from qref_ros.imu.files import load_imu_errors, PRESETS
 from qref_ros.imu.sensor_errors import SensorErrorModel
@@ -44,7 +45,7 @@ def near(a, b) -> bool:
 
 
 def measured(config: ImuErrorConfig, rate, force) -> Dict[str, np.ndarray]:
-    """What the model publishes, without its random terms, for one true rate and force."""
+    """Return what the model publishes, without its random terms, for one true rate and force."""
     def deterministic(t: SensorTermConfig) -> SensorTermConfig:
         return SensorTermConfig(scale_misalignment=t.scale_misalignment,
                                 g_sensitivity=t.g_sensitivity, bias=t.bias)
@@ -262,8 +263,11 @@ def _named(sensor: str, key: str, notes: List[str]) -> bool:
 
 
 def _same(a, b) -> bool:
-    """Equal, numbers to a few ulps (a dialect's units are another rounding), matrices to
-    one rounding of 1 (an LQ factorisation rebuilds M·C)."""
+    """
+    Tell whether two values are equal: numbers to a few ulps, matrices to one rounding of 1.
+
+    A dialect's units are another rounding; an LQ factorisation rebuilds M·C.
+    """
     if isinstance(a, (str, bool)) or isinstance(b, (str, bool)):
         return a == b
     a, b = np.atleast_1d(np.asarray(a, float)), np.atleast_1d(np.asarray(b, float))
@@ -318,7 +322,7 @@ GNSS = (FILES / 'gnss_ins_sim_imu_err.py').read_text(encoding='utf-8')
      '(Kalibr imu.yaml): imu_name is not allowed: not a Kalibr imu.yaml key'),
     ('n.yaml', NESTED.replace('model: scale-misalignment', 'model: scale-misalignment-size-'
                               'effect'),
-     'imu0.model = \'scale-misalignment-size-effect\' is not allowed: the size effect'),
+     "imu0.model = 'scale-misalignment-size-effect' is not allowed: the size effect"),
     ('n.yaml', NESTED.replace('0.999999740000', '0.99'),
      'imu0.gyroscopes.C_gyro_i = [[0.999999515, '),
     ('n.yaml', NESTED + 'imu1:\n  gyroscope_noise_density: 1e-4\n',
@@ -369,8 +373,8 @@ GNSS = (FILES / 'gnss_ins_sim_imu_err.py').read_text(encoding='utf-8')
                             'correlation_time: [300.0, 0.0, 250.0]'),
      'imu_simulator.model_parameter_settings.gyroscope.correlation_time = [300.0, 0.0, 250.0] '
      'is not allowed: must be > 0 s on every axis where'),
-    ('s.py', GNSS.replace("fs = [100.0, 10.0, 100.0]", "rate = 100.0"),
-     "(gnss-ins-sim IMU error dictionary): mag_std = [0.2, 0.2, 0.2] is not allowed: is a σ "
+    ('s.py', GNSS.replace('fs = [100.0, 10.0, 100.0]', 'rate = 100.0'),
+     '(gnss-ins-sim IMU error dictionary): mag_std = [0.2, 0.2, 0.2] is not allowed: is a σ '
      'per sample at the magnetometer rate'),
     ('s.py', GNSS.replace("'gyro_b_corr': np.array([3000.0, 3000.0, 3000.0]),", '').replace(
         'fs = [100.0, 10.0, 100.0]', ''),
@@ -378,7 +382,7 @@ GNSS = (FILES / 'gnss_ins_sim_imu_err.py').read_text(encoding='utf-8')
      'noise per sample: give its sample rate as fs'),
     ('s.py', GNSS.replace("'gyro_arw'", "'gyro_awr'"),
      'gyro_awr is not allowed: not a gnss-ins-sim IMU error dictionary key'),
-    ('s.py', GNSS.replace("np.array([0.25, 0.25, 0.30])", 'arw_of(unit)'),
+    ('s.py', GNSS.replace('np.array([0.25, 0.25, 0.30])', 'arw_of(unit)'),
      "imu_err['gyro_arw'] = 'arw_of(unit)' is not allowed: must be a literal value"),
 ])
 def test_bad_files_are_one_line_naming_file_dialect_key_and_rule(tmp_path, name, text,
@@ -396,8 +400,8 @@ def test_files_that_are_not_sensor_descriptions_say_what_they_are(tmp_path):
     assert 'gyr_w, acc_w are bias-instability figures' in _refusal(tmp_path, 'u.yaml',
                                                                    imu_utils)
     assert 'not an XML file' not in _refusal(tmp_path, 'x.sdf', '<sdf><model/></sdf>')
-    assert 'an XML file without a <sensor type="imu">' in _refusal(tmp_path, 'x.sdf',
-                                                                 '<sdf><model/></sdf>')
+    assert 'an XML file without a <sensor type="imu">' in _refusal(
+        tmp_path, 'x.sdf', '<sdf><model/></sdf>')
     assert 'is not valid XML' in _refusal(tmp_path, 'y.sdf', '<sdf><model></sdf>')
     both = SDF.replace('</link>', '</link>' + ROTORS.split('<model name="hex">')[1].split(
         '</model>')[0].split('</link>')[1])
@@ -427,3 +431,49 @@ def test_the_kalibr_header_of_opencv_is_read_and_extras_are_accepted():
     assert read('openvins_kalibr_imu_chain.yaml').config.gyroscope.random_walk == 2.4e-05
     # rostopic (Kalibr), comment and T_BS (EuRoC), plugin and topic (Gazebo) are accepted.
     assert read('euroc_sensor.yaml').dialect == 'euroc'
+
+
+# --- presets -------------------------------------------------------------------------------
+
+STIM300 = """imu_simulator:
+  general_settings: {sample_time: 0.008, seed: 42, use_constant_seed: false}
+  model_parameter_settings:
+    accelerometer:
+      N: [0.00144813183998857, 0.00144218525538188, 0.00145192879193856]
+      B: [0.000259469978374161, 0.000284359672626612, 0.000266572030700551]
+      K: [9.72968195066955e-06, 1.50448806164571e-05, 5.61621872457085e-06]
+      correlation_time: [44.2425330327468, 29.931356998205, 175.918924554171]
+      interval_turn_on_bias: [0.04903325, 0.04903325, 0.04903325]
+      measurement_range: [49.03325, 49.03325, 49.03325]
+      interval_scale_factor: [0.2, 0.2, 0.2]
+      interval_misalignment: [1e-3, 1e-3, 1e-3]
+      interval_non_orthogonality: [2e-04, 2e-04, 2e-04, 2e-04, 2e-04, 2e-04]
+      resolution: [5.8447634e-06, 5.8447634e-06, 5.8447634e-06]
+    gyroscope:
+      N: [0.000207479860047933, 0.000243411420514079, 0.000187943045943727]
+      B: [8.601448819572e-07, 9.49331921834923e-07, 9.20618084887883e-07]
+      K: [1.85470342042531e-07, 1.1738725498127e-07, 2.26095960190654e-07]
+      correlation_time: [1315.9775377824, 5263.99037881102, 124.14459722317]
+      interval_turn_on_bias: [4.84813681109536e-04, 4.84813681109536e-04, 4.84813681109536e-04]
+      measurement_range: [6.98131700797732, 6.98131700797732, 6.98131700797732]
+      interval_scale_factor: [0.5, 0.5, 0.5]
+      interval_misalignment: [1e-3, 1e-3, 1e-3]
+      interval_non_orthogonality: [2e-04, 2e-04, 2e-04, 2e-04, 2e-04, 2e-04]
+      resolution: [8.32e-07, 8.32e-07, 8.32e-07]
+"""
+"""The model parameters of rwth-irt IMU-Simulator's config/stim300.yaml (its numbers)."""
+
+
+def test_the_stim300_preset_is_imu_simulators_stim300_in_its_own_meaning(tmp_path):
+    path = tmp_path / 'stim300.yaml'
+    path.write_text(STIM300, encoding='utf-8')
+    assert read_description(path).config == load_imu_errors('stim300')
+
+
+def test_every_preset_says_where_its_numbers_come_from():
+    for name in PRESETS:
+        document = parse_yaml((SOURCE_CONFIG_DIR / 'imu' / f'{name}.yaml').read_text(
+            encoding='utf-8'), name)
+        kind = document['source'].split(':')[0]
+        assert kind in ('measured fit', 'simulator defaults', 'typical values of a grade, '
+                        'neither a datasheet nor a fit', 'none'), (name, kind)

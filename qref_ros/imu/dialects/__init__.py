@@ -41,8 +41,8 @@ ESTIMATOR_KEYS = {
 """Files often taken for IMU descriptions that are not: refused with the reason."""
 NOT_DESCRIPTIONS = {
     'VINS-Fusion configuration': 'an estimator configuration, not a sensor description: its '
-    'acc_n, gyr_n, acc_w, gyr_w are the estimator\'s noise settings, continuous or discrete '
-    'as the user tuned them (VINS-Mono #102); give the IMU\'s Kalibr imu.yaml',
+    "acc_n, gyr_n, acc_w, gyr_w are the estimator's noise settings, continuous or discrete "
+    "as the user tuned them (VINS-Mono #102); give the IMU's Kalibr imu.yaml",
     'imu_utils result': 'an Allan fit whose gyr_w, acc_w are bias-instability figures, not '
     'random-walk densities (imu_utils #4): write them into an error file as bias_stability '
     'with a correlation time, or as a Kalibr imu.yaml after converting',
@@ -68,7 +68,7 @@ def parse(path: Path, text: str, dialect: Optional[str] = None) -> Document:
 
 
 def detect(document: Document) -> str:
-    """The dialect of a parsed file, by its content; else a refusal naming what it is not."""
+    """Return the dialect of a parsed file, told by its content; else refuse, saying why."""
     found = [name for name in DETECTION_ORDER if DIALECTS[name].looks_like(document)]
     if document.kind == 'xml' and len(found) > 1:
         raise Refusal('imu', str(document.path), 'it holds both a <sensor type="imu"> and IMU '
@@ -114,7 +114,7 @@ def needs_rate(dialect: str, config: ImuErrorConfig) -> bool:
 
 def write_description(config: ImuErrorConfig, dialect: str,
                       rate_hz: Optional[float]) -> Written:
-    """The model in ``dialect``; a dialect that states a rate needs ``rate_hz``."""
+    """Return the model in ``dialect``; a dialect that states a rate needs ``rate_hz``."""
     return DIALECTS[dialect].write(config, rate_hz)
 
 

@@ -57,7 +57,7 @@ class Written:
     """A line that must open the file, before any comment (OpenCV's ``%YAML:1.0``)."""
 
     def with_comments(self, comments: Sequence[str]) -> str:
-        """The file: its first line, the comment lines, then the text."""
+        """Return the file: its first line, the comment lines, then the text."""
         head = [self.first_line] if self.first_line else []
         return '\n'.join(head + list(comments)) + '\n' + self.text
 
@@ -86,7 +86,7 @@ class Where:
 
 def number(where: Where, key: str, value: Any, unit: str, low: Optional[float] = 0.0,
            positive: bool = False) -> float:
-    """A finite number (bool and text are not), >= ``low`` or > 0 when ``positive``."""
+    """Check and return a finite number: >= ``low``, or > 0 when ``positive``; not a bool."""
     result = _finite(value)
     sign = ' > 0' if positive else ('' if low is None else f' >= {low:g}')
     if result is None or (positive and result <= 0.0) or (
@@ -116,7 +116,7 @@ def axes_values(where: Where, key: str, value: Any, unit: str, size: int = 3,
 
 
 def matrix(where: Where, key: str, value: Any, rows: int, cols: int) -> FloatArray:
-    """A rows × cols matrix written as a list of rows (Kalibr, OpenVINS)."""
+    """Return a rows × cols matrix written as a list of rows (Kalibr, OpenVINS)."""
     ok = (isinstance(value, (list, tuple)) and len(value) == rows
           and all(isinstance(r, (list, tuple)) and len(r) == cols for r in value))
     numbers = [[_finite(v) for v in r] for r in value] if ok else None
@@ -127,7 +127,7 @@ def matrix(where: Where, key: str, value: Any, rows: int, cols: int) -> FloatArr
 
 
 def mapping(where: Where, key: str, value: Any, what: str) -> Mapping[str, Any]:
-    """A mapping (a YAML section)."""
+    """Check that a YAML section is a mapping, and return it."""
     if not isinstance(value, Mapping):
         raise where.refuse(key, value, f'must be a mapping ({what})')
     return value
@@ -146,7 +146,7 @@ def only_keys(where: Where, section: Mapping[str, Any], known: Sequence[str],
 def config_of(where: Where, sections: Mapping[str, Mapping[str, Any]],
               names: Mapping[str, Mapping[str, str]], seed: int = 0) -> ImuErrorConfig:
     """
-    The model of per-sensor values, checked as a whole; a refusal names the dialect's key.
+    Return the model of per-sensor values, checked as a whole; a refusal names the dialect's key.
 
     ``names[sensor][key]`` is the dialect's spelling of the model's ``key``.
     """
@@ -187,7 +187,7 @@ def each(value: Any, convert: Callable[[float], float]) -> Any:
 
 def inverse(target: float, forward: Callable[[float], float], guess: float) -> float:
     """
-    The float x nearest ``guess`` with forward(x) == target exactly, within 16 ulps.
+    Return the float x nearest ``guess`` with forward(x) == target exactly, within 16 ulps.
 
     A writer prints x (repr, the shortest exact decimal), so its reader's forward(x) gives
     back the model's value to the last bit; ``guess`` itself when no such x is that near.
@@ -204,7 +204,7 @@ def inverse(target: float, forward: Callable[[float], float], guess: float) -> f
 
 
 def text(value: Any) -> str:
-    """A number as written: repr of the float (exact), an int as an int."""
+    """Return a number as written: repr of the float (exact), an int as an int."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, (int, np.integer)):
@@ -213,19 +213,19 @@ def text(value: Any) -> str:
 
 
 def numbers_text(values: Sequence[Any]) -> str:
-    """``[a, b, c]`` with every number exact."""
+    """Return ``[a, b, c]`` with every number exact."""
     return '[' + ', '.join(text(v) for v in values) + ']'
 
 
 def shown(value: Any) -> str:
-    """A model term as a comment shows it: one number or the per-axis list, 4 digits."""
+    """Return a model term as a comment shows it: one number or the per-axis list, 4 digits."""
     if isinstance(value, (list, tuple, np.ndarray)):
         return '[' + ', '.join(f'{float(v):.4g}' for v in value) + ']'
     return f'{float(value):.4g}'
 
 
 def largest(value: Any) -> float:
-    """The largest per-axis value: what a dialect of one value per sensor is given."""
+    """Return the largest per-axis value: what a dialect of one value per sensor is given."""
     return max(three(value))
 
 
@@ -253,8 +253,10 @@ def gauss_markov_peak() -> Tuple[float, float]:
 
 def instability_of(sigma: float) -> float:
     """
-    The bias-instability figure B whose flat floor 0.664·B equals the Gauss–Markov hump's
-    peak 0.6174·σ: B = 0.9294·σ (docs/imu-errors.md, "Bias instability and Gauss–Markov").
+    Return the bias instability B of a Gauss–Markov σ: B = 0.9294·σ.
+
+    B's flat Allan floor 0.664·B equals the Gauss–Markov hump's peak 0.6174·σ
+    (docs/imu-errors.md, section 8, "What the numbers mean").
     """
     return sigma * gauss_markov_peak()[0] / FLAT_FACTOR
 
@@ -283,11 +285,11 @@ def list_not_held(config: ImuErrorConfig, written: Written, tool: str,
     IMU-Simulator's holds a seed; none holds the field).
     """
     if config.seed and not holds_seed:
-        written.not_held.append(f'seed {config.seed}: {tool} holds none (qref\'s --seed sets '
+        written.not_held.append(f"seed {config.seed}: {tool} holds none (qref's --seed sets "
                                 'it)')
     if tuple(config.magnetic_field) != tuple(DEFAULT_MAGNETIC_FIELD):
         written.not_held.append(f'magnetic_field {shown(config.magnetic_field)} T: the '
-                                'reference field is the emulator\'s, not the sensor\'s')
+                                "reference field is the emulator's, not the sensor's")
     for sensor in SENSORS:
         term: SensorTermConfig = getattr(config, sensor)
         if sensor not in held:
@@ -326,9 +328,10 @@ def _walk_limit(term: SensorTermConfig) -> Any:
 
 def model_notes(config: ImuErrorConfig, rate_hz: Optional[float]) -> List[str]:
     """
-    The model's figures in the other readings users meet: per sample at ``rate_hz``
-    (N·√rate, K/√rate per step), a Gauss–Markov bias as a bias-instability figure, and a
-    per-run draw as the uniform interval ±√3·σ of the same σ.
+    Return the model's figures in the other readings users meet.
+
+    Per sample at ``rate_hz`` (N·√rate, K/√rate per step), a Gauss–Markov bias as a
+    bias-instability figure, and a per-run draw as the uniform interval ±√3·σ of the same σ.
     """
     notes = []
     for sensor in SENSORS:
@@ -344,7 +347,8 @@ def model_notes(config: ImuErrorConfig, rate_hz: Optional[float]) -> List[str]:
                              f'{unit_of(sensor, "noise_density")})')
             if term.on('random_walk'):
                 notes.append(f'{sensor} bias random walk per step at {text(rate_hz)} Hz: '
-                             f'K/√rate = {shown(each(term.random_walk, lambda v: v / rate_hz ** 0.5))}'
+                             f'K/√rate = '
+                             f'{shown(each(term.random_walk, lambda v: v / rate_hz ** 0.5))}'
                              f' {unit} (K = {shown(term.random_walk)} '
                              f'{unit_of(sensor, "random_walk")})')
         if term.on('bias_stability'):

@@ -24,14 +24,14 @@ READING = ('*_noise_density = N, *_random_walk = K (continuous); T_BS and rate_h
 
 
 def looks_like(document: Document) -> bool:
-    """A mapping with ``sensor_type``, ``T_BS`` or ``rate_hz``."""
+    """Tell whether the file is a mapping with ``sensor_type``, ``T_BS`` or ``rate_hz``."""
     data = document.data
     return (document.kind == 'yaml' and isinstance(data, Mapping)
             and any(key in data for key in ('sensor_type', 'T_BS', 'rate_hz')))
 
 
 def read(document: Document) -> Reading:
-    """The noise of the sensor.yaml; ``T_BS`` is checked (a 4×4 transform), not used."""
+    """Return the noise of the sensor.yaml; ``T_BS`` is checked (a 4×4 transform), not used."""
     where = Where(document, TITLE)
     data = mapping(where, 'file', document.data, ', '.join(KEYS))
     only_keys(where, data, KEYS)
@@ -62,7 +62,7 @@ def transform(where: Where, value: Any) -> None:
 
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
-    """A sensor.yaml of the model's noise at ``rate_hz``, with the identity T_BS."""
+    """Return a sensor.yaml of the model's noise at ``rate_hz``, with the identity T_BS."""
     written = Written()
     noise_text = kalibr.noise_lines(config, written, 'EuRoC')
     list_not_held(config, written, 'EuRoC sensor.yaml',

@@ -16,15 +16,16 @@ import math
 from typing import Any, Dict, List, Optional, Tuple
 from xml.etree import ElementTree
 
+import numpy as np
 from qref_ros.imu.dialects.base import (config_of, Document, inverse, list_not_held, per_axis,
-                                        Reading, text, three, Where, Written)
+                                        Reading, shown, text, three, Where, Written)
 from qref_ros.imu.dialects.xml_support import child, children, local, value
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig
 
 NAME = 'gazebo-sdf'
-READING = ('N = stddev/√update_rate (a per-sample σ at the sensor\'s rate); bias = mean',
-           'turn_on_bias_sigma = √(bias_mean² + bias_stddev²): Gazebo gives the drawn bias a random '
-           'sign, this model draws a normal of the same σ',
+READING = ("N = stddev/√update_rate (a per-sample σ at the sensor's rate); bias = mean",
+           'turn_on_bias_sigma = √(bias_mean² + bias_stddev²): Gazebo gives the drawn bias a '
+           'random sign, this model draws a normal of the same σ',
            'bias_stability = dynamic_bias_stddev·√(T_c/2), T_c = dynamic_bias_correlation_time; '
            'the Gauss–Markov bias starts at the turn-on draw (gauss_markov_start: turn_on)',
            'resolution = precision, each sample rounded (gaussian_quantized)')
@@ -47,12 +48,12 @@ def imu_sensors(root: ElementTree.Element) -> List[ElementTree.Element]:
 
 
 def looks_like(document: Document) -> bool:
-    """An XML file with a ``<sensor type="imu">``."""
+    """Tell whether the file is an XML file with a ``<sensor type="imu">``."""
     return document.kind == 'xml' and bool(imu_sensors(document.data))
 
 
 def read(document: Document) -> Reading:
-    """The model of the file's one IMU sensor."""
+    """Return the model of the file's one IMU sensor."""
     where = Where(document, TITLE)
     sensors = imu_sensors(document.data) if document.kind == 'xml' else []
     if len(sensors) != 1:
@@ -114,7 +115,7 @@ def _noise(where: Where, key: str, noise: ElementTree.Element,
 
 def _term(where: Where, sensor: str, per: List[Dict[str, Any]], rate: Optional[float]
           ) -> Tuple[Dict[str, Any], Dict[str, str]]:
-    """The model's values of one channel from its three axes."""
+    """Return the model's values of one channel from its three axes."""
     out: Dict[str, List[float]] = {k: [0.0, 0.0, 0.0] for k in (
         'noise_density', 'bias', 'turn_on_bias_sigma', 'bias_stability',
         'bias_correlation_time', 'resolution')}
@@ -170,16 +171,21 @@ def _term(where: Where, sensor: str, per: List[Dict[str, Any]], rate: Optional[f
 # --- writing -------------------------------------------------------------------------------
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
-    """The ``<sensor type="imu">`` block of the model at ``update_rate`` = ``rate_hz``."""
+    """Return the ``<sensor type="imu">`` block of the model at ``update_rate`` = ``rate_hz``."""
     written = Written()
     lines = ['<sensor name="imu_sensor" type="imu">', '  <always_on>1</always_on>',
              f'  <update_rate>{text(rate_hz)}</update_rate>', '  <imu>']
     held = {}
     for channel, sensor in CHANNELS.items():
         term: SensorTermConfig = getattr(config, sensor)
+        precise = term.round_each_sample and np.all(
+            (term.axes('resolution') == 0.0) | (term.axes('resolution') > SMALLEST_PRECISION))
         held[sensor] = {'noise_density', 'bias', 'turn_on_bias_sigma', 'bias_stability',
-                        'bias_correlation_time'} | ({'resolution'} if term.round_each_sample
-                                                   else set())
+                        'bias_correlation_time'} | ({'resolution'} if precise else set())
+        if term.round_each_sample and not precise:
+            written.not_held.append(f'{sensor} resolution {shown(term.resolution)}: gz-sensors '
+                                    f'does not quantise with a precision <= '
+                                    f'{SMALLEST_PRECISION:g} (not written)')
         lines.append(f'    <{channel}>')
         for axis, noise in zip('xyz', _axes(term, rate_hz, written, sensor)):
             kind = 'gaussian_quantized' if 'precision' in noise else 'gaussian'
@@ -194,7 +200,7 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
         f'{text(rate_hz)} Hz (a per-sample σ, not scaled by the rate)',
         'dynamic_bias_stddev q = σ·√(2/T_c): Gazebo drives its bias with density q, of steady '
         'state σ = q·√(T_c/2)',
-        'mean = bias (constant); bias_mean 0 and bias_stddev = turn_on_bias_sigma (Gazebo\'s '
+        "mean = bias (constant); bias_mean 0 and bias_stddev = turn_on_bias_sigma (Gazebo's "
         'random sign changes nothing then)']
     written.text = '\n'.join(lines) + '\n'
     return written
@@ -202,7 +208,7 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
 
 def _axes(term: SensorTermConfig, rate: float, written: Written,
           sensor: str) -> List[Dict[str, float]]:
-    """The noise values of the three axes, each exact when read back."""
+    """Return the noise values of the three axes, each exact when read back."""
     root = math.sqrt(rate)
     density, bias = three(term.noise_density), list(term.bias)
     sigma, turn_on = three(term.bias_stability), three(term.turn_on_bias_sigma)
@@ -234,7 +240,7 @@ def _axes(term: SensorTermConfig, rate: float, written: Written,
             noise['dynamic_bias_stddev'] = inverse(sigma[i], lambda q: q * half,
                                                    sigma[i] / half)
             noise['dynamic_bias_correlation_time'] = correlation[i]
-        if term.round_each_sample and resolution[i] > 0.0:
+        if term.round_each_sample and resolution[i] > SMALLEST_PRECISION:
             noise['precision'] = resolution[i]
         rows.append(noise)
     return rows

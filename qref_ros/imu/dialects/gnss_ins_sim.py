@@ -61,8 +61,8 @@ class _Evaluator:
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
             inner = self(node.operand, key)
             return _apply(lambda v: -v if isinstance(node.op, ast.USub) else v, inner)
-        if isinstance(node, ast.BinOp) and isinstance(node.op, (ast.Mult, ast.Div, ast.Add,
-                                                                 ast.Sub)):
+        arithmetic = (ast.Mult, ast.Div, ast.Add, ast.Sub)
+        if isinstance(node, ast.BinOp) and isinstance(node.op, arithmetic):
             return _binary(node.op, self(node.left, key), self(node.right, key))
         if isinstance(node, ast.Call) and _dotted(node.func) in ('np.array', 'numpy.array',
                                                                  'float') and len(node.args) == 1:
@@ -107,8 +107,12 @@ def _binary(op: ast.operator, a: Any, b: Any) -> Any:
 
 
 def python_assignments(text_: str) -> Optional[Dict[str, ast.AST]]:
-    """The top-level ``name = value`` of a Python text, or None when it is not one with a
-    dictionary of string keys (so YAML is not taken for Python)."""
+    """
+    Return the top-level ``name = value`` of a Python text, None when it is not Python.
+
+    A text counts as Python only with a dictionary of string keys, so that YAML (whose
+    ``key: value`` can parse as Python annotations) is not taken for Python.
+    """
     try:
         tree = ast.parse(text_)
     except (SyntaxError, ValueError):
@@ -126,7 +130,7 @@ def python_assignments(text_: str) -> Optional[Dict[str, ast.AST]]:
 
 
 def _from_python(where: Where, assignments: Mapping[str, ast.AST]) -> Dict[str, Any]:
-    """The error dictionary (the one with gyroscope keys) and ``fs``, evaluated."""
+    """Return the error dictionary (the one with gyroscope keys) and ``fs``, evaluated."""
     evaluate = _Evaluator(where)
     found = [(name, node) for name, node in assignments.items() if isinstance(node, ast.Dict)
              and any(isinstance(k, ast.Constant) and k.value in KEYS for k in node.keys)]
@@ -146,7 +150,7 @@ def _from_python(where: Where, assignments: Mapping[str, ast.AST]) -> Dict[str, 
 # --- reading -------------------------------------------------------------------------------
 
 def looks_like(document: Document) -> bool:
-    """A Python error dictionary, or a mapping with gnss-ins-sim's keys."""
+    """Tell whether the file is a Python error dictionary, or a mapping of its keys."""
     if document.kind == 'python':
         return True
     data = document.data
@@ -155,7 +159,7 @@ def looks_like(document: Document) -> bool:
 
 
 def read(document: Document) -> Reading:
-    """The model of the dictionary (and ``fs`` when a per-sample σ needs it)."""
+    """Return the model of the dictionary (and ``fs`` when a per-sample σ needs it)."""
     where = Where(document, TITLE)
     data = (_from_python(where, document.data) if document.kind == 'python'
             else document.data)
@@ -195,9 +199,9 @@ def _vector(where: Where, data: Mapping[str, Any], key: str, size: int = 3,
     return values * size if len(values) == 1 else values
 
 
-def _rates(where: Where, raw: Any) -> Tuple[Optional[float], Optional[float],
-                                             Optional[float]]:
-    """``fs``: one rate (IMU and magnetometer), or the Sim list [IMU, GPS, magnetometer]."""
+def _rates(where: Where,
+           raw: Any) -> Tuple[Optional[float], Optional[float], Optional[float]]:
+    """Read ``fs``: one rate (IMU and magnetometer), or Sim's list [IMU, GPS, magnetometer]."""
     if raw is None:
         return None, None, None
     items = raw if isinstance(raw, (list, tuple)) else [raw]
@@ -213,8 +217,8 @@ def _term(where: Where, data: Mapping[str, Any], word: str,
           rate: Optional[float]) -> Tuple[Dict[str, Any], Dict[str, str]]:
     bias_unit, walk_unit = SCALES[word]
     bias = [v * bias_unit for v in _vector(where, data, f'{word}_b', low=None)]
-    density = [v * walk_unit for v in _vector(where, data, f'{word}_arw' if word == 'gyro'
-                                               else f'{word}_vrw')]
+    walk_key = f'{word}_arw' if word == 'gyro' else f'{word}_vrw'
+    density = [v * walk_unit for v in _vector(where, data, walk_key)]
     stability = [v * bias_unit for v in _vector(where, data, f'{word}_b_stability')]
     corr_key = f'{word}_b_corr'
     correlation = (_vector(where, data, corr_key, infinite=True) if corr_key in data
@@ -301,8 +305,8 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
             shown_values = ', '.join('np.inf' if v == math.inf else text(v) for v in values)
             lines.append(f"    '{key}': np.array([{shown_values}]),  # {UNITS[key]}")
     if not mag.is_ideal:
-        lines.append(f"    'mag_hi': np.array([{', '.join(text(_back(v, 1e-6)) for v in mag.bias)}]),"
-                     '  # µT')
+        hard = ', '.join(text(_back(v, 1e-6)) for v in mag.bias)
+        lines.append(f"    'mag_hi': np.array([{hard}]),  # µT")
         soft = np.eye(3) + np.reshape(mag.scale_misalignment, (3, 3))
         rows = ', '.join('[' + ', '.join(text(v) for v in row) + ']' for row in soft)
         lines.append(f"    'mag_si': np.array([{rows}]),")
@@ -326,5 +330,5 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
 
 
 def _back(value: float, scale: float) -> float:
-    """The dialect's number whose reading (× scale) is ``value`` exactly."""
+    """Return the dialect's number whose reading (× scale) is ``value`` exactly."""
     return inverse(value, lambda v: v * scale, value / scale) if value else 0.0

@@ -47,7 +47,7 @@ ROTATION_TOLERANCE = 1e-6
 
 
 def imu_sections(data: Any) -> List[str]:
-    """The ``imuN`` keys of a nested file (Kalibr's results, OpenVINS)."""
+    """Return the ``imuN`` keys of a nested file (Kalibr's results, OpenVINS)."""
     return [k for k in data if isinstance(k, str) and IMU_NAME.match(k)] \
         if isinstance(data, Mapping) else []
 
@@ -61,7 +61,7 @@ def looks_like(document: Document) -> bool:
 
 
 def read(document: Document) -> Reading:
-    """The model of a flat imu.yaml, or of the one IMU of Kalibr's nested results."""
+    """Return the model of a flat imu.yaml, or of the one IMU of Kalibr's nested results."""
     data = document.data
     if imu_sections(data):
         where = Where(document, NESTED_TITLE)
@@ -77,7 +77,7 @@ def read(document: Document) -> Reading:
 
 
 def one_imu(where: Where, data: Mapping[str, Any]) -> Tuple[str, Mapping[str, Any]]:
-    """The file's one ``imuN`` section; more than one is refused (one IMU, one model)."""
+    """Return the file's one ``imuN`` section; more than one is refused (one IMU, one model)."""
     names = imu_sections(data)
     others = [k for k in data if k not in names]
     if others:
@@ -86,7 +86,7 @@ def one_imu(where: Where, data: Mapping[str, Any]) -> Tuple[str, Mapping[str, An
     if len(names) > 1:
         raise where.refuse(names[1], rule=f'one IMU per file: this one has {", ".join(names)} '
                            '(keep the section of the IMU to emulate)')
-    return names[0], mapping(where, names[0], data[names[0]], 'the IMU\'s keys')
+    return names[0], mapping(where, names[0], data[names[0]], "the IMU's keys")
 
 
 def read_imu(where: Where, section: Mapping[str, Any], prefix: str) -> Reading:
@@ -129,7 +129,7 @@ def _matrix(where: Where, key: str, value: Any, default: FloatArray) -> FloatArr
 
 
 def rotation(where: Where, key: str, value: Any) -> FloatArray:
-    """A 3×3 rotation matrix (identity when absent), orthonormal with det +1."""
+    """Return a 3×3 rotation matrix (identity when absent), orthonormal with det +1."""
     if value is None:
         return np.eye(3)
     r = matrix(where, key, value, 3, 3)
@@ -142,7 +142,7 @@ def rotation(where: Where, key: str, value: Any) -> FloatArray:
 
 def noise(where: Where, section: Mapping[str, Any], prefix: str = ''
           ) -> Tuple[Dict[str, Dict[str, Any]], Dict[str, Dict[str, str]]]:
-    """The four noise keys as the model's values and names (missing: 0, the term off)."""
+    """Return the four noise keys as the model's values and names (missing: 0, the term off)."""
     sections: Dict[str, Dict[str, Any]] = {'gyroscope': {}, 'accelerometer': {}}
     names: Dict[str, Dict[str, str]] = {'gyroscope': {}, 'accelerometer': {}}
     for key, (sensor, ours) in NOISE_KEYS.items():
@@ -171,7 +171,7 @@ def recording(where: Where, section: Mapping[str, Any], prefix: str,
 
 def triangle_and_rotation(a: FloatArray) -> Tuple[FloatArray, FloatArray]:
     """
-    a = L·R with L lower triangular and R a rotation (an LQ factorisation, from QR of aᵀ).
+    Factor a = L·R, L lower triangular and R a rotation (an LQ factorisation, from QR of aᵀ).
 
     L's diagonal is positive (its last entry takes the sign of det a); a lower-triangular a
     is returned as it is with R = I, so a Kalibr matrix written back is the same to the bit.
@@ -188,13 +188,13 @@ def triangle_and_rotation(a: FloatArray) -> Tuple[FloatArray, FloatArray]:
 
 
 def rows_text(m: FloatArray, indent: str) -> List[str]:
-    """A matrix as YAML rows, every number exact."""
+    """Return a matrix as YAML rows, every number exact."""
     return [f'{indent}- [{", ".join(text(v + 0.0) for v in row)}]' for row in m]
 
 
 def noise_lines(config: ImuErrorConfig, written: Written, tool: str) -> List[str]:
     """
-    The four noise keys of ``config`` (one value per sensor), and what they cannot hold.
+    Return the four noise keys of ``config`` (one value per sensor), and what they cannot hold.
 
     An estimator's random walk stands for every bias that wanders: a Gauss–Markov bias of σ
     and T_c is, for τ ≪ T_c, a random walk of K = σ·√(2/T_c), so ``*_random_walk`` is
@@ -206,8 +206,8 @@ def noise_lines(config: ImuErrorConfig, written: Written, tool: str) -> List[str
         value = getattr(term, ours)
         if ours == 'random_walk' and term.on('bias_stability'):
             sigma, correlation = term.axes('bias_stability'), term.axes('bias_correlation_time')
-            limit = np.where(sigma > 0.0, 2.0 * sigma ** 2 / np.where(sigma > 0.0, correlation,
-                                                                       1.0), 0.0)
+            safe = np.where(sigma > 0.0, correlation, 1.0)
+            limit = np.where(sigma > 0.0, 2.0 * sigma ** 2 / safe, 0.0)
             value = per_axis(np.sqrt(term.axes('random_walk') ** 2 + limit))
             written.conversions.append(
                 f'{key} = √(K² + 2σ²/T_c) = {shown(value)} {unit_of(sensor, ours)}: the '
@@ -221,8 +221,9 @@ def noise_lines(config: ImuErrorConfig, written: Written, tool: str) -> List[str
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
     """
-    imu.yaml (flat) when the model has no matrices; else Kalibr's nested results with model
-    scale-misalignment, the one Kalibr form that holds them.
+    Write Kalibr's imu.yaml (flat), or its nested results when the model has matrices.
+
+    The nested results with model scale-misalignment are the one Kalibr form that holds them.
     """
     written = Written()
     gyro, accel = config.gyroscope, config.accelerometer

@@ -26,7 +26,7 @@ NAME = 'openvins'
 TITLE = 'OpenVINS kalibr_imu_chain.yaml'
 MATRICES = ('Tw', 'R_IMUtoGYRO', 'Ta', 'R_IMUtoACC', 'Tg')
 READING = ('*_noise_density = N, *_random_walk = K (continuous), as Kalibr',
-           '(I + M) = Tw·R_IMUtoGYRO, G = Tg, (I + M_a) = Ta·R_IMUtoACC (OpenVINS\'s simulator)')
+           "(I + M) = Tw·R_IMUtoGYRO, G = Tg, (I + M_a) = Ta·R_IMUtoACC (OpenVINS's simulator)")
 """How the reader maps the dialect onto the model (stated by qref imu show)."""
 MODELS = {'kalibr': 'lower', 'calibrated': 'lower', 'rpng': 'upper'}
 """OpenVINS model → the triangle of Dw and Da it keeps."""
@@ -46,7 +46,7 @@ def looks_like(document: Document) -> bool:
 
 
 def read(document: Document) -> Reading:
-    """The model of the file's one IMU, with OpenVINS's intrinsics."""
+    """Return the model of the file's one IMU, with OpenVINS's intrinsics."""
     where = Where(document, TITLE)
     name, section = kalibr.one_imu(where, document.data)
     prefix = f'{name}.'
@@ -90,14 +90,15 @@ def _triangular(where: Where, key: str, value: Any, kept: str, model: str) -> Fl
 
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
-    """The file with model kalibr: Tw and Ta lower triangular, R_* rotations (LQ), Tg = G."""
+    """Write model kalibr: Tw, Ta lower triangular, R_* rotations (LQ), Tg = G."""
     written = Written()
     gyro, accel = config.gyroscope, config.accelerometer
     noise_text = kalibr.noise_lines(config, written, 'OpenVINS')
     list_not_held(config, written, 'OpenVINS',
                   {'gyroscope': {'noise_density', 'random_walk', 'scale_misalignment',
                                  'g_sensitivity'},
-                   'accelerometer': {'noise_density', 'random_walk', 'scale_misalignment'}}, markov_as_walk=True)
+                   'accelerometer': {'noise_density', 'random_walk', 'scale_misalignment'}},
+                  markov_as_walk=True)
     tw, r_gyro = kalibr.triangle_and_rotation(
         np.eye(3) + np.reshape(gyro.scale_misalignment, (3, 3)))
     ta, r_accel = kalibr.triangle_and_rotation(

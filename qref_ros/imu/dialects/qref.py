@@ -15,19 +15,19 @@ from qref_ros.imu.error_config import CHOICE_KEYS, ImuErrorConfig, sensor_keys, 
 NAME = 'qref'
 TITLE = 'qref error file'
 KEYS = ('seed', 'magnetic_field') + SENSORS
-READING = ('the keys are the model\'s own (docs/imu-errors.md)',)
+READING = ("the keys are the model's own (docs/imu-errors.md)",)
 """How the reader maps the dialect onto the model (stated by qref imu show)."""
 
 
 def looks_like(document: Document) -> bool:
-    """A mapping whose keys include a sensor section, ``seed`` or ``magnetic_field``."""
+    """Tell whether the file is a mapping with a sensor section, ``seed`` or ``magnetic_field``."""
     data = document.data
     return (document.kind == 'yaml' and isinstance(data, Mapping)
             and any(key in data for key in KEYS))
 
 
 def read(document: Document) -> Reading:
-    """The error file's model; a refusal names the key as ``<sensor>.<key>``."""
+    """Return the error file's model; a refusal names the key as ``<sensor>.<key>``."""
     where = Where(document, TITLE)
     data = document.data
     if not isinstance(data, Mapping):
@@ -45,7 +45,7 @@ def read(document: Document) -> Reading:
 
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float] = None) -> Written:
-    """The error file of ``config``: the keys that are not zero, each with its unit."""
+    """Return the error file of ``config``: the keys that are not zero, each with its unit."""
     lines: List[str] = [f'seed: {config.seed}']
     if tuple(config.magnetic_field) != tuple(DEFAULT_MAGNETIC_FIELD):
         lines.append(f'magnetic_field: {numbers_text(config.magnetic_field)}  # T, ENU')

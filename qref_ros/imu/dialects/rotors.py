@@ -27,7 +27,7 @@ from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig, unit_of
 NAME = 'rotors'
 READING = ('N = *NoiseDensity; bias_stability = *RandomWalk·√(T_c/2), T_c = '
            '*BiasCorrelationTime; the Gauss–Markov bias starts at 0 (rotors) or at the turn-on '
-           'draw (PX4\'s libgazebo_imu_plugin.so)',)
+           "draw (PX4's libgazebo_imu_plugin.so)",)
 """How the reader maps the dialect onto the model (stated by qref imu show)."""
 TITLE = 'rotors/PX4 gazebo_imu_plugin parameters'
 PARTS = {'NoiseDensity': ('noise_density', 'density'), 'RandomWalk': ('random_walk', 'walk'),
@@ -61,17 +61,18 @@ def plugins(root: ElementTree.Element) -> List[ElementTree.Element]:
 
 
 def looks_like(document: Document) -> bool:
-    """An XML plugin block with the parameters, or a YAML mapping of them."""
+    """Tell whether the file is an XML plugin block of the parameters, or a YAML mapping."""
     if document.kind == 'xml':
         return bool(plugins(document.data))
     data = document.data
-    return (document.kind == 'yaml' and isinstance(data, Mapping) and any(
-        k in data for k in list(KEYS) + list(ALIASES) + [k for k in SNAKE if 'correlation' in k
-                                                          or 'turn_on' in k]))
+    marks = list(KEYS) + list(ALIASES) + [k for k in SNAKE if 'correlation' in k
+                                          or 'turn_on' in k]
+    return (document.kind == 'yaml' and isinstance(data, Mapping)
+            and any(k in data for k in marks))
 
 
 def read(document: Document) -> Reading:
-    """The model of the parameters; PX4's plugin (by its library name) starts its bias there."""
+    """Return the parameters' model; PX4's plugin (its library name) starts the bias at turn-on."""
     where = Where(document, TITLE)
     px4 = False
     if document.kind == 'xml':
@@ -110,7 +111,7 @@ def read(document: Document) -> Reading:
 
 
 def _yaml(where: Where, data: Any) -> Dict[str, Any]:
-    """The parameters of a YAML mapping (plugin or xacro spelling), as numbers."""
+    """Return the parameters of a YAML mapping (plugin or xacro spelling), as numbers."""
     if not isinstance(data, Mapping):
         raise where.refuse('file', rule='must be a mapping of ' + ', '.join(KEYS))
     given = {}
@@ -143,7 +144,7 @@ def _term(where: Where, sensor: str, given: Mapping[str, float],
 
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float] = None) -> Written:
-    """rotors' plugin block (its library), both spellings of the gyroscope's walk."""
+    """Write rotors' plugin block (its library), both spellings of the gyroscope's walk."""
     written = Written()
     lines = ['<plugin name="rotors_gazebo_imu_plugin" '
              'filename="librotors_gazebo_imu_plugin.so">',
@@ -163,15 +164,15 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float] = None) -> Written:
                        'turn_on_bias_sigma', 'random_walk'} for s in SENSOR_WORDS})
     written.conversions[:0] = [
         '*NoiseDensity = N (continuous; rotors adds N/√Δt per sample)',
-        '*RandomWalk q = σ·√(2/T_c): the driving density of rotors\' Gauss–Markov bias, of '
-        'steady state σ = q·√(T_c/2); gyroscopeBiasRandomWalk repeats it (rotors\' source reads '
+        "*RandomWalk q = σ·√(2/T_c): the driving density of rotors' Gauss–Markov bias, of "
+        "steady state σ = q·√(T_c/2); gyroscopeBiasRandomWalk repeats it (rotors' source reads "
         'that name, its models and PX4 the other)']
     written.text = '\n'.join(lines) + '\n'
     return written
 
 
 def _values(sensor: str, term: SensorTermConfig, written: Written) -> Dict[str, float]:
-    """The four parameters of one sensor (one value for the three axes)."""
+    """Return the four parameters of one sensor (one value for the three axes)."""
     out = {'NoiseDensity': max(term.axes('noise_density')),
            'TurnOnBiasSigma': max(term.axes('turn_on_bias_sigma')),
            'RandomWalk': 0.0, 'BiasCorrelationTime': DEFAULTS[f'{sensor}BiasCorrelationTime']}

@@ -27,7 +27,7 @@ READING = ('N and K as they are; bias_stability = B·√(ln2/π)/0.4365 = 1.0761
            'correlation_time, from 0',
            '*_sigma = interval/√3 (a uniform draw in ±interval has this σ); scale factor in %',
            'resolution rounds each sample; general and environmental settings are the '
-           'simulation\'s')
+           "simulation's")
 """How the reader maps the dialect onto the model (stated by qref imu show)."""
 TITLE = 'rwth-irt IMU-Simulator YAML'
 ROOT = 'imu_simulator'
@@ -51,7 +51,7 @@ def b_to_sigma(b: float) -> float:
 
 
 def looks_like(document: Document) -> bool:
-    """A mapping with ``imu_simulator`` at the top."""
+    """Tell whether the file is a mapping with ``imu_simulator`` at the top."""
     return (document.kind == 'yaml' and isinstance(document.data, Mapping)
             and ROOT in document.data)
 
@@ -69,7 +69,7 @@ def _root(where: Where, data: Any) -> Mapping[str, Any]:
 
 
 def read(document: Document) -> Reading:
-    """The model of the simulator's accelerometer and gyroscope parameters."""
+    """Return the model of the simulator's accelerometer and gyroscope parameters."""
     where = Where(document, TITLE)
     root = _root(where, document.data)
     general = mapping(where, f'{ROOT}.general_settings', root.get('general_settings', {}),
@@ -156,7 +156,7 @@ def _term(where: Where, sensor: str, prefix: str, values: Mapping[str, Any],
 # --- writing -------------------------------------------------------------------------------
 
 def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
-    """The simulator's YAML of the model's gyroscope and accelerometer, per axis."""
+    """Return the simulator's YAML of the model's gyroscope and accelerometer, per axis."""
     written = Written()
     step = inverse(rate_hz, lambda t: 1.0 / t, 1.0 / rate_hz)
     lines = [f'{ROOT}:', '  general_settings:', f'    sample_time: {text(step)}  # s',
@@ -192,7 +192,7 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
         'state σ = B·√(ln2/π)/0.4365 (its S_B)',
         'interval_* = √3·σ: IMU-Simulator draws uniformly in ±interval, of σ = interval/√3 '
         '(here a normal draw of that σ); interval_scale_factor in %',
-        'enable_local_ref_vec false: the Earth rate and local gravity are the simulator\'s '
+        "enable_local_ref_vec false: the Earth rate and local gravity are the simulator's "
         'world, not errors']
     lines += switches
     lines += ['  environmental_settings:', '    start_geo_position_llh: [0.0, 0.0, 0.0]',

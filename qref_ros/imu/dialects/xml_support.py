@@ -8,17 +8,17 @@ from qref_ros.imu.dialects.base import number, Where
 
 
 def local(tag: str) -> str:
-    """An element's name without its XML namespace (``{…xacro}macro`` → ``macro``)."""
+    """Return an element's name without its XML namespace (``{…xacro}macro`` → ``macro``)."""
     return tag.rsplit('}', 1)[-1]
 
 
 def children(element: ElementTree.Element) -> List[ElementTree.Element]:
-    """The child elements (comments are not kept by the parser)."""
+    """Return the child elements (comments are not kept by the parser)."""
     return list(element)
 
 
 def child(element: ElementTree.Element, name: str) -> Optional[ElementTree.Element]:
-    """The first child called ``name``."""
+    """Return the first child called ``name``."""
     for item in element:
         if local(item.tag) == name:
             return item
@@ -27,7 +27,7 @@ def child(element: ElementTree.Element, name: str) -> Optional[ElementTree.Eleme
 
 def value(where: Where, key: str, element: ElementTree.Element, unit: str,
           low: Optional[float] = 0.0, positive: bool = False) -> float:
-    """An element's text as a number (SDF writes doubles as text)."""
+    """Return an element's text as a number (SDF writes doubles as text)."""
     raw = (element.text or '').strip()
     if '${' in raw or '$(' in raw:
         raise where.refuse(key, raw, 'must be a number: xacro expressions are not evaluated '

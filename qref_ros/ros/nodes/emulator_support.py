@@ -2,9 +2,10 @@
 What only gyro_emulator needs: its IMU error parameters, its start gate, its status.
 
 ``imu_errors:=FILE|PRESET`` loads an IMU description in any dialect (told by its content, or
-``imu_format``) or a preset of config/imu (qref_ros.imu.files); the nested parameters (``gyroscope.noise_density``, …, ``seed``,
-``magnetic_field``) are declared from ``imu.files.imu_parameters()`` with descriptors, and
-those given override the file's values. Neither given: an ideal sensor (docs/imu-errors.md).
+by ``imu_format``) or a preset of config/imu (qref_ros.imu.files); the nested parameters
+(``gyroscope.noise_density``, …, ``seed``, ``magnetic_field``) are declared from
+``imu.files.imu_parameters()`` with descriptors, and those given override the file's values.
+Neither given: an ideal sensor (docs/imu-errors.md).
 """
 from __future__ import annotations
 
