@@ -1,6 +1,7 @@
 """
-The noise each IMU description states is the noise the emulator makes: the figures behind the
-Allan checks of test/imu/test_dialect_noise.py.
+Check that each IMU description's stated noise is the emulator's: the Allan checks' figures.
+
+The figures behind test/imu/test_dialect_noise.py:
 
 1. The statistics of the checks: over ``--seeds`` seeds, the error model of each test file
    (test/imu/files/) at its test's Δt and duration, at rest; per sensor and axis the mean and
@@ -38,7 +39,7 @@ KALIBR_OF = ('gazebo_imu.sdf', 'rotors_imu.sdf', 'rwth_imu_simulator.yaml',
 
 
 def checks_module():
-    """The test module of the checks (its STATED, RUNS, fitted): one source of the figures."""
+    """Return the test module of the checks (its STATED, RUNS, fitted): one source of them."""
     path = ROOT / 'test' / 'imu' / 'test_dialect_noise.py'
     spec = importlib.util.spec_from_file_location('dialect_noise_checks', path)
     module = importlib.util.module_from_spec(spec)
@@ -57,7 +58,7 @@ def qref(*argv: str) -> str:
 
 def statistics(checks, seeds: int) -> None:
     """Part 1: the fit's ratios over seeds, per file, sensor and axis."""
-    print(f'1. fitted / stated over {seeds} seeds (at rest, the tests\' Δt and durations)')
+    print(f"1. fitted / stated over {seeds} seeds (at rest, the tests' Δt and durations)")
     for name, stated in sorted(checks.STATED.items()):
         dt, duration = checks.RUNS.get(name, (0.1, 50000.0))
         n = int(round(duration / dt))
