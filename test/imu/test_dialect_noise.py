@@ -163,3 +163,12 @@ def test_a_recorded_bag_carries_the_files_noise(tmp_path):
     code, text = qref('allan', str(bag), '--json', '--no-plot')
     assert code == 0
     check(json.loads(text), STATED[name])
+
+
+def test_a_random_walk_shown_as_gazebo_is_the_same_noise(tmp_path):
+    """Kalibr's random walk into Gazebo: its dynamic bias from 0 of driving density K."""
+    code, text = qref('imu', 'show', str(FILES / 'kalibr_imu.yaml'), '--as', 'gazebo-sdf')
+    assert code == 0
+    path = tmp_path / 'imu.sdf'
+    path.write_text(text, encoding='utf-8')
+    check(allan(f'--imu {path}', 0.1, 50000.0), STATED['kalibr_imu.yaml'])

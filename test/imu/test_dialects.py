@@ -477,3 +477,29 @@ def test_every_preset_says_where_its_numbers_come_from():
         kind = document['source'].split(':')[0]
         assert kind in ('measured fit', 'simulator defaults', 'typical values of a grade, '
                         'neither a datasheet nor a fit', 'none'), (name, kind)
+
+
+def test_a_gauss_markov_bias_reads_as_a_bias_instability_of_its_hump():
+    from qref_ros.imu.dialects.base import FLAT_FACTOR, gauss_markov_peak, instability_of
+    from scipy.optimize import minimize_scalar
+
+    # An independent maximum of σ_GM(τ)/σ = √(2x − 3 + 4e^{−x} − e^{−2x})/x, x = τ/T_c.
+    best = minimize_scalar(lambda x: -math.sqrt(2 * x - 3 + 4 * math.exp(-x)
+                                                - math.exp(-2 * x)) / x,
+                           bounds=(1.0, 3.0), method='bounded', options={'xatol': 1e-10})
+    peak, at = gauss_markov_peak()
+    assert peak == pytest.approx(-best.fun, rel=1e-9) and at == pytest.approx(best.x, abs=2e-5)
+    assert FLAT_FACTOR == math.sqrt(2 * math.log(2) / math.pi)
+    assert instability_of(1.0) == pytest.approx(-best.fun / FLAT_FACTOR, rel=1e-9)
+    assert 0.929 < instability_of(1.0) < 0.930  # the B = 0.9294·σ docs/imu-errors.md states
+
+
+def test_the_emulator_node_reads_a_file_in_the_dialect_it_is_told(tmp_path):
+    from qref_ros.ros.nodes.emulator_support import imu_error_config
+
+    euroc = str(FILES / 'euroc_sensor.yaml')
+    config = imu_error_config({'imu_errors': euroc, 'imu_format': 'euroc'}, given=())
+    assert config == read(euroc.split('/')[-1]).config
+    with pytest.raises(ValueError) as error:
+        imu_error_config({'imu_errors': euroc, 'imu_format': 'kalibr'}, given=())
+    assert str(error.value).startswith(f"imu_errors = '{euroc}' (Kalibr imu.yaml): sensor_type")

@@ -22,7 +22,6 @@ from qref_ros.imu.error_config import (checked_term, ImuErrorConfig, RULE_KEYS, 
                                        SENSORS, SensorTermConfig, unit_of)
 
 FloatArray = NDArray[np.float64]
-AXES = ('x', 'y', 'z')
 
 
 @dataclass(frozen=True)
@@ -361,3 +360,30 @@ def model_notes(config: ImuErrorConfig, rate_hz: Optional[float]) -> List[str]:
                              f'±{shown(each(getattr(term, key), lambda v: v * 3 ** 0.5))} '
                              'has this σ (interval = √3·σ)')
     return notes
+
+
+WALK_AS_MARKOV_S = 1.0e6
+"""T_c given a random walk by a dialect whose only wandering bias is Gauss–Markov from zero."""
+
+
+def walk_as_markov(sensor: str, term: SensorTermConfig, written: Written, tool: str) -> Any:
+    """
+    Return K per axis to write as a Gauss–Markov driving density with T_c = 10⁶ s, or None.
+
+    A Gauss–Markov bias of driving density K started at 0 is the random walk K to t/(2·T_c)
+    in σ (0.18 % over an hour at 10⁶ s), for a dialect with no random walk of its own
+    (Gazebo, rotors, gnss-ins-sim); None when the model has no walk, or a Gauss–Markov bias
+    already (the dialect holds one: the walk is then not held).
+    """
+    if not term.on('random_walk'):
+        return None
+    if term.on('bias_stability'):
+        written.not_held.append(f'{sensor} random_walk K = {shown(term.random_walk)} '
+                                f'{unit_of(sensor, "random_walk")} beside a Gauss–Markov bias: '
+                                f'{tool} has one wandering bias')
+        return None
+    written.conversions.append(
+        f'{sensor} random_walk K = {shown(term.random_walk)} {unit_of(sensor, "random_walk")} '
+        f"written as {tool}'s Gauss–Markov bias of driving density K from 0 with T_c = "
+        f'{WALK_AS_MARKOV_S:g} s: the same random walk to t/(2·T_c) in σ')
+    return term.random_walk

@@ -18,7 +18,8 @@ from xml.etree import ElementTree
 
 import numpy as np
 from qref_ros.imu.dialects.base import (config_of, Document, inverse, list_not_held, per_axis,
-                                        Reading, shown, text, three, Where, Written)
+                                        Reading, shown, text, three, walk_as_markov,
+                                        WALK_AS_MARKOV_S, Where, Written)
 from qref_ros.imu.dialects.xml_support import child, children, local, value
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig
 
@@ -181,7 +182,8 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
         precise = term.round_each_sample and np.all(
             (term.axes('resolution') == 0.0) | (term.axes('resolution') > SMALLEST_PRECISION))
         held[sensor] = {'noise_density', 'bias', 'turn_on_bias_sigma', 'bias_stability',
-                        'bias_correlation_time'} | ({'resolution'} if precise else set())
+                        'bias_correlation_time', 'random_walk'} | ({'resolution'} if precise
+                                                                   else set())
         if term.round_each_sample and not precise:
             written.not_held.append(f'{sensor} resolution {shown(term.resolution)}: gz-sensors '
                                     f'does not quantise with a precision <= '
@@ -221,6 +223,11 @@ def _axes(term: SensorTermConfig, rate: float, written: Written,
     if markov and start == 'zero' and term.on('turn_on_bias_sigma'):
         written.not_held.append(f'{sensor}: a constant turn-on bias beside a Gauss–Markov '
                                 'bias from zero (Gazebo lets the turn-on draw decay)')
+    walk = walk_as_markov(sensor, term, written, 'Gazebo')
+    if walk is not None:  # K as Gazebo's dynamic bias from 0 (the turn-on draw, constant-ish)
+        correlation = [WALK_AS_MARKOV_S] * 3
+        sigma = [k * math.sqrt(WALK_AS_MARKOV_S / 2.0) for k in three(walk)]
+        start, markov = 'zero', True
     rows = []
     for i in range(3):
         noise: Dict[str, float] = {'mean': bias[i]}
@@ -235,7 +242,10 @@ def _axes(term: SensorTermConfig, rate: float, written: Written,
                     'Gazebo starts its dynamic bias at that draw')
         noise['bias_mean'] = 0.0
         noise['bias_stddev'] = start_sigma
-        if sigma[i] > 0.0:
+        if walk is not None and three(walk)[i] > 0.0:
+            noise['dynamic_bias_stddev'] = three(walk)[i]
+            noise['dynamic_bias_correlation_time'] = WALK_AS_MARKOV_S
+        elif sigma[i] > 0.0:
             half = math.sqrt(correlation[i] / 2.0)
             noise['dynamic_bias_stddev'] = inverse(sigma[i], lambda q: q * half,
                                                    sigma[i] / half)

@@ -20,7 +20,8 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 from qref_ros.imu.dialects.base import (config_of, Document, inverse, list_not_held,
-                                        per_axis, Reading, text, three, Where, Written)
+                                        per_axis, Reading, text, three, walk_as_markov,
+                                        WALK_AS_MARKOV_S, Where, Written)
 from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig
 
 NAME = 'gnss-ins-sim'
@@ -286,17 +287,21 @@ def write(config: ImuErrorConfig, rate_hz: Optional[float]) -> Written:
         lines.append(f'fs = [{text(rate_hz)}, 0.0, {text(rate_hz)}]  # Hz: IMU, GPS (unused '
                      'here), magnetometer, as Sim takes them')
     lines.append('imu_err = {')
-    held = {'bias', 'noise_density', 'bias_stability', 'bias_correlation_time'}
+    held = {'bias', 'noise_density', 'bias_stability', 'bias_correlation_time', 'random_walk'}
     for sensor, word in (('gyroscope', 'gyro'), ('accelerometer', 'accel')):
         term: SensorTermConfig = getattr(config, sensor)
         bias_unit, walk_unit = SCALES[word]
         walk_key = 'gyro_arw' if word == 'gyro' else 'accel_vrw'
+        sigma, correlation = three(term.bias_stability), three(term.bias_correlation_time)
+        walk = walk_as_markov(sensor, term, written, 'gnss-ins-sim')
+        if walk is not None:  # its bias drift from 0, of driving density K
+            sigma = [k * math.sqrt(WALK_AS_MARKOV_S / 2.0) for k in three(walk)]
+            correlation = [WALK_AS_MARKOV_S] * 3
         entries = {
             f'{word}_b': [_back(v, bias_unit) for v in term.bias],
             walk_key: [_back(v, walk_unit) for v in three(term.noise_density)],
-            f'{word}_b_stability': [_back(v, bias_unit) for v in three(term.bias_stability)],
-            f'{word}_b_corr': [t if s > 0.0 else math.inf for s, t in zip(
-                three(term.bias_stability), three(term.bias_correlation_time))],
+            f'{word}_b_stability': [_back(v, bias_unit) for v in sigma],
+            f'{word}_b_corr': [t if s > 0.0 else math.inf for s, t in zip(sigma, correlation)],
         }
         if term.on('bias_stability') and term.gauss_markov_start != 'zero':
             written.not_held.append(f'{sensor} Gauss–Markov start {term.gauss_markov_start}: '

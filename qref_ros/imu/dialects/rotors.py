@@ -20,9 +20,10 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 from xml.etree import ElementTree
 
 from qref_ros.imu.dialects.base import (config_of, Document, inverse, list_not_held, number,
-                                        Reading, shown, text, Where, Written)
+                                        Reading, shown, text, walk_as_markov, WALK_AS_MARKOV_S,
+                                        Where, Written)
 from qref_ros.imu.dialects.xml_support import children, local, value
-from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig, unit_of
+from qref_ros.imu.error_config import ImuErrorConfig, SensorTermConfig
 
 NAME = 'rotors'
 READING = ('N = *NoiseDensity; bias_stability = *RandomWalk·√(T_c/2), T_c = '
@@ -177,12 +178,16 @@ def _values(sensor: str, term: SensorTermConfig, written: Written) -> Dict[str, 
            'TurnOnBiasSigma': max(term.axes('turn_on_bias_sigma')),
            'RandomWalk': 0.0, 'BiasCorrelationTime': DEFAULTS[f'{sensor}BiasCorrelationTime']}
     for key in ('noise_density', 'turn_on_bias_sigma', 'bias_stability',
-                'bias_correlation_time'):
+                'bias_correlation_time', 'random_walk'):
         if isinstance(getattr(term, key), tuple):
             written.not_held.append(f'{sensor} {key} per axis {shown(getattr(term, key))}: '
                                     'rotors takes one value for the three axes; written: the '
                                     'largest')
-    if term.on('bias_stability'):
+    walk = walk_as_markov(sensor, term, written, 'rotors')
+    if walk is not None:  # rotors' bias from 0 with driving density K: the random walk
+        out['RandomWalk'] = max(term.axes('random_walk'))
+        out['BiasCorrelationTime'] = WALK_AS_MARKOV_S
+    elif term.on('bias_stability'):
         sigma = max(term.axes('bias_stability'))
         correlation = max(term.axes('bias_correlation_time'))
         half = math.sqrt(correlation / 2.0)
@@ -195,10 +200,4 @@ def _values(sensor: str, term: SensorTermConfig, written: Written) -> Dict[str, 
         written.conversions.append(f'{sensor}: no Gauss–Markov bias, so {sensor}RandomWalk 0 '
                                    f'(the correlation time, {out["BiasCorrelationTime"]:g} s, '
                                    'is then unused)')
-    if term.on('random_walk'):
-        written.not_held.append(
-            f'{sensor} random_walk K = {shown(term.random_walk)} '
-            f'{unit_of(sensor, "random_walk")}: rotors has no pure random walk; its '
-            f'Gauss–Markov bias from 0 is one for t ≪ T_c (write {sensor}RandomWalk = K with a '
-            'correlation time far beyond the run)')
     return out
