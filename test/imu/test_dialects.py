@@ -366,6 +366,10 @@ GNSS = (FILES / 'gnss_ins_sim_imu_err.py').read_text(encoding='utf-8')
     ('w.yaml', RWTH.replace('N: [0.00021, 0.00023, 0.00019]', 'N: [0.00021, 0.00023]'),
      '(rwth-irt IMU-Simulator YAML): imu_simulator.model_parameter_settings.gyroscope.N = '
      '[0.00021, 0.00023] is not allowed: must be 1 or 3 finite numbers'),
+    ('w.yaml', RWTH.replace('[5e-04, 5e-04, 5e-04, 5e-04, 5e-04, 5e-04]', '[2e-04, 2e-04, '
+                            '2e-04]', 1),
+     'accelerometer.interval_non_orthogonality = [0.0002, 0.0002, 0.0002] is not allowed: '
+     'must be 1 or 6 finite numbers >= 0 (rad): IMU-Simulator takes six angles'),
     ('w.yaml', RWTH.replace('enable_scaling: true', 'enable_scaling: 1', 1),
      'imu_simulator.model_enable_settings.accelerometer.enable_scaling = 1 is not allowed: '
      'must be true or false'),

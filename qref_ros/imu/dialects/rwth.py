@@ -135,6 +135,12 @@ def _term(where: Where, sensor: str, prefix: str, values: Mapping[str, Any],
     if on.get('enable_misalignment', True):
         term['misalignment_sigma'] = per_axis([v / ROOT3 for v in axes(
             'interval_misalignment', 'rad')])
+        orthogonality = values.get('interval_non_orthogonality', 0.0)
+        if isinstance(orthogonality, (list, tuple)) and len(orthogonality) == 3:
+            raise where.refuse(prefix + 'interval_non_orthogonality', orthogonality,
+                               'must be 1 or 6 finite numbers >= 0 (rad): IMU-Simulator takes '
+                               'six angles, one per pair of axes (its configurations of three '
+                               'are from before it took six)')
         term['non_orthogonality_sigma'] = per_axis([v / ROOT3 for v in axes(
             'interval_non_orthogonality', 'rad', 6)])
     if on.get('enable_saturation', True):
