@@ -10,8 +10,9 @@ and Gazebo's driving density as K, ...). Where the file's bias is a Gauss–Mark
 is its random walk for τ ≪ T_c, so the fit takes τ ≤ T_c/10 only.
 
 The durations are chosen so that each tolerance is at least the fit's mean bias plus three of
-its standard deviations, both measured over 30 seeds with these durations and Δt (N: within
-2 %; K: within 12 %). One ``qref record --imu FILE`` bag is read back through the bag reader.
+its standard deviations, both measured over 30 seeds with these durations and Δt
+(benchmarks/dialect_noise.py; the largest, N: 3.4 %, K: 12.4 %; docs/performance.md). One
+``qref record --imu FILE`` bag is read back through the bag reader.
 """
 from __future__ import annotations
 
