@@ -23,7 +23,8 @@ def register(commands: Any) -> None:
     from qref_ros.imu.dialects import NAMES
 
     imu = commands.add_parser('imu', help='IMU error models in the dialects of other tools')
-    actions = imu.add_subparsers(dest='imu_command', required=True, parser_class=type(imu))
+    actions = imu.add_subparsers(dest='imu_command', required=True, parser_class=type(imu),
+                                 metavar='show')
     show = actions.add_parser('show', help='write an IMU error model in another dialect')
     show.add_argument('source', metavar='SOURCE',
                       help='a preset, a description file (any dialect), or a bag')

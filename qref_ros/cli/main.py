@@ -35,8 +35,8 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # noqa: D102 - argparse hook
-        name = self.prog.split()[-1]
-        self.exit(2, f'{"qref" if name == "qref" else "qref " + name}: error: {message}\n')
+        words = self.prog.split()[1:]  # 'qref imu show' for a subcommand's subcommand
+        self.exit(2, f'{" ".join(["qref", *words])}: error: {message}\n')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,11 +82,14 @@ def unknown_options(command: str, extra: Sequence[str],
     return line
 
 
-def _chosen(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
-    """Return the subparser of ``command``."""
+def _chosen(parser: argparse.ArgumentParser, args: argparse.Namespace
+            ) -> argparse.ArgumentParser:
+    """Return the subparser ``args`` chose, down to a subcommand's own (``qref imu show``)."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
-            return action.choices[command]
+            chosen = getattr(args, action.dest, None)
+            if chosen in action.choices:
+                return _chosen(action.choices[chosen], args)
     return parser
 
 
@@ -118,9 +121,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             parser = build_parser()
             args, extra = parser.parse_known_args(argv)
             args.argv = list(sys.argv[1:] if argv is None else argv)  # the run description's
-            name = f'qref {args.command}'
+            chosen = _chosen(parser, args)
+            name = ' '.join(['qref', *chosen.prog.split()[1:]])
             if extra:
-                line = unknown_options(name, extra, _chosen(parser, args.command))
+                line = unknown_options(name, extra, chosen)
                 print(f'{name}: error: {line}', file=sys.stderr)
                 return BAD_INPUT
             handler: Callable[[argparse.Namespace], int] = args.handler

@@ -297,7 +297,9 @@ def _parsers(parser):
 
 def test_no_parser_takes_abbreviations():
     parsers = list(_parsers(build_parser()))
-    assert len(parsers) == 1 + len(build_parser()._subparsers._group_actions[0].choices)
+    commands = build_parser()._subparsers._group_actions[0].choices
+    assert len(parsers) == 1 + len(commands) + 1  # the one subcommand's subcommand: imu show
+    assert 'qref imu show' in [p.prog for p in parsers]
     assert all(p.allow_abbrev is False for p in parsers)
 
 

@@ -46,7 +46,7 @@ def test_show_writes_the_model_with_its_conversions_as_comments(tmp_path, dialec
 def test_show_of_a_preset_needs_a_rate_for_a_dialect_that_states_one():
     code, text, err = qref('imu', 'show', 'adis16448', '--as', 'gazebo-sdf')
     assert code == 2 and not text
-    assert err.strip() == ('qref imu: error: --rate is not allowed: Gazebo SDF '
+    assert err.strip() == ('qref imu show: error: --rate is not allowed: Gazebo SDF '
                            '<sensor type="imu"> states a sample rate and preset adis16448 has '
                            'none: give --rate HZ')
     code, text, _ = qref('imu', 'show', 'adis16448', '--as', 'gazebo-sdf', '--rate', '400')
@@ -98,3 +98,23 @@ def test_a_file_of_no_dialect_is_refused_in_one_line(tmp_path):
     assert code == 2 and err.count('\n') == 1
     assert 'imu is not allowed: not a key of an error file' in err
     assert load_imu_errors('ideal').is_ideal
+
+
+@pytest.mark.parametrize('argv, line', [
+    (['imu', 'show', 'stim300', '--rat', '5'], 'qref imu show: error: unrecognized arguments: '
+     '--rat 5 (abbreviations are not taken: did you mean --rate?)'),
+    (['imu', 'show', 'stim300', '--ass', 'kalibr'], 'qref imu show: error: unrecognized '
+     'arguments: --ass kalibr (did you mean --as?)'),
+    (['imu', 'show', 'stim300', '--as', 'kalibrr'], 'qref imu show: error: argument --as: '
+     "invalid choice: 'kalibrr'"),
+    (['imu'], 'qref imu: error: the following arguments are required: show'),
+])
+def test_a_misspelt_option_of_imu_show_names_the_subcommand_and_the_nearest_option(argv, line):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as stop:  # argparse's own refusals
+            code = stop.code
+    assert code == 2 and out.getvalue() == '' and err.getvalue().count('\n') == 1
+    assert err.getvalue().startswith(line), err.getvalue()
