@@ -313,20 +313,22 @@ def test_live_run_with_errors_equals_record_and_its_nodes_take_the_nested_parame
     """
     Fast-mode ``qref run --imu --seed`` against ``qref record`` from its start stamp.
 
-    Then the nodes themselves with the nested parameters (what ``qref run`` passes) and
-    imu/mag recorded: the same bytes as ``qref record --mag``; a bad nested value exits 2.
+    The run's preset, stim300, has values per axis (lists as node parameters). Then the nodes
+    themselves with the nested parameters of a preset of one value per term (what ``qref run``
+    passes) and imu/mag recorded: the same bytes as ``qref record --mag``; a bad nested value
+    exits 2.
     """
     domain, probe, start = graph
     dt, duration = 0.01, 2.0
     live = tmp_path / 'live'
     run = run_qref(['run', '--dt', repr(dt), '--duration', repr(duration), '--clock', 'fast',
-                    '--imu', 'adis16448', '--seed', '9', '--bag', str(live), '--quiet'], domain)
+                    '--imu', 'stim300', '--seed', '9', '--bag', str(live), '--quiet'], domain)
     assert run.returncode == 0, run.stderr
     first = bag_stamps(live, '/truth/orientation')[0]
     stamp = f'{first // 10 ** 9}.{first % 10 ** 9:09d}'
     offline = tmp_path / 'offline'
     rec = run_qref(['record', '--dt', repr(dt), '--duration', repr(duration), '--imu',
-                    'adis16448', '--seed', '9', '--mag', '--bag', str(offline), '--start-time',
+                    'stim300', '--seed', '9', '--mag', '--bag', str(offline), '--start-time',
                     stamp, '--quiet'], domain)
     assert rec.returncode == 0, rec.stderr
     recorded = _messages(offline)
@@ -336,7 +338,7 @@ def test_live_run_with_errors_equals_record_and_its_nodes_take_the_nested_parame
         assert [m for _, m in ordered] == recorded[topic], topic
     other = tmp_path / 'other_seed'
     assert run_qref(['record', '--dt', repr(dt), '--duration', repr(duration), '--imu',
-                     'adis16448', '--seed', '10', '--bag', str(other), '--start-time', stamp,
+                     'stim300', '--seed', '10', '--bag', str(other), '--start-time', stamp,
                      '--quiet'], domain).returncode == 0
     assert _messages(other)['/imu/data_raw'] != recorded['/imu/data_raw']
 
@@ -374,6 +376,9 @@ def test_live_run_with_errors_equals_record_and_its_nodes_take_the_nested_parame
     lines = [line for line in bad.output().splitlines() if 'error' in line]
     assert len(lines) == 1 and 'gyroscope.scale_misalignment' in lines[0], bad.output()
     assert 'list of 9' in lines[0] and 'Traceback' not in bad.output()
+    two = start('gyro_emulator', {'gyroscope.noise_density': [1e-4, 2e-4]})
+    assert two.wait() == 2
+    assert 'or a list of 3 such values' in two.output() and 'Traceback' not in two.output()
     preset = start('gyro_emulator', {'imu_errors': 'gyro9000'})
     assert preset.wait() == 2
     assert "imu_errors = 'gyro9000' is not allowed" in preset.output()

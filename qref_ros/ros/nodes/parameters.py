@@ -201,7 +201,10 @@ def declare(node: Node, specs: Sequence[Spec],
     for spec in specs:
         declared = node.declare_parameter(spec.name, spec.default, spec.descriptor())
         value = declared.value
-        values[spec.name] = float(value) if isinstance(spec.default, float) else value
+        if isinstance(spec.default, float):  # a double, or a list of them (a value per axis)
+            value = ([float(v) for v in value] if spec.lengths and not isinstance(
+                value, (int, float)) else float(value))
+        values[spec.name] = value
     reason = start_checks(values, node.get_name(), node.get_namespace())
     if reason:
         raise reason
