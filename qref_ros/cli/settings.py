@@ -40,6 +40,8 @@ IMU_SOURCE_KEY = 'imu_errors'
 """The --config key (the emulator's parameter) naming an error file or preset."""
 LEVER_ARM_KEY = 'lever_arm'
 """The --config key (the emulator's parameter) of where the IMU sits."""
+IMU_FORMAT_KEY = 'imu_format'
+"""The --config key (the emulator's parameter) naming that file's dialect."""
 
 
 def number(text: str) -> float:
@@ -205,13 +207,18 @@ def lever_arm_text(text: str) -> LeverArm:
 
 
 def add_imu_options(parser: argparse.ArgumentParser) -> None:
-    """--imu FILE|PRESET, --seed N, --lever-arm X,Y,Z: the IMU of a run (default: ideal)."""
+    """--imu FILE|PRESET, --imu-format NAME, --seed N, --lever-arm X,Y,Z: the IMU of a run."""
+    from qref_ros.imu.dialects import NAMES
     from qref_ros.imu.files import PRESETS
 
     g = parser.add_argument_group('IMU errors (docs/imu-errors.md)')
     g.add_argument('--imu', metavar='FILE|PRESET',
-                   help='IMU error model: an error file, a Kalibr imu.yaml or a preset ('
-                   + ', '.join(PRESETS) + '); default: an ideal sensor')
+                   help='IMU error model: a description file in any dialect (an error file, '
+                   'Kalibr, OpenVINS, EuRoC, Gazebo SDF, rotors, IMU-Simulator, gnss-ins-sim) '
+                   'or a preset (' + ', '.join(PRESETS) + '); default: an ideal sensor')
+    g.add_argument('--imu-format', choices=NAMES, metavar='NAME',
+                   help="the dialect of --imu's file, when its content should not tell it: "
+                   + ', '.join(NAMES))
     g.add_argument('--seed', type=seed_number, metavar='N',
                    help="seed of the error streams, an integer >= 0 (default: the file's)")
     g.add_argument('--lever-arm', type=lever_arm_text, metavar='X,Y,Z',
@@ -241,6 +248,7 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
             raise refuse(IMU_SOURCE_KEY, source, 'must be an error file or a preset name'
                          ).within(f'--config {path!r}')
     flat = _imu_parameters(config)
+    dialect = imu_format(args, config, source)
     seed = getattr(args, 'seed', None)
     if source is None and not flat:
         if seed is not None and not _has_timing(args, config):
@@ -248,7 +256,7 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
                          'draws no random numbers)')
         return None
     try:
-        base = load_imu_errors(source) if source is not None else None
+        base = load_imu_errors(source, dialect=dialect) if source is not None else None
     except Refusal as refused:  # the file or preset itself: named as the user gave it
         if refused.name != 'imu' or refused.source:
             raise
@@ -289,7 +297,7 @@ def resolve_timing(args: argparse.Namespace,
             raise refuse('--timing', given, 'the file has no timing: section')
     else:
         source = getattr(args, 'imu', None) or config.get(IMU_SOURCE_KEY)
-        timing = load_timing(source) if isinstance(source, str) else None
+        timing = load_timing(source, description=True) if isinstance(source, str) else None
         section = config.get('timing')
         if section is not None:
             if not isinstance(section, dict):
@@ -329,6 +337,17 @@ def resolve_lever_arm(args: argparse.Namespace) -> LeverArm:
     source = getattr(args, 'imu', None) or config.get(IMU_SOURCE_KEY)
     found = load_lever_arm(source) if isinstance(source, str) and source else None
     return found if found is not None else NO_LEVER_ARM
+
+
+def imu_format(args: argparse.Namespace, config: Dict[str, Any],
+               source: Optional[str]) -> Optional[str]:
+    """Return the dialect of the IMU file: --imu-format, else a --config file's ``imu_format``."""
+    given = getattr(args, 'imu_format', None)
+    if given is None and config.get(IMU_FORMAT_KEY):
+        given = config[IMU_FORMAT_KEY]
+    if given is not None and source is None:
+        raise refuse('--imu-format', given, 'needs --imu (the file it says the dialect of)')
+    return given
 
 
 def _imu_parameters(config: Dict[str, Any]) -> Dict[str, Any]:

@@ -1,13 +1,13 @@
 """
-IMU error configuration: error files, Kalibr imu.yaml, presets, and the flat ROS form.
+IMU error configuration: description files in every dialect, presets, the flat ROS form.
 
-Files are read with the one YAML rule of qref_ros.config (ROS's). Layout, keys and the Kalibr
-mapping: docs/imu-errors.md.
+A file is read in the dialect its content shows (qref_ros.imu.dialects; ``imu_format`` forces
+one); presets are qref error files in config/imu. Layout, keys and every dialect's mapping:
+docs/imu-errors.md.
 """
 from __future__ import annotations
 
 import array
-import math
 import os
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
@@ -15,9 +15,10 @@ from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 from qref_ros.checks import Refusal, refuse
 from qref_ros.config import find_config, parse_yaml
 from qref_ros.core.kinematics import check_lever_arm, LeverArm
-from qref_ros.imu.sensor_errors import (check_value, checked_term, ImuErrorConfig,
-                                        NONNEGATIVE_KEYS, sensor_keys, SENSORS, SensorTermConfig,
-                                        unit_of, VECTOR_KEYS)
+from qref_ros.imu.dialects.qref import LEVER_ARM_KEY, TIMING_KEY
+from qref_ros.imu.error_config import (AXES_KEYS, CHOICE_KEYS, FLAG_KEYS, ImuErrorConfig,
+                                       NONNEGATIVE_KEYS, sensor_keys, SENSORS, unit_of,
+                                       VECTOR_KEYS)
 from qref_ros.imu.timing import TimingConfig, UNITS as TIMING_UNITS
 
 PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
@@ -26,30 +27,8 @@ PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 PRESET_FOLDER = 'imu'
 """The presets' folder in the package's config (config/imu, share/qref_ros/config/imu)."""
 
-KALIBR_KEYS: Dict[str, Tuple[str, str]] = {
-    'gyroscope_noise_density': ('gyroscope', 'noise_density'),
-    'gyroscope_random_walk': ('gyroscope', 'random_walk'),
-    'accelerometer_noise_density': ('accelerometer', 'noise_density'),
-    'accelerometer_random_walk': ('accelerometer', 'random_walk'),
-    'gyroscope_bias_correlation_time': ('gyroscope', 'bias_correlation_time'),
-    'gyroscope_turn_on_bias_sigma': ('gyroscope', 'turn_on_bias_sigma'),
-    'accelerometer_bias_correlation_time': ('accelerometer', 'bias_correlation_time'),
-    'accelerometer_turn_on_bias_sigma': ('accelerometer', 'turn_on_bias_sigma'),
-}
-"""Flat Kalibr (and rotors/Gazebo) key → (section, key). ``*_random_walk`` is K."""
 
-KALIBR_OTHER_KEYS = ('rostopic', 'update_rate', 'time_offset', 'model', 'T_i_b')
-"""Kalibr keys that describe the recording, not the errors: accepted, checked, not used."""
-
-LEVER_ARM_KEY = 'lever_arm'
-"""The error file's top-level key of where the IMU sits (body axes, m): not an error term, so
-it is not in the ImuErrorConfig; ``load_lever_arm`` reads it."""
-TIMING_KEY = 'timing'
-"""The error file's section of timing faults (imu.timing), read by ``load_timing``."""
-ERROR_FILE_KEYS = ('seed', 'magnetic_field', LEVER_ARM_KEY) + SENSORS + (TIMING_KEY,)
-
-
-# --- error files, Kalibr files, presets ----------------------------------------------------
+# --- description files and presets ---------------------------------------------------------
 
 def preset_path(name: str) -> Path:
     """File of preset ``name`` (config/imu, found as every config file is); else a refusal."""
@@ -71,22 +50,56 @@ def _source_path(source: str | Path) -> Path:
                  f'no such file, and not a preset (one of {", ".join(PRESETS)})')
 
 
-def load_imu_errors(source: str | Path, seed: Optional[int] = None) -> ImuErrorConfig:
+def load_description(source: str | Path, dialect: Optional[str] = None) -> Any:
     """
-    Error model of ``source``: an error file, a Kalibr imu.yaml, or a preset name.
+    Return the ``Reading`` of ``source``: its model, dialect and the sample rate it names.
 
-    An existing path is read as a file; otherwise ``source`` must be a preset name. ``seed``
-    (the command line's ``--seed``) replaces the file's. Any problem is one ValueError line
-    naming the file and the key.
+    ``source`` is a file, or a preset (a qref error file of config/imu); the rate is None when
+    the file names none.
     """
-    config = load_error_file(_source_path(source))
+    from qref_ros.imu.dialects import read_description
+
+    if Path(source).exists():
+        return read_description(Path(source), dialect)
+    path = _source_path(source)  # a preset's file, or refused
+    if dialect not in (None, 'qref'):
+        raise refuse('imu_format', dialect, f'{source} is a preset (a qref error file): '
+                     'a format is for a file')
+    return read_description(path, 'qref')
+
+
+def load_imu_errors(source: str | Path, seed: Optional[int] = None,
+                    dialect: Optional[str] = None) -> ImuErrorConfig:
+    """
+    Error model of ``source``: a description file in any dialect, or a preset name.
+
+    An existing path is read as a file, in ``dialect`` or the one its content shows;
+    otherwise ``source`` must be a preset name. ``seed`` (the command line's ``--seed``)
+    replaces the file's. Any problem is one ValueError line naming the file, the dialect and
+    the key.
+    """
+    config = load_description(source, dialect).config
     return config if seed is None else config.with_seed(seed)
 
 
+def load_error_file(path: str | Path, dialect: Optional[str] = None) -> ImuErrorConfig:
+    """Read a description file (any dialect, told apart by content unless ``dialect``)."""
+    from qref_ros.imu.dialects import read_description
+
+    return read_description(Path(path), dialect).config
+
+
 def load_lever_arm(source: str | Path) -> Optional[LeverArm]:
-    """Return the top-level ``lever_arm`` of ``source``'s error file (m, body axes), or None."""
+    """
+    Return the top-level ``lever_arm`` of ``source`` (m, body axes), or None.
+
+    Only qref error files (and presets) carry one; the other dialects name no lever arm.
+    """
     path = _source_path(source)
-    document = _document(path)
+    try:
+        document = parse_yaml(path.read_text(encoding='utf-8'), f'imu = {str(path)!r}')
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None  # not YAML, or unreadable: read_description refuses it, naming why
     if not isinstance(document, Mapping) or LEVER_ARM_KEY not in document:
         return None
     return lever_arm_from_document(document, path)
@@ -100,34 +113,14 @@ def lever_arm_from_document(document: Mapping[str, Any], path: Path) -> LeverArm
         raise ValueError(f'imu = {str(path)!r}: {error}') from None
 
 
-def _document(path: Path) -> Any:
-    """Parse ``path`` with ROS's YAML rule; a ValueError line naming it when it cannot."""
-    try:
-        text = path.read_text(encoding='utf-8')
-    except (OSError, UnicodeDecodeError) as error:
-        reason = getattr(error, 'strerror', None) or str(error)
-        raise ValueError(f'imu = {str(path)!r} cannot be read: {reason}') from None
-    return parse_yaml(text, f'imu = {str(path)!r}')
-
-
-def load_error_file(path: str | Path) -> ImuErrorConfig:
-    """Read an error file or a Kalibr imu.yaml (told apart by their keys)."""
-    path = Path(path)
-    document = _document(path)
-    try:
-        config = config_from_document(document)
-    except ValueError as error:
-        raise ValueError(f'imu = {str(path)!r}: {error}') from None
-    if isinstance(document, Mapping) and LEVER_ARM_KEY in document:
-        lever_arm_from_document(document, path)  # refused here too, before any work
-    return config
-
-
-def load_timing(source: str | Path) -> Optional[TimingConfig]:
+def load_timing(source: str | Path, description: bool = False) -> Optional[TimingConfig]:
     """
     Return the timing faults of a file's ``timing:`` section (or a preset's); None: none.
 
     Seeded by the file's ``seed``. A problem is one ValueError line naming the file and key.
+    ``description``: ``source`` is an IMU description (``--imu``), which only a qref error
+    file gives a ``timing:`` section; a file that is no YAML is then None (the dialect's
+    reader refuses it if it must).
     """
     path = Path(source)
     if not path.exists():
@@ -136,9 +129,16 @@ def load_timing(source: str | Path) -> Optional[TimingConfig]:
     try:
         text = path.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as error:
+        if description:
+            return None
         reason = getattr(error, 'strerror', None) or str(error)
         raise ValueError(f'timing = {str(path)!r} cannot be read: {reason}') from None
-    document = parse_yaml(text, f'timing = {str(path)!r}')
+    try:
+        document = parse_yaml(text, f'timing = {str(path)!r}')
+    except ValueError:
+        if description:
+            return None
+        raise
     if not isinstance(document, Mapping) or document.get(TIMING_KEY) is None:
         return None
     try:
@@ -155,55 +155,6 @@ def timing_from_section(section: Any, seed: Any = 0) -> TimingConfig:
         raise refused.named({key: f'timing.{key}' for key in TIMING_UNITS}) from None
 
 
-def config_from_document(document: Any) -> ImuErrorConfig:
-    """
-    Error model of a parsed file: the nested error-file form or a flat Kalibr file.
-
-    An error file's ``lever_arm`` is not part of the error model (``load_lever_arm``).
-    """
-    if not isinstance(document, Mapping) or not document:
-        raise ValueError('must be a mapping: an error file (' + ', '.join(ERROR_FILE_KEYS)
-                         + ') or a Kalibr imu.yaml (' + ', '.join(KALIBR_KEYS) + ')')
-    keys = set(document)
-    if keys & set(ERROR_FILE_KEYS):
-        return ImuErrorConfig.from_mapping({k: v for k, v in document.items()
-                                            if k not in (LEVER_ARM_KEY, TIMING_KEY)})
-    if keys & set(KALIBR_KEYS):
-        return kalibr_config(document)
-    unknown = sorted(str(k) for k in keys)[0]
-    raise ValueError(f'{unknown} is not a key of an error file (' + ', '.join(ERROR_FILE_KEYS)
-                     + ') nor of a Kalibr imu.yaml (' + ', '.join(KALIBR_KEYS) + ')')
-
-
-def kalibr_config(document: Mapping[str, Any], seed: int = 0) -> ImuErrorConfig:
-    """
-    Error model of a flat Kalibr imu.yaml (rotors/Gazebo keys accepted too).
-
-    ``*_noise_density`` → noise_density (N); ``*_random_walk`` → random_walk: K of a pure bias
-    random walk, as Kalibr's IMU noise model defines it, not the driving density of a
-    Gauss–Markov bias (rotors' reading); ``*_bias_correlation_time`` and
-    ``*_turn_on_bias_sigma`` → the keys of those names. ``update_rate`` is checked (> 0 Hz) but
-    not used: densities do not depend on the rate, and Δt is the emulator's.
-    """
-    sections: Dict[str, Dict[str, Any]] = {'gyroscope': {}, 'accelerometer': {}}
-    names: Dict[str, Dict[str, str]] = {'gyroscope': {}, 'accelerometer': {}}
-    for key, value in document.items():
-        if key in KALIBR_KEYS:
-            sensor, ours = KALIBR_KEYS[key]
-            sections[sensor][ours] = check_value(str(key), sensor, ours, value)
-            names[sensor][ours] = str(key)
-        elif key == 'update_rate':
-            rate = value if not isinstance(value, bool) else None
-            if not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
-                raise refuse('update_rate', value, 'must be a finite number > 0 (Hz)')
-        elif key not in KALIBR_OTHER_KEYS:
-            raise ValueError(f'{key} is not a key of a Kalibr imu.yaml: the keys are '
-                             + ', '.join(tuple(KALIBR_KEYS) + KALIBR_OTHER_KEYS))
-    terms = {sensor: checked_term(sensor, SensorTermConfig(**sections[sensor]), names[sensor])
-             for sensor in sections}
-    return ImuErrorConfig(seed=seed, **terms)
-
-
 # --- the flat form: nested ROS parameters --------------------------------------------------
 
 class ImuParameter(NamedTuple):
@@ -214,6 +165,9 @@ class ImuParameter(NamedTuple):
     description: str
     low: Optional[float]
     high: Optional[float]
+    lengths: Tuple[int, ...] = ()
+    """Besides one number: the lengths of a list it may be (per axis)."""
+    choices: Tuple[str, ...] = ()
 
 
 _DESCRIPTIONS = {
@@ -221,13 +175,19 @@ _DESCRIPTIONS = {
     'random_walk': 'bias random walk density K (Kalibr random_walk)',
     'bias_stability': 'steady-state sigma of the Gauss-Markov bias',
     'bias_correlation_time': 'correlation time of the Gauss-Markov bias',
+    'gauss_markov_start': 'the Gauss-Markov bias at t = 0: stationary, zero, or turn_on (the '
+                          'turn-on draw, which then decays)',
     'turn_on_bias_sigma': 'sigma of the constant bias drawn once per run',
     'bias': 'constant bias added to the drawn one (x, y, z)',
     'rate_ramp': 'bias ramp R (bias R*t)',
     'scale_misalignment': 'M of (I + M), row-major 3x3: scale factors and cross-coupling',
     'g_sensitivity': 'G, row-major 3x3: gyro error G*f for specific force f',
+    'scale_factor_sigma': 'sigma of the scale-factor errors drawn once per run',
+    'misalignment_sigma': "sigma of the axes' rotation angles drawn once per run",
+    'non_orthogonality_sigma': 'sigma of the six non-orthogonality angles drawn once per run',
     'measurement_range': 'saturation: output clipped to +-range (0 = unlimited)',
     'resolution': 'quantum of the output (0 = not quantised; gyro/accel carry the remainder)',
+    'round_each_sample': 'quantise by rounding each sample instead of carrying the remainder',
 }
 
 
@@ -240,11 +200,21 @@ def imu_parameters() -> List[ImuParameter]:
                         'z up), T', None, None)]
     for sensor in SENSORS:
         for key in sensor_keys(sensor):
-            default: Any = [0.0] * VECTOR_KEYS[key] if key in VECTOR_KEYS else 0.0
-            low = 0.0 if key in NONNEGATIVE_KEYS else None
-            out.append(ImuParameter(f'{sensor}.{key}', default,
-                                    f'{sensor}: {_DESCRIPTIONS[key]}, '
-                                    f'{unit_of(sensor, key)}', low, None))
+            name, meaning = f'{sensor}.{key}', f'{sensor}: {_DESCRIPTIONS[key]}'
+            if key in FLAG_KEYS:
+                out.append(ImuParameter(name, False, meaning, None, None))
+            elif key in CHOICE_KEYS:
+                out.append(ImuParameter(name, CHOICE_KEYS[key][0], meaning, None, None,
+                                        choices=CHOICE_KEYS[key]))
+            elif key in VECTOR_KEYS:
+                out.append(ImuParameter(name, [0.0] * VECTOR_KEYS[key],
+                                        f'{meaning}, {unit_of(sensor, key)}', None, None))
+            else:
+                low = 0.0 if key in NONNEGATIVE_KEYS else None
+                per = 'per axis' if AXES_KEYS[key] == 3 else 'per angle'
+                out.append(ImuParameter(name, 0.0, f'{meaning}, {unit_of(sensor, key)}; one '
+                                        f'value or {AXES_KEYS[key]} ({per})', low, None,
+                                        lengths=(AXES_KEYS[key],)))
     return out
 
 

@@ -1,10 +1,11 @@
 """
 What only gyro_emulator needs: its IMU error and timing parameters, its start gate, its status.
 
-``imu_errors:=FILE|PRESET`` loads an error file, a Kalibr imu.yaml or a preset of config/imu
-(qref_ros.imu.files); the nested parameters (``gyroscope.noise_density``, …, ``seed``,
-``magnetic_field``) are declared from ``imu.files.imu_parameters()`` with descriptors, and
-those given override the file's values. Neither given: an ideal sensor (docs/imu-errors.md).
+``imu_errors:=FILE|PRESET`` loads an IMU description in any dialect (told by its content, or
+by ``imu_format``) or a preset of config/imu (qref_ros.imu.files); the nested parameters
+(``gyroscope.noise_density``, …, ``seed``, ``magnetic_field``) are declared from
+``imu.files.imu_parameters()`` with descriptors, and those given override the file's values.
+Neither given: an ideal sensor (docs/imu-errors.md).
 ``lever_arm`` given overrides the file's ``lever_arm``. The timing faults (``timing.<key>``,
 imu.timing) come from the error file's ``timing:`` section and the ``timing.<key>`` parameters
 given, seeded by ``seed``; none: every sample on time, once, stamped exactly. The status goes
@@ -36,6 +37,7 @@ from rclpy.node import Node
 
 SOURCE = 'imu_errors'
 LEVER_ARM = 'lever_arm'
+FORMAT = 'imu_format'
 WAIT_LOG_PERIOD_S = 3.0
 REPORT_PERIOD_S = 1.0
 
@@ -133,13 +135,19 @@ def lever_arm_of(values: Mapping[str, Any], given: Collection[str]) -> LeverArm:
 
 def imu_specs() -> List[Spec]:
     """Return ``imu_errors`` and every nested error parameter, generated from imu_config."""
-    specs = [Spec(SOURCE, '', 'IMU error model: an error file, a Kalibr imu.yaml or a preset '
-                  '(config/imu: ideal, adis16448, stim300, tactical, consumer); empty and no '
-                  '<sensor>.<key> parameter given: an ideal sensor'),
+    from qref_ros.imu.dialects import NAMES
+
+    specs = [Spec(SOURCE, '', 'IMU error model: a description file (any dialect of '
+                  'docs/imu-errors.md) or a preset (config/imu: ideal, adis16448, stim300, '
+                  'tactical, consumer); empty and no <sensor>.<key> parameter given: an ideal '
+                  'sensor'),
+             Spec(FORMAT, '', "the dialect of imu_errors' file (empty: told by its content)",
+                  choices=('',) + NAMES),
              Spec(LEVER_ARM, list(NO_LEVER_ARM), 'where the IMU sits from the rotation '
                   "centre, body axes, m (not given: the imu_errors file's lever_arm, else 0)")]
     for p in imu_parameters():
-        specs.append(Spec(p.name, p.default, p.description, low=p.low, high=p.high))
+        specs.append(Spec(p.name, p.default, p.description, low=p.low, high=p.high,
+                          lengths=p.lengths, choices=p.choices))
     return specs
 
 
@@ -158,7 +166,7 @@ def imu_error_config(values: Mapping[str, Any],
     base = None
     if source:
         try:
-            base = load_imu_errors(source)
+            base = load_imu_errors(source, dialect=values.get(FORMAT) or None)
         except ValueError as error:
             text = str(error)
             raise ValueError(f'{SOURCE}{text[3:]}' if text.startswith('imu ') else text) \
@@ -195,7 +203,7 @@ def timing_config(values: Mapping[str, Any], given: Collection[str]) -> Optional
     """
     flat = {key: values[TIMING + key] for key, _ in timing_keys() if TIMING + key in given}
     source = values.get(SOURCE, '')
-    base = load_timing(source) if source else None
+    base = load_timing(source, description=True) if source else None
     if base is None and not flat:
         return None
     seed = values['seed'] if 'seed' in given else base.seed if base else 0
