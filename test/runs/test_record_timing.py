@@ -48,6 +48,10 @@ def test_a_bag_with_timing_faults_holds_what_was_sent_and_reproduces_bit_for_bit
         start + n * 1_000_000 for n in range(2001)]
     samples = src['/imu/delta_angle']
     assert 1800 < len(samples) == len(src['/imu/data_raw']) == len(src['/imu/time_reference'])
+    # the delta velocity is the same samples: sent, dropped, repeated and stamped alike
+    assert [(log, publish, cdr.header_stamp_ns(data)) for log, publish, data in
+            src['/imu/delta_velocity']] == [(log, publish, cdr.header_stamp_ns(data))
+                                            for log, publish, data in samples]
     for (log, publish, data), (_, _, reference) in zip(samples, src['/imu/time_reference']):
         stamp = cdr.header_stamp_ns(data)
         stamps, instants = stamping.decode_time_reference([reference])
@@ -55,6 +59,23 @@ def test_a_bag_with_timing_faults_holds_what_was_sent_and_reproduces_bit_for_bit
         assert publish == instants[0] + 2_000_000  # published at its read-out + the delay
     _record('--reproduce', str(tmp_path / 'src'), '--bag', str(tmp_path / 'again'))
     again = _messages(tmp_path / 'again')
-    for topic in ('/imu/data_raw', '/imu/delta_angle', '/imu/time_reference',
-                  '/truth/orientation'):
+    for topic in ('/imu/data_raw', '/imu/delta_angle', '/imu/delta_velocity',
+                  '/imu/time_reference', '/truth/orientation'):
         assert again[topic] == src[topic], topic
+
+
+def test_an_error_file_with_a_timing_section_gives_both_models(tmp_path):
+    """``--imu FILE``: its sensor sections are the error model, its timing: the faults."""
+    sensor = tmp_path / 'sensor.yaml'
+    sensor.write_text('seed: 4\ngyroscope:\n  noise_density: 1.0e-4\n'
+                      'timing:\n  drop_probability: 0.1\n  clock_offset: 0.5\n')
+    _record('--dt', '0.01', '--duration', '1', '--imu', str(sensor), '--bag',
+            str(tmp_path / 'bag'))
+    description = bag_description(tmp_path / 'bag')
+    assert description.imu_errors['gyroscope']['noise_density'] == 1e-4
+    assert description.imu_errors['seed'] == description.timing['seed'] == 4
+    assert description.timing['drop_probability'] == 0.1
+    sent = _messages(tmp_path / 'bag')['/imu/delta_angle']
+    assert 0 < len(sent) < 100  # some of the 100 tacts dropped
+    assert all(cdr.header_stamp_ns(data) - description.start_ns
+               >= 500_000_000 for _, _, data in sent)  # the sensor clock half a second ahead
