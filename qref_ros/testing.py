@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator, Mapping, Optional, Sequence, Union
+from typing import Any, Iterator, Mapping, Optional, Sequence, Union
 
 from qref_ros.checks import named_path, Refusal
 from qref_ros.cli.settings import option, resolve_imu, resolve_lever_arm, resolve_run
@@ -35,6 +35,7 @@ from qref_ros.core.kinematics import check_lever_arm
 from qref_ros.core.models import PARAMETERS
 from qref_ros.imu.files import parameters_from_config
 from qref_ros.imu.sensor_errors import ImuErrorConfig
+from qref_ros.imu.timing import TimingConfig
 from qref_ros.runs.hil import DEFAULT_THRESHOLDS, HilFailed, HilOptions, HilReport, HilSession
 from qref_ros.runs.settings import DEFAULT_MODEL
 
@@ -54,7 +55,9 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
                 lever_arm: Optional[Sequence[float]] = None,
                 thresholds: Optional[Mapping[str, float]] = None,
                 report: Optional[PathLike] = None, overwrite: bool = False,
-                recorder_idle: bool = False) -> Iterator[HilSession]:
+                recorder_idle: bool = False,
+                timing: Union[None, PathLike, Mapping[str, Any], TimingConfig] = None,
+                play: Optional[PathLike] = None) -> Iterator[HilSession]:
     """
     Check everything, start the evaluator; yield the session whose ``run()`` judges yours.
 
@@ -63,10 +66,16 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
     ``frame`` override it; defaults as ``qref hil`` (Δt 0.01 s here, 10 s of model time).
     ``imu``: an error file, a preset name or an ImuErrorConfig; ``seed`` replaces its seed;
     ``lever_arm`` (x, y, z, m, body axes) places the IMU off the rotation centre.
-    ``thresholds`` add to (or replace) the default ones (DEFAULT_THRESHOLDS).
+    ``timing``: the sensor's timing faults, a file with a ``timing:`` section, that section
+    as a mapping (``{'stamp_jitter': 2e-4, …}``) or a TimingConfig; seeded by ``seed``, else
+    by the error model's seed, else its own. ``play``: a bag written by qref_ros played to the
+    estimator instead of the emulator (its run description gives the model; not with
+    ``imu``, ``timing`` or clock fast). ``thresholds`` add to (or replace) the default ones
+    (DEFAULT_THRESHOLDS).
     """
     settings = _run_settings(config, model, params, dt, duration, frame)
-    errors = _imu_errors(imu, seed, config)
+    errors = _imu_errors(imu, seed, config, timing)
+    faults = _timing(timing, seed if seed is not None else errors.seed if errors else None)
     mounting = _lever_arm(lever_arm, imu, config)
     names = {name: f'thresholds[{name!r}]' for name in (thresholds or {})}
     try:
@@ -78,7 +87,8 @@ def hil_session(bag: Optional[PathLike] = None, *, estimate_topic: str = 'imu/da
             report=None if report is None else named_path('report', str(report)),
             emulator_extra={**({} if errors is None else parameters_from_config(errors)),
                             **mounting},
-            recorder_idle=recorder_idle)
+            recorder_idle=recorder_idle, timing=faults,
+            play=None if play is None else named_path('play', str(play)))
     except Refusal as refused:
         raise refused.named({**names, 'wait_s': 'wait'}) from None
     with HilSession(settings, options) as session:
@@ -108,6 +118,29 @@ def _run_settings(config: Optional[PathLike], model: Optional[str],
         raise refused.named(spelled) from None
 
 
+def _timing(timing: Union[None, PathLike, Mapping[str, Any], TimingConfig],
+            seed: Optional[int]) -> Optional[TimingConfig]:
+    """Return the timing faults given (None when none is on), seeded as ``hil_session`` says."""
+    from qref_ros.imu.files import load_timing
+
+    if timing is None:
+        return None
+    if isinstance(timing, TimingConfig):
+        config: Optional[TimingConfig] = timing
+    elif isinstance(timing, Mapping):
+        try:
+            config = TimingConfig.from_mapping(timing)
+        except Refusal as refused:
+            raise refused.named({key: f'timing[{key!r}]' for key in timing}) from None
+    else:
+        config = load_timing(named_path('timing', str(timing)))
+        if config is None:
+            raise Refusal('timing', str(timing), 'the file has no timing: section')
+    if config is None or config.is_ideal:
+        return None
+    return config if seed is None else config.with_seed(seed)
+
+
 def _lever_arm(lever_arm: Optional[Sequence[float]], imu: Union[None, str, ImuErrorConfig],
                config: Optional[PathLike]) -> Mapping[str, object]:
     """Return the emulator's ``lever_arm``: the one given, else the error file's (none: {})."""
@@ -121,11 +154,15 @@ def _lever_arm(lever_arm: Optional[Sequence[float]], imu: Union[None, str, ImuEr
 
 
 def _imu_errors(imu: Union[None, str, ImuErrorConfig], seed: Optional[int],
-                config: Optional[PathLike]) -> Optional[ImuErrorConfig]:
-    """Return the sensor's error model: ``imu`` itself, or what its file or preset says."""
+                config: Optional[PathLike], timing: object) -> Optional[ImuErrorConfig]:
+    """
+    Return the sensor's error model: ``imu`` itself, or what its file or preset says.
+
+    ``seed`` without an error model is allowed when ``timing`` is given (it seeds the faults).
+    """
     if isinstance(imu, ImuErrorConfig):
         return imu if seed is None else imu.with_seed(seed)
-    args = argparse.Namespace(imu=imu, seed=seed,
+    args = argparse.Namespace(imu=imu, seed=seed, timing=timing,
                               config=None if config is None else str(config))
     try:
         return resolve_imu(args)

@@ -30,6 +30,7 @@ from qref_ros.runs.settings import DEFAULT_MODEL, RunSettings, Spelling
 
 if TYPE_CHECKING:
     from qref_ros.imu.sensor_errors import ImuErrorConfig
+    from qref_ros.imu.timing import TimingConfig
 
 RUN_KEYS = ('model', 'algorithm', 'dt', 'duration', 'frame', 'normalize')
 """Run settings a --config file may set besides the model parameters."""
@@ -250,9 +251,9 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
     dialect = imu_format(args, config, source)
     seed = getattr(args, 'seed', None)
     if source is None and not flat:
-        if seed is not None:
-            raise refuse('--seed', seed, 'needs --imu (an ideal sensor draws no random '
-                         'numbers)')
+        if seed is not None and not _has_timing(args, config):
+            raise refuse('--seed', seed, 'needs --imu or --timing (an ideal sensor on time '
+                         'draws no random numbers)')
         return None
     try:
         base = load_imu_errors(source, dialect=dialect) if source is not None else None
@@ -263,6 +264,55 @@ def resolve_imu(args: argparse.Namespace) -> Optional[ImuErrorConfig]:
                else refused.named({'imu': '--imu'})) from None
     errors = config_from_parameters(flat, base)
     return errors if seed is None else errors.with_seed(seed)
+
+
+def _has_timing(args: argparse.Namespace, config: Dict[str, Any]) -> bool:
+    return getattr(args, 'timing', None) is not None or isinstance(config.get('timing'), dict)
+
+
+def add_timing_option(parser: argparse.ArgumentParser) -> None:
+    """Add --timing FILE: the sensor's timing faults (an error file's ``timing:`` section)."""
+    parser.add_argument('--timing', metavar='FILE',
+                        help="timing faults of the sensor: a file's timing: section (stamp "
+                        'jitter, drops, duplicates, bursts, delay, clock offset, drift, jump; '
+                        "docs/imu-errors.md); default: the --imu file's, else none")
+
+
+def resolve_timing(args: argparse.Namespace,
+                   errors: Optional[ImuErrorConfig]) -> Optional[TimingConfig]:
+    """
+    Return the timing faults of a run (None: every sample on time, once, stamped exactly).
+
+    The ``timing:`` section of the --imu file (or of the --config's ``imu_errors`` file),
+    over it the --config's ``timing:`` keys; ``--timing FILE`` replaces them all. One seed
+    seeds the sensor: ``--seed``, else the error model's, else the timing file's.
+    """
+    from qref_ros.imu.files import load_timing, timing_from_section
+
+    config = load_parameter_file(args.config) if getattr(args, 'config', None) else {}
+    given = getattr(args, 'timing', None)
+    if given is not None:
+        timing = load_timing(given)
+        if timing is None:
+            raise refuse('--timing', given, 'the file has no timing: section')
+    else:
+        source = getattr(args, 'imu', None) or config.get(IMU_SOURCE_KEY)
+        timing = load_timing(source, description=True) if isinstance(source, str) else None
+        section = config.get('timing')
+        if section is not None:
+            if not isinstance(section, dict):
+                raise refuse('timing', section, 'must be a mapping of timing keys '
+                             '(docs/imu-errors.md)')
+            base = timing.to_mapping() if timing is not None else {}
+            try:
+                timing = timing_from_section({**base, **section}, base.get('seed', 0))
+            except Refusal as refused:
+                raise refused.within(f'--config {args.config!r}') from None
+    if timing is None or timing.is_ideal:
+        return None
+    seed = getattr(args, 'seed', None)
+    seed = seed if seed is not None else errors.seed if errors is not None else None
+    return timing if seed is None else timing.with_seed(seed)
 
 
 def resolve_lever_arm(args: argparse.Namespace) -> LeverArm:

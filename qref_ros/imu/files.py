@@ -12,13 +12,14 @@ import os
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Tuple
 
-from qref_ros.checks import refuse
+from qref_ros.checks import Refusal, refuse
 from qref_ros.config import find_config, parse_yaml
 from qref_ros.core.kinematics import check_lever_arm, LeverArm
-from qref_ros.imu.dialects.qref import LEVER_ARM_KEY
+from qref_ros.imu.dialects.qref import LEVER_ARM_KEY, TIMING_KEY
 from qref_ros.imu.error_config import (AXES_KEYS, CHOICE_KEYS, FLAG_KEYS, ImuErrorConfig,
                                        NONNEGATIVE_KEYS, sensor_keys, SENSORS, unit_of,
                                        VECTOR_KEYS)
+from qref_ros.imu.timing import TimingConfig, UNITS as TIMING_UNITS
 
 PRESETS = ('ideal', 'adis16448', 'stim300', 'tactical', 'consumer')
 """Preset names: config/imu/<name>.yaml (installed under share/qref_ros/config/imu)."""
@@ -110,6 +111,48 @@ def lever_arm_from_document(document: Mapping[str, Any], path: Path) -> LeverArm
         return check_lever_arm(document[LEVER_ARM_KEY], LEVER_ARM_KEY)
     except ValueError as error:
         raise ValueError(f'imu = {str(path)!r}: {error}') from None
+
+
+def load_timing(source: str | Path, description: bool = False) -> Optional[TimingConfig]:
+    """
+    Return the timing faults of a file's ``timing:`` section (or a preset's); None: none.
+
+    Seeded by the file's ``seed``. A problem is one ValueError line naming the file and key.
+    ``description``: ``source`` is an IMU description (``--imu``), which only a qref error
+    file gives a ``timing:`` section; a file that is no YAML is then None (the dialect's
+    reader refuses it if it must).
+    """
+    path = Path(source)
+    if not path.exists():
+        path = preset_path(str(source)) if isinstance(source, str) and os.sep not in source \
+            and not str(source).endswith('.yaml') else path
+    try:
+        text = path.read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as error:
+        if description:
+            return None
+        reason = getattr(error, 'strerror', None) or str(error)
+        raise ValueError(f'timing = {str(path)!r} cannot be read: {reason}') from None
+    try:
+        document = parse_yaml(text, f'timing = {str(path)!r}')
+    except ValueError:
+        if description:
+            return None
+        raise
+    if not isinstance(document, Mapping) or document.get(TIMING_KEY) is None:
+        return None
+    try:
+        return timing_from_section(document[TIMING_KEY], document.get('seed', 0))
+    except ValueError as error:
+        raise ValueError(f'timing = {str(path)!r}: {error}') from None
+
+
+def timing_from_section(section: Any, seed: Any = 0) -> TimingConfig:
+    """Return the faults of a ``timing:`` section; a Refusal names a key ``timing.<key>``."""
+    try:
+        return TimingConfig.from_mapping(section, seed=seed)
+    except Refusal as refused:
+        raise refused.named({key: f'timing.{key}' for key in TIMING_UNITS}) from None
 
 
 # --- the flat form: nested ROS parameters --------------------------------------------------

@@ -12,7 +12,7 @@ against the thresholds. Processes are started and watched by runs.processes, as 
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 import json
 import math
 import os
@@ -20,34 +20,27 @@ from pathlib import Path
 import signal
 import subprocess
 import time
-from typing import Any, Dict, List, Mapping, Optional
+from typing import Any, Dict, List, Mapping, Optional, Tuple, TYPE_CHECKING
 
 from qref_ros.checks import Refusal, refuse
 from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros import topics
 from qref_ros.ros.environment import SharedDomain
+from qref_ros.runs.hil_play import (evaluator_topics, play_source, played, PLAYER,
+                                    player_parameters, PlaySource)
+from qref_ros.runs.hil_report import (DEFAULT_THRESHOLDS, HilFailed, HilReport,
+                                      report_from_status, THRESHOLDS)
 from qref_ros.runs.processes import (check_nodes, check_report, COMMAND_OPTIONS, default_bag,
                                      emulator_parameters, emulator_report, error_line,
-                                     NODE_START_TIMEOUT_S, plot_bag, RunPaths, start_node,
-                                     StatusProbe, stop_nodes)
+                                     NODE_START_TIMEOUT_S, plot_bag, REALTIME_PRIORITY, RunPaths,
+                                     start_node, StatusProbe, stop_nodes)
 from qref_ros.runs.settings import RunSettings
 from qref_ros.signals import Interrupted
 from qref_ros.stream.pacing import START_SETTLE_S
-from qref_ros.stream.status import EvaluatorStatus
 
-THRESHOLDS = {
-    'max_tilt_deg': ('tilt_error_deg_max', 'tilt error', 'deg'),
-    'max_heading_deg': ('heading_error_deg_max', 'heading error', 'deg'),
-    'max_error_deg': ('error_deg_max', 'total error angle', 'deg'),
-    'max_drift_deg_h': ('drift_rate_deg_h', 'drift rate', 'deg/h'),
-    'max_latency_ms': ('latency_ms_p99', 'latency p99 (arrival − stamp, real time only)', 'ms'),
-    'max_missing_percent': ('unanswered_percent',
-                            'share of the tacts sent that the stack left unanswered', 'percent')}
-"""Threshold → (the report figure it bounds, what that is, its unit)."""
-DEFAULT_THRESHOLDS = {'max_missing_percent': 1.0}
-"""A stack that answers each sample answers them all over reliable DDS; 1 % leaves room for a
-filter that takes its first samples to initialise. Give 100 for a stack that publishes at a
-rate of its own."""
+if TYPE_CHECKING:
+    from qref_ros.imu.timing import TimingConfig
+
 SETTLE_S = 1.5
 """After the emulator finished: this long without a new estimate ends the run (the
 evaluator's status, which counts them, comes once a second)."""
@@ -86,6 +79,10 @@ class HilOptions:
     """More gyro_emulator parameters (the IMU error model's, benchmarks')."""
     recorder_idle: bool = False
     """The evaluator at SCHED_IDLE (processes.RECORDER_IDLE_HELP)."""
+    timing: Optional[TimingConfig] = None
+    """The sensor's timing faults (imu.timing); None: every sample on time, once, exact."""
+    play: Optional[Path] = None
+    """A recorded qref_ros bag played in place of the emulator (runs.hil_play)."""
 
     def __post_init__(self) -> None:
         if self.estimate_type not in topics.ESTIMATE_TYPES:
@@ -111,118 +108,10 @@ class HilOptions:
         missing = self.thresholds.get('max_missing_percent', 0.0)
         if missing > 100:
             raise refuse('max_missing_percent', missing, 'must be a percentage, 0 to 100')
-
-
-@dataclass
-class HilReport:
-    """What ``qref hil`` reports (JSON with --report); every figure over the judged window."""
-
-    passed: bool
-    failures: List[str]
-    thresholds: Dict[str, float]
-    tacts: int = 0
-    """Samples the emulator sent."""
-    estimates: int = 0
-    """Estimates the evaluator received."""
-    estimates_judged: int = 0
-    unanswered_tacts: int = 0
-    """Tacts sent for which no estimate was judged: tacts − estimates_judged (at least 0)."""
-    unanswered_percent: float = 0.0
-    not_judged: Dict[str, float] = field(default_factory=dict)
-    """Estimates received but not judged, by reason (outside_span with its offset in s,
-    duplicates, unmatched)."""
-    tilt_error_deg_max: Optional[float] = None
-    heading_error_deg_max: Optional[float] = None
-    error_deg_max: Optional[float] = None
-    drift_rate_deg_h: Optional[float] = None
-    latency_ms_p50: Optional[float] = None
-    latency_ms_p99: Optional[float] = None
-    latency_ms_max: Optional[float] = None
-    estimate_rate_hz: Optional[float] = None
-    interrupted: Optional[str] = None
-    """The signal that ended the run early (SIGINT, SIGTERM), or None."""
-    bag: str = ''
-    plot: Optional[str] = None
-    status: Dict[str, Any] = field(default_factory=dict)
-    """The evaluator's last drift status, every key."""
-
-    def to_json(self) -> str:
-        """Return the report as indented JSON."""
-        return json.dumps(asdict(self), indent=1)
-
-    def verdict(self) -> str:
-        """One line: PASS or FAIL and why, with the figures."""
-        figures = (f'{self.estimates_judged} of {self.tacts} tacts answered and judged '
-                   f'({self.unanswered_percent:.3g} % unanswered), tilt max '
-                   f'{_show(self.tilt_error_deg_max)} deg, heading max '
-                   f'{_show(self.heading_error_deg_max)} deg, drift '
-                   f'{_show(self.drift_rate_deg_h)} deg/h, latency p99 '
-                   f'{_show(self.latency_ms_p99)} ms')
-        cut = f' (interrupted by {self.interrupted})' if self.interrupted else ''
-        if self.passed:
-            return f'PASS{cut}: {figures}'
-        return f'FAIL{cut}: {"; ".join(self.failures)} ({figures})'
-
-
-class HilFailed(RuntimeError):
-    """The stack could not be judged at all (none came, a node failed); the verdict says why."""
-
-    def __init__(self, report: HilReport) -> None:
-        super().__init__(report.verdict())
-        self.report = report
-
-
-def _show(value: Optional[float]) -> str:
-    return 'n/a' if value is None else f'{value:.4g}'
-
-
-def report_from_status(values: Mapping[str, Any], thresholds: Mapping[str, float],
-                       tacts: int, clock: str = 'realtime') -> HilReport:
-    """Build the report and its verdict from the evaluator's closing status values."""
-    status = EvaluatorStatus.from_pairs([(k, repr(v)) for k, v in values.items()])
-    attitude, drift, latency = status.attitude or {}, status.drift or {}, status.latency or {}
-    degrees = 180.0 / math.pi
-    latency = latency if clock == 'realtime' else {}
-
-    def deg(key: str) -> Optional[float]:
-        return attitude[key] * degrees if key in attitude else None
-
-    unanswered = max(0, tacts - status.matched)
-    report = HilReport(
-        passed=False, failures=[], thresholds=dict(thresholds), tacts=tacts,
-        estimates=status.estimates, estimates_judged=status.matched,
-        unanswered_tacts=unanswered,
-        unanswered_percent=100.0 * unanswered / tacts if tacts else 0.0,
-        not_judged={'outside_span': status.outside_span,
-                    'outside_span_offset_s': status.outside_span_offset_s,
-                    'duplicates': status.duplicate_estimates,
-                    'unmatched': status.unmatched_estimate + status.pending_estimate},
-        tilt_error_deg_max=deg('tilt_error_max_rad'),
-        heading_error_deg_max=deg('heading_error_max_rad'),
-        error_deg_max=deg('error_angle_max_rad'),
-        drift_rate_deg_h=drift.get('drift_rate_deg_h'),
-        latency_ms_p50=latency.get('latency_p50_ms'),
-        latency_ms_p99=latency.get('latency_p99_ms'),
-        latency_ms_max=latency.get('latency_max_ms'),
-        estimate_rate_hz=attitude.get('estimate_rate_hz'), status=dict(values))
-    if not status.matched:
-        why = [f'{status.estimates} estimates received' if status.estimates
-               else 'no estimate received']
-        if status.outside_span:
-            where = 'after its end' if status.outside_span_offset_s > 0 else 'before its start'
-            why.append(f"{status.outside_span} stamped outside the truth's span (the latest "
-                       f'{abs(status.outside_span_offset_s):.6g} s {where}: a clock mismatch)')
-        report.failures.append(f'no estimate was judged ({"; ".join(why)})')
-    for name, limit in thresholds.items():
-        figure = THRESHOLDS[name][0]
-        value = getattr(report, figure)
-        if value is None:
-            report.failures.append(f'{figure} not measured (--{name.replace("_", "-")} '
-                                   f'{limit:g})')
-        elif value > limit:
-            report.failures.append(f'{figure} {value:.4g} > {limit:g}')
-    report.passed = not report.failures
-    return report
+        if self.play is not None and (self.clock != 'realtime' or self.timing is not None
+                                      or self.emulator_extra):
+            raise refuse('play', str(self.play), 'a played bag brings its own sensor and runs '
+                         'in real time: not with clock fast, timing faults or IMU errors')
 
 
 class HilSession:
@@ -236,6 +125,8 @@ class HilSession:
                                  else default_bag('qref_hil'))
         self.signals: List[int] = signals if signals is not None else []
         """Signals noted by the caller (signals.noted); one ends the run with a report."""
+        self.source: Optional[PlaySource] = None
+        """The bag played in place of the emulator (``--play``), once checked."""
         self.probe: Optional[StatusProbe] = None
         self.evaluator: Optional[subprocess.Popen] = None
         self.emulator: Optional[subprocess.Popen] = None
@@ -248,6 +139,14 @@ class HilSession:
     def node_parameters(self, sensor_readers: List[int]) -> Dict[str, Dict[str, object]]:
         """Return the evaluator's and the emulator's parameters."""
         o, run = self.options, self.run_settings
+        timing = o.timing.parameters() if o.timing is not None else {}
+        if self.source is not None:
+            sender = {PLAYER: player_parameters(self.source, o.rate_factor, sensor_readers,
+                                                self.paths.report(PLAYER), REALTIME_PRIORITY)}
+        else:
+            sender = {EMULATOR: emulator_parameters(
+                run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),
+                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra, **timing})}
         return {
             EVALUATOR: {
                 'estimate_topic': o.estimate_topic, 'estimate_type': o.estimate_type,
@@ -255,21 +154,21 @@ class HilSession:
                 'bag': str(self.paths.bag), 'overwrite': o.overwrite,
                 'bag_topics': [topics.IMU_RAW, topics.DELTA_ANGLE, topics.DELTA_VELOCITY,
                                topics.TRUTH, o.estimate_topic, topics.DRIFT_ERROR,
-                               topics.DRIFT_STATUS, topics.DIAGNOSTICS],
-                'report_file': str(self.paths.report(EVALUATOR))},
-            EMULATOR: emulator_parameters(
-                run, o.clock, o.rate_factor, sensor_readers, self.paths.report(EMULATOR),
-                {**(FAST_PACING if o.clock == 'fast' else {}), **o.emulator_extra})}
+                               topics.DRIFT_STATUS, topics.DIAGNOSTICS]
+                + evaluator_topics(self.source, bool(timing)),
+                'report_file': str(self.paths.report(EVALUATOR))}, **sender}
 
     def check(self) -> None:
         """Refuse, before anything is created or started, what the run could not do."""
+        if self.options.play is not None:
+            self.source = play_source(self.options.play)
         check_nodes(self.run_settings, self.node_parameters([0, 0, 0]), COMMAND_OPTIONS)
         self.paths.check(self.options.overwrite)
         check_report(None if self.options.report is None else str(self.options.report))
 
     def __enter__(self) -> HilSession:
         self.check()
-        self.paths.create([EVALUATOR, EMULATOR])
+        self.paths.create([EVALUATOR, self._sender])
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
         self.probe = StatusProbe(self.signals)
         self.evaluator = start_node(EVALUATOR, self.node_parameters([0, 0, 0])[EVALUATOR],
@@ -314,12 +213,13 @@ class HilSession:
             return self._failed(f'{error}; stopped')
         last = probe.status.values()
         codes = self.close()
-        report = report_from_status(self._evaluator_values(last), o.thresholds,
-                                    self._published(), o.clock)
+        tacts, faults = self._sent()
+        report = report_from_status(self._evaluator_values(last), o.thresholds, tacts, o.clock,
+                                    faults)
         report.bag = str(self.paths.bag)
         report.interrupted = interrupted or None
         if any(code != 0 for code in codes):
-            reasons = [error_line(self.paths.log(n)) for n in (EMULATOR, EVALUATOR)]
+            reasons = [error_line(self.paths.log(n)) for n in (self._sender, EVALUATOR)]
             report.failures.append(f'a node failed (exit codes {codes}): '
                                    + '; '.join(r for r in reasons if r))
             report.passed = False
@@ -350,23 +250,35 @@ class HilSession:
                          f'{topics.DELTA_ANGLE}', raise_it=True)
         probe.spin(START_SETTLE_S)
         probe.guard_domain([self.evaluator], 'qref hil')
-        self.emulator = start_node(EMULATOR, self.node_parameters(self._sensor_subscribers())[
-            EMULATOR], self.paths.log(EMULATOR))
+        sender = self._sender
+        self.emulator = start_node(sender, self.node_parameters(self._sensor_subscribers())[
+            sender], self.paths.log(sender))
+
+    @property
+    def _sender(self) -> str:
+        """Name the node that sends the stack its samples: the emulator, or the bag player."""
+        return EMULATOR if self.source is None else PLAYER
 
     def _failed(self, reason: str, raise_it: bool = False) -> HilReport:
         """Stop everything; report a run that judged nothing because of ``reason``."""
         self.close()
         report = HilReport(passed=False, failures=[reason],
-                           thresholds=dict(self.options.thresholds), tacts=self._published(),
+                           thresholds=dict(self.options.thresholds), tacts=self._sent()[0],
                            bag=str(self.paths.bag))
         self._write(report)
         if raise_it:
             raise HilFailed(report)
         return report
 
-    def _published(self) -> int:
+    def _sent(self) -> Tuple[int, Optional[Dict[str, int]]]:
+        """Tacts sent, and the timing-fault counts when the sensor had faults."""
+        if self.source is not None:
+            return played(self.paths.report(PLAYER), self.source)
         published = emulator_report(self.paths.report(EMULATOR))
-        return published.published_tacts if published else 0
+        if published is None:
+            return 0, None
+        timed = self.options.timing is not None
+        return published.published_tacts, published.timing if timed else None
 
     def _settle(self) -> None:
         """Let the last estimates arrive: until none came for SETTLE_S (at most a limit)."""

@@ -1,6 +1,9 @@
 """
 qref_ros's own error file: ``seed``, ``magnetic_field`` and a section per sensor (§8).
 
+Its ``lever_arm`` and its ``timing:`` section (the timing faults, §11) are no error terms:
+imu.files.load_lever_arm and load_timing read them.
+
 A ``source`` text (where the numbers come from, as the presets give it) is read and not used.
 """
 from __future__ import annotations
@@ -17,7 +20,9 @@ NAME = 'qref'
 TITLE = 'qref error file'
 LEVER_ARM_KEY = 'lever_arm'
 """Where the IMU sits (body axes, m): not an error term; imu.files.load_lever_arm reads it."""
-KEYS = ('seed', 'magnetic_field', LEVER_ARM_KEY) + SENSORS
+TIMING_KEY = 'timing'
+"""The sensor's timing faults (imu.timing): not an error term; imu.files.load_timing reads it."""
+KEYS = ('seed', 'magnetic_field', LEVER_ARM_KEY) + SENSORS + (TIMING_KEY,)
 READING = ("the keys are the model's own (docs/imu-errors.md)",)
 """How the reader maps the dialect onto the model (stated by qref imu show)."""
 
@@ -42,7 +47,8 @@ def read(document: Document) -> Reading:
         if LEVER_ARM_KEY in data:
             check_lever_arm(data[LEVER_ARM_KEY], LEVER_ARM_KEY)  # refused here, before any work
         return Reading(ImuErrorConfig.from_mapping(
-            {k: v for k, v in data.items() if k not in ('source', LEVER_ARM_KEY)}), NAME)
+            {k: v for k, v in data.items() if k not in ('source', LEVER_ARM_KEY, TIMING_KEY)}),
+            NAME)
     except Refusal as refused:
         raise where.within(refused) from None
     except ValueError as error:  # an unknown key

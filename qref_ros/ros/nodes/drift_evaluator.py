@@ -4,7 +4,8 @@ drift_evaluator: the drift of any attitude estimate against the exact truth, rec
 Judges ``estimate_topic`` (Imu, QuaternionStamped, PoseStamped, PoseWithCovarianceStamped or
 Odometry) against ``truth/orientation`` at the same stamp, or the model of
 ``emulator/description`` at the estimate's own stamp (EvaluatorCore: ``reference``,
-``alignment``); publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status`` and
+``alignment``); under timing faults at the true instant ``imu/time_reference`` pairs with the
+stamp; publishes ``drift/error`` (Vector3Stamped, φ in rad) and ``drift/status`` and
 ``/diagnostics`` (DiagnosticArray: drift, tilt, heading, latency, counts) once a second;
 records ``bag_topics`` and its outputs to a rosbag2 MCAP bag (bag.Recorder) at their header
 stamps, received at the publish time (``/diagnostics``, a wall-clock report, at the latest truth
@@ -26,7 +27,7 @@ from qref_ros.ros.nodes.common import decode, LATCHED, message_class, publisher,
 from qref_ros.ros.nodes.common import run_node, subscribe_batches, Throttled, write_report
 from qref_ros.ros.nodes.evaluator_support import check_values, SPECS
 from qref_ros.ros.nodes.parameters import configuration_line, declare
-from qref_ros.stream import cdr
+from qref_ros.stream import cdr, stamping
 from qref_ros.stream.processors import EvaluatorCore
 from qref_ros.stream.status import diagnostics_cdr, EvaluatorStatus
 from rclpy.node import Node
@@ -68,6 +69,10 @@ class DriftEvaluator(Node):
         self.subscriptions_by_topic = {
             t: subscribe_batches(self, message_class(recorded[t]), t, self._handler(t), qos,
                                  True, v['poll_period']) for t in topics.subscribed(recorded)}
+        if topics.TIME_REFERENCE not in recorded:  # the sensor's timing faults, if any
+            subscribe_batches(self, message_class(topics.PIPELINE_TOPICS[topics.TIME_REFERENCE]),
+                              topics.TIME_REFERENCE, self._handler(topics.TIME_REFERENCE), qos,
+                              True, v['poll_period'])
         self.create_subscription(String, topics.EMULATOR_DESCRIPTION, self._on_description,
                                  LATCHED)
         self.get_logger().info('configuration: ' + configuration_line(v, [
@@ -79,6 +84,7 @@ class DriftEvaluator(Node):
     def _handler(self, topic: str) -> Callable[[List[bytes]], None]:
         is_truth = topic == self.values['truth_topic']
         is_estimate = topic == self.values['estimate_topic']
+        is_time = topic == topics.TIME_REFERENCE
 
         def handle(batch: List[bytes], arrivals: List[int]) -> None:
             if self.recorder is not None and topic == topics.DIAGNOSTICS:
@@ -95,17 +101,22 @@ class DriftEvaluator(Node):
             if is_estimate:
                 stamps, rows, _ = decode(batch, self.estimate_type)
                 self.core.add_estimate(stamps, rows[:, self.orientation], arrivals)
-            if not (is_truth or is_estimate):
-                return
-            matches = self.core.flush()
-            errors = self.core.error_messages(matches)
-            for data in errors:
-                self.error_pub.publish(data)
-            if self.recorder is not None:
-                self.recorder.write_many(topics.DRIFT_ERROR, matches[0].tolist(), errors,
-                                         time.time_ns())
-            self._check_recorder()
+            if is_time:
+                self.core.add_time_references(*stamping.decode_time_reference(batch))
+            if is_truth or is_estimate or is_time:
+                self._publish_errors()
         return handle
+
+    def _publish_errors(self) -> None:
+        """Publish and record drift/error of the pairs judged since the last call."""
+        matches = self.core.flush()
+        errors = self.core.error_messages(matches)
+        for data in errors:
+            self.error_pub.publish(data)
+        if self.recorder is not None:
+            self.recorder.write_many(topics.DRIFT_ERROR, matches[0].tolist(), errors,
+                                     time.time_ns())
+        self._check_recorder()
 
     def _on_description(self, msg: String) -> None:
         try:
@@ -114,6 +125,7 @@ class DriftEvaluator(Node):
             self.get_logger().warn(f'{topics.EMULATOR_DESCRIPTION}: {error}; ignored')
             return
         self.core.set_model(ModelTruth(self.description))
+        self._publish_errors()  # the estimates that waited for the model are judged now
         if self.recorder is not None:  # the bag says what produced it (record --reproduce)
             v = self.values
             self.recorder.describe(replace(

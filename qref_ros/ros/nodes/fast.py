@@ -39,7 +39,7 @@ class FastLoop:
     """
 
     def __init__(self, core: EmulatorCore, ready: Callable[[], bool],
-                 publish: Callable[[Sequence[bytes]], None],
+                 publish: Callable[[Sequence[Optional[bytes]]], None],
                  publish_initial: Callable[[bytes], None],
                  publish_clock: Callable[[bytes], None], wait_acked: Callable[[], None], *,
                  batch: int, window: int, flow_control: bool, timeout_s: float = 0.0) -> None:
@@ -111,12 +111,14 @@ class FastLoop:
                              or self.flow_stamp_ns >= core.stamp_ns(self.next_index - 1))
 
     def _publish_next(self, count: int) -> None:
-        batch = self.core.batch(self.next_index, count)
-        if batch.imu:  # /clock at the batch's last stamp first, as at tact 0
-            self._publish_clock(self.core.clock(int(batch.tacts.stamp_ns[-1])))
-        for messages in batch.messages():
-            self._publish(messages)
-        self.next_index += len(batch.imu)
+        events, batch = self.core.events(self.next_index, count)
+        taken = len(batch.imu)
+        if taken:  # /clock at the batch's last stamp first, as at tact 0
+            self._publish_clock(self.core.clock(self.core.stamp_ns(self.next_index + taken - 1)))
+        for _, _, rows in events:
+            for row in rows:
+                self._publish(row)
+        self.next_index += taken
         self.last_sent = (self.next_index - 1, time.monotonic_ns())
 
     def stop(self) -> None:

@@ -5,11 +5,10 @@ Topics: ``imu/data_raw`` (sensor_msgs/Imu, REP-145), ``imu/delta_angle`` (Vector
 θ*_n in rad), ``imu/delta_velocity`` (Vector3Stamped, Δv_n in m/s), ``imu/mag``
 (MagneticField, T), ``truth/orientation`` (QuaternionStamped, Λ(t_n)), ``emulator/description``
 (latched JSON, core.description), ``/clock`` in fast mode, ``emulator/status`` and
-``/diagnostics`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor topics
-only.
-``realtime`` publishes tact n at start + n·Δt/rate_factor (ros.nodes.realtime); ``fast`` as fast
-as the consumers take (ros.nodes.fast). Tact 0 goes out as ``start_on`` says; the numbers and
-messages are EmulatorCore's (docs/architecture.md).
+``/diagnostics`` at 1 Hz. IMU errors (ros.nodes.emulator_support) corrupt the sensor topics;
+timing faults (``timing.<key>``) time and stamp them, with ``imu/time_reference``.
+``realtime`` publishes tact n at start + n·Δt/rate_factor (ros.nodes.realtime), ``fast`` as the
+consumers take (ros.nodes.fast); tact 0 as ``start_on`` says; EmulatorCore's messages.
 """
 from __future__ import annotations
 
@@ -21,8 +20,9 @@ from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                        subscribe_batches, write_report)
-from qref_ros.ros.nodes.emulator_support import (imu_error_config, imu_specs, lever_arm_of,
-                                                 loop_status, Reports, StartGate, steady_clock)
+from qref_ros.ros.nodes.emulator_support import (lever_arm_of, loop_status, Reports,
+                                                 sensor_line, sensor_models, sensor_specs,
+                                                 StartGate, steady_clock, timing_topics)
 from qref_ros.ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.ros.nodes.parameters import Spec
@@ -64,7 +64,7 @@ SPECS: List[Spec] = [
     *FAST_SPECS,
     *REALTIME_SPECS,
     Spec('report_file', '', 'write the closing report (JSON: counts, span, lateness) here'),
-    *imu_specs(),
+    *sensor_specs(),
 ]
 
 
@@ -81,11 +81,11 @@ class GyroEmulator(Node):
         fixed = stamp_ns_from_seconds('start_time', v['start_time']) if v['start_time'] else None
         fast = v['clock'] == 'fast'
         given = getattr(self, '_parameter_overrides', {})
-        errors = imu_error_config(v, given)
+        errors, timing = sensor_models(v, given)
         self.core = EmulatorCore(model, v['dt'], v['duration'], gravity=v['gravity'],
                                  sensor_frame=v['frame_id'], imu_errors=errors, start_ns=fixed,
                                  reference_frame=v['reference_frame_id'],
-                                 lever_arm=lever_arm_of(v, given))
+                                 lever_arm=lever_arm_of(v, given), timing=timing)
         if fixed is None:  # stamps from the wall clock: now (fast) or at tact 0 (realtime)
             now = time.time_ns()
             last = now + (self.core.steps or 0) * self.core.dt_ns
@@ -94,8 +94,8 @@ class GyroEmulator(Node):
                 self.core.start(now)
         qos = qos_profile(v)
         self.description_pub = publisher(self, topics.EMULATOR_DESCRIPTION, LATCHED)
-        self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS]
-        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub, _ = self.sensor_pubs
+        self.sensor_pubs = [publisher(self, t, qos) for t in SENSOR_TOPICS + timing_topics(timing)]
+        self.imu_pub, self.delta_pub, self.truth_pub, self.mag_pub = self.sensor_pubs[:4]
         self.clock_pub = publisher(self, topics.CLOCK, QoSProfile(depth=10)) if fast else None
         self.exit_code = 0
         self.reports = Reports(self, self.status, self.gate.log_start)
@@ -120,8 +120,8 @@ class GyroEmulator(Node):
         self.get_logger().info('configuration: ' + configuration_line(v, [
             'model', *model_parameter_names(v['model']), 'dt', 'duration', 'clock', 'start_on',
             'start_time', 'rate_factor', 'qos_reliability', 'qos_depth', 'imu_errors', 'seed'])
-            + f', sensor={"ideal" if errors is None else "with errors"}, '
-            f'lever_arm={list(self.core.stream.lever_arm)}')
+            + ', ' + sensor_line(errors, timing)
+            + f', lever_arm={list(self.core.stream.lever_arm)}')
 
     @property
     def finished(self) -> bool:
@@ -140,9 +140,10 @@ class GyroEmulator(Node):
         if isinstance(self.loop, FastLoop):
             self.loop.on_flow(max(map(cdr.header_stamp_ns, batch)))
 
-    def _publish_tact(self, messages: Sequence[bytes]) -> None:
+    def _publish_tact(self, messages: Sequence[Optional[bytes]]) -> None:
         for pub, data in zip(self.sensor_pubs, messages):
-            pub.publish(data)
+            if data is not None:
+                pub.publish(data)
 
     def _wait_acked(self) -> None:
         for pub in self.sensor_pubs:
