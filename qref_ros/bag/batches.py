@@ -60,7 +60,7 @@ def topic_batches(path: str | os.PathLike[str], topics: Iterable[str],
             for batch in _sequential(file, wanted):
                 done[batch[0]] = done.get(batch[0], 0) + len(batch[2])
                 yield batch
-        except _Unexpected:
+        except (_Unexpected, struct.error, UnicodeDecodeError):  # a record the CRC missed
             yield from _scanned(file, found.metadata, wanted, done)
 
 
@@ -176,14 +176,20 @@ def _learn_channel(buffer: bytes, at: int, channels: Dict[int, str]) -> None:
 
 def _indexed_messages(topic: str, index: bytes, records: bytes) -> Batch:
     """Return the messages a MessageIndex body lists, in file order: (topic, times, data)."""
+    channel_id = _U16.unpack_from(index, 0)[0]
     count = _U32.unpack_from(index, 2)[0] // 16
     offsets = sorted(_U64.unpack_from(index, 6 + 16 * i + 8)[0] for i in range(count))
     times, datas = [], []
     for offset in offsets:
+        if offset + HEAD_BYTES > len(records):
+            raise _Unexpected('a message index pointing past its chunk')
         opcode, length = _HEAD.unpack_from(records, offset)
-        if opcode != Opcode.MESSAGE:
+        if opcode != Opcode.MESSAGE or offset + HEAD_BYTES + length > len(records) \
+                or length < MESSAGE_FIXED_BYTES:
             raise _Unexpected('a message index pointing at another record')
         body = offset + HEAD_BYTES
+        if _U16.unpack_from(records, body)[0] != channel_id:
+            raise _Unexpected('a message index pointing at a message of another channel')
         times.append(_U64.unpack_from(records, body + _LOG_TIME_AT)[0])
         datas.append(records[body + MESSAGE_FIXED_BYTES:body + length])
     return topic, times, datas

@@ -256,7 +256,7 @@ def test_damaged_summary_or_footer_loses_nothing(source, tmp_path, capsys, where
     damaged_copy(bag, work, bytes(damaged))
     code, out, line = _repair_cli(capsys, work)
     assert code == 0
-    assert 'recovered         18004 messages' in out
+    assert f'recovered         {lay.total} messages' in out
     assert rosbags_messages(work) == lay.messages(set(range(len(lay.chunks))))
     assert (work / 'rec_0.mcap.damaged').read_bytes() == bytes(damaged)
 
