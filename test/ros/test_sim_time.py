@@ -5,7 +5,8 @@ gyro_emulator (``clock:=fast``, its own /clock) feeds attitude_integrator and dr
 both started with ``use_sim_time:=true``, and an outside rclpy node of this test on
 ``use_sim_time`` that takes every stamped topic of the emulator and reads its own clock in
 each callback. Stamps start at 1000 s, far from the wall clock, so a status stamped by the
-wall clock instead of the node's sim-time clock shows at once.
+wall clock instead of the node's sim-time clock shows at once. The same holds for a recorded
+bag replayed by ``qref play --clock``.
 """
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, MagneticField
 from support import FIG3
-from support.nodes import NodeProcess
+from support.bags import run_cli
+from support.nodes import NodeProcess, qref_process
 from support.probe import Probe
 
 pytestmark = pytest.mark.ros
@@ -104,3 +106,36 @@ def test_an_outside_node_on_sim_time_never_holds_a_stamp_ahead_of_its_clock(doma
         assert all(START_S * S <= stamp <= end_ns for stamp in statuses[name]), name
     # The emulator stays on the wall clock: it is the source of model time.
     assert min(statuses['gyro_emulator: imu stream']) > end_ns
+
+
+def test_qref_play_clock_keeps_a_sim_time_node_ahead_of_the_stamps_it_replays(
+        domain, tmp_path, capsys):
+    """``qref play --clock --restamp keep`` of a recorded bag: the same rule on a replay."""
+    bag = tmp_path / 'rec'
+    code, _, err = run_cli(capsys, ['record', '--bag', bag, '--dt', DT, '--duration', DURATION,
+                                    '--start-time', START_S, '--mag', '--quiet'])
+    assert code == 0, err
+    with Probe(domain, watch=False) as probe:
+        outside = OutsideNode(probe)
+        integrator = NodeProcess('attitude_integrator', {'use_sim_time': True}, domain,
+                                 tmp_path)
+        player = qref_process(['play', str(bag), '--clock', '--restamp', 'keep', '--rate', '10'],
+                              domain)
+        try:
+            probe.wait_for(lambda: player.poll() is not None and all(
+                len(v) >= STEPS for v in outside.seen.values()), 60.0,
+                'every replayed message', [integrator], 0.02)
+            out, err = player.communicate(timeout=30)
+            assert player.returncode == 0, out + err
+            probe.spin_for(0.2)
+        finally:
+            if player.poll() is None:
+                player.kill()
+            integrator.stop()
+    end_ns = round((START_S + DURATION) * S)
+    for topic, pairs in outside.seen.items():
+        assert len(pairs) == (STEPS + 1 if topic == 'truth/orientation' else STEPS), topic
+        assert not [(stamp, clock) for stamp, clock in pairs if clock < stamp], topic
+        assert all(clock <= end_ns for _, clock in pairs), topic
+    stamps = outside.statuses.get('attitude_integrator: attitude')
+    assert stamps and all(START_S * S <= stamp <= end_ns for stamp in stamps)
