@@ -290,7 +290,8 @@ def test_qref_run_judges_the_bag_on_disk_not_only_the_recorders_count(tmp_path, 
     from qref_ros.runs.processes import RunPaths
 
     paths = RunPaths(bag, tmp_path, tmp_path / 'plot.png')
-    assert pipeline._report(paths, 3, [0, 0], True, 0, 0.0) == 1
+    expected = pipeline.expected_records(3, 4)
+    assert pipeline._report(paths, 3, [0, 0], True, 0, 0.0, expected) == 1
     err = capsys.readouterr().err
     assert err.count('\n') == 1 and 'holds 2 of the 3 /imu/data_raw messages' in err, err
-    assert pipeline._report(paths, 2, [0, 0], True, 0, 0.0) == 0
+    assert pipeline._report(paths, 2, [0, 0], True, 0, 0.0, pipeline.expected_records(2, 3)) == 0
