@@ -109,7 +109,7 @@ def main() -> None:
     print(f'baseline (1 rclpy subscriber, SingleThreadedExecutor): median {base_median:.0f} '
           f'msg/s: {[round(b) for b in base]}')
     print(f'ratio pipeline tacts/s / baseline msg/s: {pipe_median / base_median:.2f} '
-          '(each tact is 6 messages through the pipeline)')
+          '(each tact is 7 messages through the pipeline)')
 
 
 if __name__ == '__main__':
