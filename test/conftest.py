@@ -17,6 +17,7 @@ ROS domain of its own (support.domains), which tests without a ``domain`` fixtur
 test that starts nodes takes a fresh one (the ``domain`` and ``graph`` fixtures).
 """
 import os
+import subprocess
 
 import pytest
 from support import domains, parallel
@@ -60,3 +61,16 @@ def graph(domain, tmp_path):
     for node in nodes:
         node.stop()
     probe.close()
+
+
+@pytest.fixture
+def tiny_dir(tmp_path):
+    """Mount a 200 kB tmpfs (needs root); skip the test where that is not possible."""
+    path = tmp_path / 'tiny'
+    path.mkdir()
+    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=200k', 'tmpfs', str(path)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip('cannot mount a tmpfs here (not root); the RLIMIT_FSIZE case covers it')
+    yield path
+    subprocess.run(['umount', '-l', str(path)], capture_output=True)

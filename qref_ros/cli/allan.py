@@ -18,8 +18,8 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 from qref_ros.checks import output_directory, Refusal, refuse
-from qref_ros.cli.settings import (add_imu_options, add_model_options, number, option,
-                                   resolve_imu, resolve_lever_arm)
+from qref_ros.cli.settings import (add_imu_options, add_model_options, model_parameters,
+                                   number, option, resolve_imu, resolve_lever_arm)
 from qref_ros.runs.settings import Spelling
 
 SENSORS = ('gyroscope', 'accelerometer')
@@ -211,21 +211,12 @@ def offline_errors(args: argparse.Namespace, sensors: Tuple[str, ...]
 def _offline_run(file: Dict[str, Any], given: Dict[str, Any]
                  ) -> Tuple[str, Dict[str, float], float, float, int]:
     """Return the offline run's model, parameters, Δt, duration and tacts; a Refusal if bad."""
-    from qref_ros.core.models import make_model, MODELS, PARAMETERS
+    from qref_ros.core.models import make_model
     from qref_ros.core.timegrid import steps_for
     from qref_ros.imu.allan import MIN_SAMPLES
 
     name = given.get('model', file.get('model', 'precession'))
-    if not isinstance(name, str) or name not in MODELS:
-        raise refuse('model', name, f'must be one of {", ".join(MODELS)}')
-    entry = MODELS[name]
-    foreign = sorted(k for k in PARAMETERS if k in given and k not in entry.parameter_names)
-    if foreign:
-        raise refuse(foreign[0], given[foreign[0]],
-                     f'model {name!r} has no such parameter (its parameters are '
-                     f'{", ".join(entry.parameter_names)})')
-    params = {**entry.defaults(), **{k: file[k] for k in entry.parameter_names if k in file},
-              **{k: given[k] for k in entry.parameter_names if k in given}}
+    params = model_parameters(name, file, given)
     make_model(name, **params)  # checks the parameters
     dt = given.get('dt', OFFLINE_DT_S)
     duration = given.get('duration', OFFLINE_DURATION_S)

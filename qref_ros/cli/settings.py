@@ -152,11 +152,13 @@ def resolve_run(args: argparse.Namespace, stamped: bool = False) -> RunSettings:
         raise spelling.error(error) from None
 
 
-def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, Any],
-             stamped: bool, spelling: Spelling) -> RunSettings:
-    settings = {**defaults, **{k: config[k] for k in RUN_KEYS if k in config},
-                **{k: given[k] for k in RUN_KEYS if k in given}}
-    name = settings['model']
+def model_parameters(name: Any, config: Dict[str, Any], given: Dict[str, Any]
+                     ) -> Dict[str, float]:
+    """
+    Return model ``name``'s parameters: its defaults, then a --config file's, then the options.
+
+    A refusal names the model when it is not one, and an option the model does not take.
+    """
     if not isinstance(name, str) or name not in MODELS:
         raise refuse('model', name, f'must be one of {", ".join(MODELS)}')
     entry = MODELS[name]
@@ -165,8 +167,16 @@ def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, 
         raise refuse(foreign[0], given[foreign[0]],
                      f'model {name!r} has no such parameter (its parameters are '
                      f'{", ".join(entry.parameter_names)})')
-    params = {**entry.defaults(), **{k: config[k] for k in entry.parameter_names if k in config},
-              **{k: given[k] for k in entry.parameter_names if k in given}}
+    return {**entry.defaults(), **{k: config[k] for k in entry.parameter_names if k in config},
+            **{k: given[k] for k in entry.parameter_names if k in given}}
+
+
+def _resolve(defaults: Dict[str, Any], config: Dict[str, Any], given: Dict[str, Any],
+             stamped: bool, spelling: Spelling) -> RunSettings:
+    settings = {**defaults, **{k: config[k] for k in RUN_KEYS if k in config},
+                **{k: given[k] for k in RUN_KEYS if k in given}}
+    name = settings['model']
+    params = model_parameters(name, config, given)
     model = make_model(name, **params)
     if not isinstance(settings['normalize'], bool):
         raise refuse('normalize', settings['normalize'], 'must be true or false')

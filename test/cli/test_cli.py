@@ -7,12 +7,12 @@ import sys
 
 import numpy as np
 import pytest
-from qref_ros.cli import main as cli
 from qref_ros.cli.ui import Progress
 from qref_ros.config import SOURCE_CONFIG_DIR
 from qref_ros.core.algorithms import algorithm_names, make_algorithm
 from qref_ros.core.experiment import run_experiment
 from qref_ros.core.models import make_model, MODELS
+from support.bags import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 EVAL_KEYS = {'model', 'params', 'algorithm', 'dt', 'duration', 'steps', 'drift_rate_rad_s',
@@ -22,13 +22,8 @@ FIG3 = {'k1': -0.015, 'k2': 0.025, 'k3': 0.005, 'xi': 0.6, 'eta': 0.8}
 
 
 def run(capsys, *argv):
-    """Return (exit code, stdout, stderr) of ``qref argv``."""
-    try:
-        code = cli.main([str(a) for a in argv])
-    except SystemExit as stop:  # argparse usage errors
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    """Return (exit code, stdout, stderr) of ``qref argv`` in this process."""
+    return run_cli(capsys, argv)
 
 
 def eval_json(capsys, *argv):

@@ -32,6 +32,7 @@ from qref_ros.studies.sweep import CaseResult
 from qref_ros.studies.worst import DEFAULT_BOUNDS
 from qref_ros.studies.worst_report import exclusion_text, find_worst, WorstSettings
 from support import ROOT
+from support.bags import run_cli
 
 SHORT_WORST = ['worst', '--dt', '1', '--duration', '200', '--max-evaluations', '103',
                '--max-rate', '0.04', '--workers', '1', '--quiet']
@@ -40,12 +41,7 @@ SHORT_WORST = ['worst', '--dt', '1', '--duration', '200', '--max-evaluations', '
 
 def run(capsys, *argv):
     """Return (exit code, stdout, stderr) of ``qref argv`` in this process."""
-    try:
-        code = cli.main([str(a) for a in argv])
-    except SystemExit as stop:  # argparse's own exits (--help)
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_cli(capsys, argv)
 
 
 def _result(max_rate: float = 0.01, max_error: float = 1e-6,
@@ -236,19 +232,6 @@ def _qref(argv, limit: int = 0, cwd=None):
                           env={**os.environ, 'PYTHONPATH': str(ROOT)}, capture_output=True,
                           text=True, timeout=180, cwd=cwd,
                           preexec_fn=_limited(limit) if limit else None)
-
-
-@pytest.fixture
-def tiny_dir(tmp_path):
-    """Mount a 200 kB tmpfs (needs root); skip the test where that is not possible."""
-    path = tmp_path / 'tiny'
-    path.mkdir()
-    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=200k', 'tmpfs', str(path)],
-                             capture_output=True)
-    if mounted.returncode != 0:
-        pytest.skip('cannot mount a tmpfs here (not root); the RLIMIT_FSIZE case covers it')
-    yield path
-    subprocess.run(['umount', '-l', str(path)], capture_output=True)
 
 
 def test_disk_full_under_qref_record_is_exit_1_one_line_bag_readable(tiny_dir):

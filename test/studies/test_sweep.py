@@ -20,13 +20,13 @@ import time
 
 import numpy as np
 import pytest
-from qref_ros.cli import main as cli
 from qref_ros.cli.ui import Progress
 from qref_ros.core.models import make_model
 from qref_ros.studies.paper import paper_cases, PAPER_MAX_RATE_RAD_S
 from qref_ros.studies.sweep import COLUMNS, parse_grid, peak_rate
 from qref_ros.studies.worst import DEFAULT_BOUNDS
 from qref_ros.studies.worst_report import find_worst, WorstSettings
+from support.bags import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 GRID = ['--k1', '-0.02,-0.015', '--xi', '0:1:3', '--algorithm', 'third_order,two_sample',
@@ -41,12 +41,7 @@ SAME_KEYS = ('worst', 'evaluations', 'generations', 'paper_cases', 'algorithm', 
 
 def run(capsys, *argv):
     """Return (exit code, stdout, stderr) of ``qref argv`` in this process."""
-    try:
-        code = cli.main([str(a) for a in argv])
-    except SystemExit as stop:  # argparse usage errors
-        code = stop.code
-    out, err = capsys.readouterr()
-    return code, out, err
+    return run_cli(capsys, argv)
 
 
 def run_json(capsys, *argv):

@@ -10,7 +10,6 @@ import os
 from pathlib import Path
 import resource
 import signal
-import subprocess
 
 import numpy as np
 import pytest
@@ -27,19 +26,6 @@ pytestmark = pytest.mark.ros
 
 TOPICS = ('/imu/data_raw', '/imu/delta_angle', '/truth/orientation', '/attitude/orientation',
           '/imu/data', '/drift/error')
-
-
-@pytest.fixture
-def tiny_dir(tmp_path):
-    """Mount a 200 kB tmpfs (needs root); skip the test where that is not possible."""
-    path = tmp_path / 'tiny'
-    path.mkdir()
-    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=200k', 'tmpfs', str(path)],
-                             capture_output=True)
-    if mounted.returncode != 0:
-        pytest.skip('cannot mount a tmpfs here (not root); the RLIMIT_FSIZE case covers it')
-    yield path
-    subprocess.run(['umount', '-l', str(path)], capture_output=True)
 
 
 def _limit_file_size(limit: int):
