@@ -264,10 +264,8 @@ def test_diagnostics_in_the_bag_name_each_node_as_diagnostic_updater_does(
     emulator = statuses['gyro_emulator: imu stream']
     assert {s.hardware_id for s in emulator} == {'qref_ros/precession'}
     values = [{kv.key: kv.value for kv in s.values} for s in emulator]
-    # Fast mode: a rate achieved, no rate to keep (expected 0), nothing late. A one-second
-    # report window in which flow control or the start held every tact reads 0 Hz, as it is.
-    assert any(float(v['rate_hz']) > 0 for v in values)
-    assert all(float(v['rate_hz']) >= 0 for v in values)
+    # Fast mode: a rate achieved, no rate to keep (expected 0), nothing late.
+    assert all(float(v['rate_hz']) > 0 for v in values[1:])
     assert {v['expected_rate_hz'] for v in values} == {'0.0'} and {v['clock'] for v in values} \
         == {'fast'}
     levels = {int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) else int(s.level)
