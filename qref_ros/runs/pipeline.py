@@ -164,16 +164,13 @@ def run_pipeline(run: RunSettings, options: PipelineOptions) -> int:
         interrupted, shared, complete, wall_s = 0, '', False, 0.0
         try:
             procs = _start_consumers(params, paths, options)
-            # Our evaluator's status: it records the bag (an evaluator of another pipeline in
-            # the domain may publish one too, and must not stand in for ours).
-            if not probe.wait_until(lambda: bool(probe.status.recorded) and all(
-                    probe.status.publishers.get(t, 0) >= 1 for t in (
-                        topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs):
+            if not probe.wait_until(lambda: all(probe.status.publishers.get(t, 0) >= 1 for t in (
+                    topics.ATTITUDE, topics.IMU_DATA)), NODE_START_TIMEOUT_S, procs):
                 print(f'qref run: error: the evaluator and integrator did not connect within '
                       f'{NODE_START_TIMEOUT_S:g} s (logs in {paths.logs})', file=sys.stderr)
                 stop_nodes(procs)
                 return 1
-            probe.guard_domain(procs, 'qref run', CONSUMERS)
+            probe.guard_domain(procs, 'qref run')
             emulator = start_node(EMULATOR, params[EMULATOR], paths.log(EMULATOR))
             started = time.monotonic()
             wall_s = _follow(emulator, procs, probe, run.steps, options.quiet, started)

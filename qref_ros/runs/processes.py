@@ -30,8 +30,6 @@ from qref_ros.stream.status import EmulatorStatus, EvaluatorStatus
 
 NODE_START_TIMEOUT_S = 60.0
 """How long a node may take to start and link up."""
-GRAPH_SETTLE_S = 0.5
-"""Before tact 0, the probe's graph must stay unchanged this long (StatusProbe.guard_domain)."""
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority asked for the emulator's publishing thread in realtime mode; without
 the privilege the emulator warns in its log and runs at normal priority."""
@@ -324,32 +322,14 @@ class StatusProbe:
             self.spin(0.2)
         return ready()
 
-    def _settled(self, own: Sequence[str]) -> Callable[[], bool]:
-        """Return a condition: ``own`` in the graph, unchanged for GRAPH_SETTLE_S."""
-        seen: List[Any] = [None, time.monotonic()]
-
-        def settled() -> bool:
-            graph = sorted(self.node.get_node_names_and_namespaces())
-            if graph != seen[0]:
-                seen[:] = [graph, time.monotonic()]
-            return set(own) <= {name for name, _ in graph} and \
-                time.monotonic() - seen[1] >= GRAPH_SETTLE_S
-        return settled
-
-    def guard_domain(self, procs: Sequence[subprocess.Popen], command: str,
-                     own: Sequence[str]) -> None:
+    def guard_domain(self, procs: Sequence[subprocess.Popen], command: str) -> None:
         """
         Before tact 0: wait until no other node has this pipeline's names, then guard.
 
-        The probe first waits (up to NODE_START_TIMEOUT_S) until its graph shows the nodes
-        ``own`` this command started and has not changed for GRAPH_SETTLE_S: a process's
-        node names arrive one update at a time, so a node of the same name already in the
-        domain can stand in for one of ours until the rest arrive. Raise SharedDomain if
-        another stays longer than a DDS lease. A duplicate may be a process that was killed
-        and has not left the graph yet, so it gets LEASE_WAIT_S to leave; the wait is said
-        on stderr.
+        Raise SharedDomain if another stays longer than a DDS lease. A duplicate may be a
+        process that was killed and has not left the graph yet, so it gets LEASE_WAIT_S to
+        leave; the wait is said on stderr, not kept silent.
         """
-        self.wait_until(self._settled(own), NODE_START_TIMEOUT_S, procs)
         found = self.duplicates()
         if found:
             print(f'{command}: waiting up to {LEASE_WAIT_S:g} s: {shared_domain_line(found)} '
