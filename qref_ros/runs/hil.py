@@ -133,7 +133,7 @@ class HilSession:
 
     @property
     def bag(self) -> Path:
-        """Return the bag this hil run records."""
+        """Return the bag this session records."""
         return self.paths.bag
 
     def node_parameters(self, sensor_readers: List[int]) -> Dict[str, Dict[str, object]]:
@@ -249,7 +249,7 @@ class HilSession:
                          f'{o.estimate_topic} and subscribes to {topics.IMU_RAW} or '
                          f'{topics.DELTA_ANGLE}', raise_it=True)
         probe.spin(START_SETTLE_S)
-        probe.guard_domain([self.evaluator], 'qref hil', (EVALUATOR,))
+        probe.guard_domain([self.evaluator], 'qref hil')
         sender = self._sender
         self.emulator = start_node(sender, self.node_parameters(self._sensor_subscribers())[
             sender], self.paths.log(sender))

@@ -20,13 +20,12 @@ from typing import Any, Callable, Dict, List, Optional
 
 from qref_ros.bag import QosProfile
 from qref_ros.bag.recorder import Recorder
-from qref_ros.core.description import RunDescription
+from qref_ros.core.description import outcome_of, RunDescription
 from qref_ros.core.reference import ModelTruth
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import decode, LATCHED, message_class, publisher, qos_profile
 from qref_ros.ros.nodes.common import run_node, subscribe_batches, Throttled, write_report
-from qref_ros.ros.nodes.evaluator_support import (check_values, finish_bag, SPECS,
-                                                  status_warnings)
+from qref_ros.ros.nodes.evaluator_support import check_values, SPECS
 from qref_ros.ros.nodes.parameters import configuration_line, declare
 from qref_ros.stream import cdr, stamping
 from qref_ros.stream.processors import EvaluatorCore
@@ -156,8 +155,14 @@ class DriftEvaluator(Node):
 
     def _report(self) -> None:
         status = self.status()
-        for key, text in status_warnings(self.core, status):
-            self.throttled.warn(key, text)
+        warn = self.throttled.warn
+        if status.outside_span:
+            warn('clock', f"{status.outside_span} estimates stamped outside the truth's span "
+                 f'(the latest {self.core.last_outside_ns * 1e-9:+.3f} s off): the '
+                 "estimator's clock does not match the emulator's")
+        if status.pending_estimate and self.core.model is None and self.core.reference != 'stamp':
+            warn('model', f'{status.pending_estimate} estimates wait: no truth message of their '
+                 f'stamps and no model yet (from {topics.EMULATOR_DESCRIPTION})')
         last_truth, now = self.core.last_truth_ns, self.get_clock().now().nanoseconds
         data = status.cdr(last_truth if last_truth is not None else now)
         self.status_pub.publish(data)
@@ -175,7 +180,12 @@ class DriftEvaluator(Node):
     def close(self) -> None:
         """Finalise the bag (called on SIGINT/SIGTERM and at normal exit)."""
         if self.recorder is not None:
-            finish_bag(self.recorder, self.description)
+            counts = self.recorder.counts
+            tacts = counts.get(topics.absolute(topics.DELTA_ANGLE),
+                               counts.get(topics.absolute(topics.IMU_RAW)))
+            if self.description is not None and tacts is not None and not self.recorder.error:
+                self.recorder.finish(outcome_of(self.description, tacts))
+            self.recorder.close()
             self._check_recorder()
         status = self.status()
         write_report(self.values['report_file'], status.values())

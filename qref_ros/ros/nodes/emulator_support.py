@@ -267,13 +267,6 @@ def loop_status(loop: Union[FastLoop, RealtimeLoop], clock: str, finished: bool,
     return status
 
 
-def print_exit_lines(loop: Union[FastLoop, RealtimeLoop], status: EmulatorStatus) -> None:
-    """Print the emulator's last lines: its lateness (when timed) and what it published."""
-    if loop.lateness and loop.lateness.count:
-        print(f'gyro_emulator: {loop.lateness.line(status.scheduling)}', flush=True)
-    print(f'gyro_emulator: {status.exit_line()}', flush=True)
-
-
 def _progress(loop: Union[FastLoop, RealtimeLoop], stopping: bool) -> Progress:
     """Where ``loop`` stands now, for stream.health."""
     now = time.monotonic_ns()

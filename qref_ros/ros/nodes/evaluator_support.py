@@ -1,12 +1,12 @@
 """
-What only drift_evaluator needs besides its node: its parameters, its warnings, its bag's end.
+What only drift_evaluator needs besides its node: its parameter table and its joint checks.
 
 qref run and qref hil check their evaluator's parameters with the same table before they start
 it (runs.processes.check_nodes), so a bad value is refused before anything runs.
 """
 from __future__ import annotations
 
-from typing import Any, Dict, List, Optional, Tuple, TYPE_CHECKING
+from typing import Any, Dict, List, Optional
 
 from qref_ros.checks import Refusal, refuse
 from qref_ros.core.algorithms import ALGORITHMS
@@ -14,12 +14,6 @@ from qref_ros.core.reference import ALIGNMENTS
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.parameters import qos_specs, Spec
 from qref_ros.stream.processors.evaluator import REFERENCES
-
-if TYPE_CHECKING:
-    from qref_ros.bag.recorder import Recorder
-    from qref_ros.core.description import RunDescription
-    from qref_ros.stream.processors import EvaluatorCore
-    from qref_ros.stream.status import EvaluatorStatus
 
 SPECS: List[Spec] = [
     Spec('estimate_topic', topics.ATTITUDE, 'attitude estimate to judge'),
@@ -59,28 +53,3 @@ def check_values(values: Dict[str, Any]) -> Optional[Refusal]:
         return refuse('estimate_topic', values['estimate_topic'],
                       "it is the truth or the sensor; judge an estimator's output")
     return None
-
-
-def status_warnings(core: EvaluatorCore, status: EvaluatorStatus) -> List[Tuple[str, str]]:
-    """Return the (key, text) warnings a status calls for: a clock mismatch, no model yet."""
-    warnings = []
-    if status.outside_span:
-        warnings.append(('clock', f"{status.outside_span} estimates stamped outside the truth's "
-                         f'span (the latest {core.last_outside_ns * 1e-9:+.3f} s off): the '
-                         "estimator's clock does not match the emulator's"))
-    if status.pending_estimate and core.model is None and core.reference != 'stamp':
-        warnings.append(('model', f'{status.pending_estimate} estimates wait: no truth message '
-                         f'of their stamps and no model yet (from {topics.EMULATOR_DESCRIPTION})'))
-    return warnings
-
-
-def finish_bag(recorder: Recorder, description: Optional[RunDescription]) -> None:
-    """Store the bag's outcome (the tacts it holds, why it ended) when it is described; close."""
-    from qref_ros.core.description import outcome_of
-
-    counts = recorder.counts
-    tacts = counts.get(topics.absolute(topics.DELTA_ANGLE),
-                       counts.get(topics.absolute(topics.IMU_RAW)))
-    if description is not None and tacts is not None and not recorder.error:
-        recorder.finish(outcome_of(description, tacts))
-    recorder.close()

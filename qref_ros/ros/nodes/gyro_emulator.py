@@ -20,10 +20,9 @@ from qref_ros.core.timegrid import check_end, stamp_ns_from_seconds
 from qref_ros.ros import topics
 from qref_ros.ros.nodes.common import (LATCHED, message_class, publisher, qos_profile, run_node,
                                        subscribe_batches, write_report)
-from qref_ros.ros.nodes.emulator_support import (lever_arm_of, loop_status, print_exit_lines,
-                                                 Reports, sensor_line, sensor_models,
-                                                 sensor_specs, StartGate, steady_clock,
-                                                 timing_topics)
+from qref_ros.ros.nodes.emulator_support import (lever_arm_of, loop_status, Reports,
+                                                 sensor_line, sensor_models, sensor_specs,
+                                                 StartGate, steady_clock, timing_topics)
 from qref_ros.ros.nodes.fast import FAST_SPECS, FAST_TICK_S, FastLoop
 from qref_ros.ros.nodes.parameters import configuration_line, declare, model_specs, qos_specs
 from qref_ros.ros.nodes.parameters import Spec
@@ -179,7 +178,9 @@ class GyroEmulator(Node):
         self.gate.log_start()  # in real time the start line comes from the 1 Hz report
         status = self.reports.close()
         write_report(self.values['report_file'], status.as_dict())
-        print_exit_lines(self.loop, status)
+        if self.loop.lateness and self.loop.lateness.count:
+            print(f'gyro_emulator: {self.loop.lateness.line(status.scheduling)}', flush=True)
+        print(f'gyro_emulator: {status.exit_line()}', flush=True)
         if self.context.ok():
             for pub in (*self.sensor_pubs, self.reports.diagnostics_pub):
                 pub.wait_for_all_acked(Duration(seconds=2))
